@@ -1,0 +1,73 @@
+# engage -- run `make` (or `make help`) to list the targets.
+.DEFAULT_GOAL := help
+SHELL := /bin/bash
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+SMOKE  ?= 0
+# One thread per process: torch (OpenMP/MKL) and NumPy/SciPy (OpenBLAS) pools fight over the cores
+# otherwise (NOTES-performance: a 14x slow-down); engage parallelises over replicates instead.
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export MPLBACKEND ?= Agg
+
+NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
+
+.PHONY: help install test test-fast report lab bench lint format clean
+
+## Show this help.
+help:
+	@awk 'BEGIN {FS = ":.*"} /^## / {doc = substr($$0, 4); next} /^[a-zA-Z%\/._-]+:/ && doc {printf "  \033[1m%-18s\033[0m %s\n", $$1, doc; doc = ""} {doc = doc ? doc : ""}' $(MAKEFILE_LIST)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+## Create the virtual environment .venv (torch 2.13.0 CPU, then engage[dev]); idempotent.
+install: $(STAMP)
+
+## Run the whole test suite (notebooks in smoke mode, slow tests included).
+test: install
+	$(BIN)/python -m pytest -q
+
+## Run the test suite without the tests marked slow.
+test-fast: install
+	$(BIN)/python -m pytest -q -m "not slow"
+
+## Execute every notebook with papermill into reports/ and write reports/index.md (SMOKE=1: tiny runs).
+report: install
+	$(BIN)/python -m engage.report all --smoke $(SMOKE)
+
+## Execute one notebook, e.g. `make reports/notebooks/01-scenario.ipynb`.
+reports/notebooks/%.ipynb: notebooks/%.ipynb install
+	$(BIN)/python -m engage.report run $< --smoke $(SMOKE)
+
+## Open JupyterLab on notebooks/ with the project's environment as the kernel.
+lab: install
+	$(BIN)/python -m ipykernel install --sys-prefix --name engage --display-name "engage (.venv)" >/dev/null
+	$(BIN)/jupyter lab --notebook-dir=notebooks
+
+## Print the benchmark of GP update paths and studies (one run, ratios to the GPyTorch rebuild).
+bench: install
+	$(BIN)/engage bench
+
+## Lint and check formatting with ruff.
+lint: install
+	$(BIN)/ruff check engage tests
+	$(BIN)/ruff format --check engage tests
+
+## Format the code with ruff.
+format: install
+	$(BIN)/ruff format engage tests
+	$(BIN)/ruff check --fix engage tests
+
+## Remove the report outputs and caches (keeps .venv).
+clean:
+	rm -rf reports/notebooks reports/html reports/figures reports/tables reports/index.md .pytest_cache .ruff_cache
+	find . -name __pycache__ -type d -prune -not -path './.venv/*' -exec rm -rf {} +

@@ -1,0 +1,183 @@
+"""The ``engage`` command line.
+
+Sub-commands:
+
+- ``engage scenario [--scenario FILE] [--json]`` -- the world and its exact baseline rates;
+- ``engage strategies`` -- the registered strategies, one line each;
+- ``engage simulate --strategy NAME --days N --replicates R --seed S --out FILE.parquet``.
+
+Every user error (bad scenario file, bad option value) prints one line ``engage: error: ...`` on
+standard error and exits with status 2; nothing is written.
+
+Example:
+    $ engage scenario --json
+    {"name": "paper", "random_expected": 0.1302, ...}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from engage.errors import ConfigError, EngageError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # noqa: D102
+        raise ConfigError(message)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer >= 1")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer >= 0")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a positive number")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``engage`` command."""
+    from engage.strategies import STRATEGIES
+
+    parser = _Parser(prog="engage", description="Learn where to wait and how close to approach.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("scenario", help="describe a scenario and its exact baseline rates")
+    p.add_argument(
+        "--scenario", default="paper", help="built-in name or TOML file (default: paper)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sub.add_parser("strategies", help="list the registered strategies")
+
+    p = sub.add_parser("simulate", help="simulate robots and write the trial log")
+    p.add_argument("--strategy", required=True, help=f"one of: {', '.join(STRATEGIES)}")
+    p.add_argument("--scenario", default="paper", help="built-in name or TOML file")
+    p.add_argument("--days", type=_positive_int, default=60, help="simulated days (default 60)")
+    p.add_argument("--replicates", type=_positive_int, default=1, help="independent robots")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
+    p.add_argument("--step-minutes", type=_positive_float, default=0.5, help="Delta t (min)")
+    p.add_argument(
+        "--position-interval-minutes",
+        type=_positive_float,
+        default=None,
+        help="minutes between position decisions (default: every step)",
+    )
+    p.add_argument("--out", required=True, help="output trial log (.parquet or .csv)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
+    from engage.scenario_file import load_scenario
+
+    world = load_scenario(args.scenario)
+    info = {
+        "name": world.name,
+        "description": world.description,
+        "positions": [p.name for p in world.positions],
+        "time_bounds_h": list(world.time_bounds_h),
+        "distance_bounds_m": list(world.distance_bounds_m),
+        "max_probability": world.max_probability,
+        "random_expected": random_expected(world),
+        "optimal_expected": optimal_expected(world),
+        "arrivals_per_day_expected": arrivals_per_day_expected(world),
+        "arrival_rate_per_hour": [
+            world.arrivals.min_rate_per_hour,
+            world.arrivals.max_rate_per_hour,
+        ],
+    }
+    if args.json:
+        print(json.dumps(info))
+    else:
+        for key, value in info.items():
+            print(f"{key:>26}: {value}")
+    return 0
+
+
+def _cmd_strategies(args: argparse.Namespace) -> int:
+    from engage.strategies import STRATEGIES
+
+    width = max(len(name) for name in STRATEGIES)
+    for name, cls in STRATEGIES.items():
+        print(f"{name:<{width}}  {cls.description}")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from engage.logs import write_log
+    from engage.scenario_file import load_scenario
+    from engage.simulation import SimulationConfig, simulate
+    from engage.strategies import make_strategy
+
+    out = Path(args.out)
+    if out.suffix not in {".parquet", ".csv"}:
+        raise ConfigError(f"--out {args.out!r}: the file name must end in .parquet or .csv")
+    if not out.parent.exists():
+        raise ConfigError(f"--out {args.out!r}: folder {str(out.parent)!r} does not exist")
+    strategy = make_strategy(args.strategy)
+    world = load_scenario(args.scenario)
+    config = SimulationConfig(
+        n_days=args.days,
+        n_replicates=args.replicates,
+        seed=args.seed,
+        step_minutes=args.step_minutes,
+        position_interval_minutes=args.position_interval_minutes,
+    )
+    log = simulate(world, strategy, config, progress=not args.quiet)
+    write_log(log, out)
+    if not args.quiet:
+        print(f"wrote {len(log)} trials to {out} (success rate {log['success'].mean():.3f})")
+    return 0
+
+
+_COMMANDS = {"scenario": _cmd_scenario, "strategies": _cmd_strategies, "simulate": _cmd_simulate}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``engage`` console script; returns the exit status."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        args = build_parser().parse_args(argv)
+        return _COMMANDS[args.command](args)
+    except EngageError as err:
+        print(f"engage: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("engage: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""Every place where engage had to interpret the paper, or chose to differ from it.
+
+The report's "Deviations from the paper" section is generated from :data:`DEVIATIONS`; add an
+entry here whenever a new interpretation is made, never in a notebook.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["DEVIATIONS", "Deviation"]
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """One interpretation or difference.
+
+    Args:
+        topic: Short name.
+        paper: What the paper says (or leaves open).
+        engage: What engage does.
+        why: The reason.
+    """
+
+    topic: str
+    paper: str
+    engage: str
+    why: str
+
+
+DEVIATIONS: tuple[Deviation, ...] = (
+    Deviation(
+        "Ground-truth surfaces",
+        "Fig. 3 shows the three success models only as a picture; peak 90% in every position.",
+        "One Gaussian bump per position (entrance: 2 h, 1.0 m; food court: 6 h, 2.5 m; cinema: "
+        "10 h, 4.0 m), peak 0.9, widths 1.16 h and 1.48 m (engage/scenarios/paper.toml).",
+        "The widths are calibrated so that the exact expectations match the paper's two anchors, "
+        "random ~13% and optimal ~61% (Fig. 4); each position is best at some time of day with "
+        "a different best distance, as Fig. 6 and 7 require.",
+    ),
+    Deviation(
+        "Unit of the arrival rates",
+        "Table I: minimum rate 1/30, maximal rate 1/10, no unit; Fig. 9: ~80 approaches a day.",
+        "Rates are arrivals per 30 s simulation step (4 to 12 people an hour), piecewise linear "
+        "with a late-morning and an evening peak; 81.5 expected arrivals a day.",
+        "Per minute, even the maximal rate allows only 72 arrivals in 12 h, fewer than Fig. 9's "
+        "~80; per 30-s step the 1:3 range of Table I and ~80 a day agree.",
+    ),
+    Deviation(
+        "Simulation step and position decisions",
+        "Algorithm 1 steps time by Delta t (value not given) and chooses a position every step.",
+        "Delta t = 30 s; a position decision every step (configurable); arrivals are handled at "
+        "the step in which they occur. Only the last decision before each arrival is evaluated.",
+        "Decisions between two arrivals are never observed and leave the model unchanged, so "
+        "skipping them gives the same trial log at a fraction of the cost.",
+    ),
+    Deviation(
+        "Success rate of a policy",
+        "Success rate = |T_s| / |T| (Problem 1).",
+        "Expected rates are arrival-weighted averages of p over T x D, computed by quadrature.",
+        "Each approach counts once, which is what a day's |T_s|/|T| estimates.",
+    ),
+)

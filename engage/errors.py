@@ -1,0 +1,38 @@
+"""Exception types raised by engage.
+
+Every error a user can cause (a bad scenario file, a bad CLI value, a malformed trial log) is an
+:class:`EngageError`; the command-line interface turns it into one line on standard error and exit
+status 2. Messages name the field, the value, and what would be valid.
+
+Example:
+    >>> from engage.errors import ConfigError
+    >>> try:
+    ...     raise ConfigError("positions[0].bumps[0].peak = 1.2 must lie in [0, 1]")
+    ... except ConfigError as err:
+    ...     print(err)
+    positions[0].bumps[0].peak = 1.2 must lie in [0, 1]
+"""
+
+from __future__ import annotations
+
+__all__ = ["ConfigError", "EngageError", "InputDataError", "LogFormatError", "ModelFittingError"]
+
+
+class EngageError(Exception):
+    """Base class of every error engage raises on purpose."""
+
+
+class ConfigError(EngageError, ValueError):
+    """A scenario file, configuration value or command-line option is invalid."""
+
+
+class InputDataError(EngageError, ValueError):
+    """Training data for a surrogate is invalid: NaN or infinite, outside the domain, or not 0/1."""
+
+
+class LogFormatError(EngageError, ValueError):
+    """A trial log (Parquet or CSV) is missing, empty, or has an invalid row or column."""
+
+
+class ModelFittingError(EngageError, RuntimeError):
+    """Hyperparameter fitting failed; callers keep the previous hyperparameters."""

@@ -1,0 +1,128 @@
+"""The strategy interface: how a policy chooses a position and a distance, batched over replicates.
+
+A strategy answers the two questions of Algorithm 1 -- ``choosePosition(t)`` (line 4) and
+``chooseDistanceToApproach(p, t)`` (line 6) -- and learns from each outcome (line 8). Every call
+works on a *batch* of ``B`` independent replicates at once (arrays with a leading replicate axis),
+so that a 300-replicate study advances all robots together; a single run is the case ``B = 1``.
+
+Strategies draw no random numbers themselves: the simulation loop hands each arrival a row of
+uniform numbers ``u`` (``B x n_uniforms``) drawn from the replicate's own generator. Columns 0-1
+are for the position decision, 2-3 for the distance decision, 4 onwards for anything else a
+strategy needs (e.g. Thompson sampling). This keeps every run reproducible from its seed, and
+independent of how replicates are batched.
+
+Each decision is returned with the probability (position) or probability density (distance) with
+which the strategy chose it, so logs can be used for off-policy evaluation, and with the branch
+of the policy that produced it (e.g. ``"mean"``, ``"ci"``, ``"uniform"`` for the paper's Eq. 9).
+A deterministic distance choice has a point-mass density, logged as ``inf``.
+
+Example:
+    >>> import numpy as np
+    >>> from engage.scenario_file import load_scenario
+    >>> from engage.strategies import RandomStrategy
+    >>> strategy = RandomStrategy()
+    >>> strategy.start(load_scenario("paper"), n_replicates=2)
+    >>> decision = strategy.choose_position(np.array([1.0, 2.0]), np.full((2, 4), 0.5))
+    >>> decision.value.tolist(), decision.probability.tolist()
+    ([1, 1], [0.3333333333333333, 0.3333333333333333])
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from engage.scenario import Scenario
+
+__all__ = ["Decision", "Strategy", "POSITION_COLUMNS", "DISTANCE_COLUMNS"]
+
+#: Columns of the per-arrival uniforms reserved for the position decision.
+POSITION_COLUMNS = slice(0, 2)
+#: Columns of the per-arrival uniforms reserved for the distance decision.
+DISTANCE_COLUMNS = slice(2, 4)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A batch of decisions, one per replicate.
+
+    Args:
+        value: ``B`` chosen positions (0-based ``int``) or distances (metres).
+        probability: ``B`` probabilities (positions) or densities (distances) of the choices.
+        branch: ``B`` names of the policy branch that made each choice.
+    """
+
+    value: NDArray
+    probability: NDArray[np.float64]
+    branch: NDArray[np.str_]
+
+
+class Strategy(ABC):
+    """Base class of every strategy.
+
+    Subclasses set ``name`` and ``description`` (shown by ``engage strategies``), store their
+    keyword arguments in ``__init__``, create learned state in :meth:`start` (attributes with a
+    trailing underscore), and implement :meth:`choose_position` and :meth:`choose_distance`.
+    """
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+
+    def start(self, scenario: Scenario, n_replicates: int) -> None:
+        """Reset all learned state for ``n_replicates`` fresh robots in ``scenario``."""
+        self.scenario_ = scenario
+        self.n_replicates_ = n_replicates
+
+    @property
+    def n_uniforms(self) -> int:
+        """How many uniform numbers the strategy consumes per arrival (at least 4)."""
+        return 4
+
+    @abstractmethod
+    def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
+        """Choose a waiting position for each replicate at times ``time_h`` (``B``).
+
+        Args:
+            time_h: ``B`` times of day of the decision (hours).
+            u: ``B x n_uniforms`` uniform numbers on [0, 1).
+
+        Returns:
+            A :class:`Decision` with 0-based positions.
+        """
+
+    @abstractmethod
+    def choose_distance(
+        self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> Decision:
+        """Choose an approach distance for each replicate, at its position and time.
+
+        Args:
+            position: ``B`` 0-based positions.
+            time_h: ``B`` times of the approach (hours).
+            u: ``B x n_uniforms`` uniform numbers on [0, 1).
+
+        Returns:
+            A :class:`Decision` with distances in the scenario's domain.
+        """
+
+    def observe(
+        self,
+        position: NDArray[np.int64],
+        time_h: NDArray[np.float64],
+        distance_m: NDArray[np.float64],
+        success: NDArray[np.bool_],
+        active: NDArray[np.bool_],
+    ) -> None:
+        """Learn from the outcomes of the replicates where ``active`` is true (Alg. 1, line 8).
+
+        The baselines learn nothing; learning strategies override this.
+        """
+        return None
+
+    def end_day(self, day: int) -> None:
+        """Called after the last arrival of day ``day`` (1-based), e.g. to refit hyperparameters."""
+        return None

@@ -1,0 +1,45 @@
+"""The oracle baseline: the true best position and distance at every time (paper Fig. 4, blue).
+
+It knows the ground truth, so it is an upper reference, not a learner. Its expected success rate
+is :func:`engage.expected.optimal_expected` (~61% in the paper scenario). It is deterministic:
+each choice has probability 1 and the distance a point-mass density (logged as ``inf``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from engage.strategies.base import Decision, Strategy
+
+__all__ = ["OracleStrategy"]
+
+
+class OracleStrategy(Strategy):
+    """Choose ``argmax_k max_d p(k, t, d)`` and then ``argmax_d p(k, t, d)`` from the ground truth.
+
+    Example:
+        >>> import numpy as np
+        >>> from engage.scenario_file import load_scenario
+        >>> s = OracleStrategy()
+        >>> s.start(load_scenario("paper"), n_replicates=1)
+        >>> int(s.choose_position(np.array([10.0]), np.zeros((1, 4))).value[0])
+        2
+    """
+
+    name = "oracle"
+    description = (
+        "Baseline: the ground-truth best position and distance at each time (Fig. 4, blue)."
+    )
+
+    def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
+        """The position whose best achievable probability at ``t`` is highest."""
+        position = self.scenario_.optimal_position(time_h)
+        return Decision(position, np.ones(len(position)), np.full(len(position), "optimal"))
+
+    def choose_distance(
+        self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> Decision:
+        """The distance that maximises the true probability at this position and time."""
+        distance = self.scenario_.best_distance(position, time_h)
+        return Decision(distance, np.full(len(distance), np.inf), np.full(len(distance), "optimal"))

@@ -1,0 +1,50 @@
+"""The random baseline: uniform position at every decision, uniform distance (paper Fig. 4, red).
+
+Its expected success rate is :func:`engage.expected.random_expected` (~13% in the paper scenario).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from engage.strategies.base import DISTANCE_COLUMNS, POSITION_COLUMNS, Decision, Strategy
+
+__all__ = ["RandomStrategy"]
+
+
+class RandomStrategy(Strategy):
+    """Choose ``p ~ U{1..|P|}`` and ``d ~ U(min D, max D)``, ignoring all outcomes.
+
+    Example:
+        >>> import numpy as np
+        >>> from engage.scenario_file import load_scenario
+        >>> s = RandomStrategy()
+        >>> s.start(load_scenario("paper"), n_replicates=1)
+        >>> s.choose_distance(np.array([0]), np.array([3.0]), np.full((1, 4), 0.5)).value
+        array([2.5])
+    """
+
+    name = "random"
+    description = (
+        "Baseline: uniform position at every decision, uniform distance (paper Fig. 4, red)."
+    )
+
+    def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
+        """``p = floor(u * |P|)``, each position with probability ``1/|P|``."""
+        n = self.scenario_.n_positions
+        position = np.minimum((u[:, POSITION_COLUMNS.start] * n).astype(np.int64), n - 1)
+        return Decision(
+            position, np.full(len(position), 1.0 / n), np.full(len(position), "uniform")
+        )
+
+    def choose_distance(
+        self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> Decision:
+        """``d = min D + u * |D|``, with density ``1/|D|``."""
+        lo, _ = self.scenario_.distance_bounds_m
+        width = self.scenario_.distance_range_m
+        distance = lo + u[:, DISTANCE_COLUMNS.start] * width
+        return Decision(
+            distance, np.full(len(distance), 1.0 / width), np.full(len(distance), "uniform")
+        )

@@ -1,0 +1,109 @@
+import json
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from engage.cli import main
+
+ENGAGE = [sys.executable, "-m", "engage.cli"]
+
+
+def run_cli(*args):
+    env = os.environ | {"PYTHONWARNINGS": "ignore"}
+    return subprocess.run([*ENGAGE, *args], capture_output=True, text=True, env=env)
+
+
+def test_scenario_json_reports_the_anchors():
+    result = run_cli("scenario", "--json")
+    assert result.returncode == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert 0.12 <= info["random_expected"] <= 0.14
+    assert 0.595 <= info["optimal_expected"] <= 0.625
+    assert 75 <= info["arrivals_per_day_expected"] <= 85
+    assert info["max_probability"] == pytest.approx(0.9)
+    assert info["positions"] == ["entrance", "food court", "cinema"]
+
+
+def test_strategies_lists_one_line_each(capsys):
+    assert main(["strategies"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    names = [line.split()[0] for line in lines]
+    assert {"random", "oracle"} <= set(names)
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_simulate_writes_the_log(tmp_path, suffix, capsys):
+    out = tmp_path / f"log{suffix}"
+    code = main(
+        [
+            "simulate",
+            "--strategy",
+            "oracle",
+            "--days",
+            "2",
+            "--replicates",
+            "2",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    log = pd.read_parquet(out) if suffix == ".parquet" else pd.read_csv(out)
+    assert set(log["replicate"]) == {0, 1} and set(log["day"]) == {1, 2}
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]  # no temporary file left behind
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--strategy", "nope"], "valid strategies: random, oracle"),
+        (["--strategy", "random", "--replicates", "0"], "--replicates"),
+        (["--strategy", "random", "--days", "-3"], "--days"),
+        (["--strategy", "random", "--days", "two"], "--days"),
+        (["--strategy", "random", "--seed", "-1"], "--seed"),
+        (["--strategy", "random", "--scenario", "missing.toml"], "no such file"),
+    ],
+)
+def test_bad_simulate_values_exit_2_with_one_line(tmp_path, args, match):
+    out = tmp_path / "log.parquet"
+    result = run_cli("simulate", *args, "--out", str(out))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and match in lines[0]
+    assert "Traceback" not in result.stderr
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [
+        ("", "empty"),
+        ("positions = [", "not valid TOML"),
+        (None, "no such file"),
+    ],
+)
+def test_bad_scenario_file_exit_2(tmp_path, content, match):
+    path = tmp_path / "world.toml"
+    if content is not None:
+        path.write_text(content)
+    result = run_cli("scenario", "--scenario", str(path), "--json")
+    assert result.returncode == 2
+    assert result.stdout == ""
+    assert len(result.stderr.strip().splitlines()) == 1 and match in result.stderr
+
+
+def test_bad_output_suffix(tmp_path):
+    result = run_cli("simulate", "--strategy", "random", "--out", str(tmp_path / "log.txt"))
+    assert result.returncode == 2 and ".parquet or .csv" in result.stderr
+
+
+def test_console_script_is_installed():
+    script = os.path.join(os.path.dirname(sys.executable), "engage")
+    assert os.path.exists(script)

@@ -1,0 +1,66 @@
+import pandas as pd
+import pytest
+
+from engage.errors import LogFormatError
+from engage.logs import read_log, write_log
+
+GOOD = pd.DataFrame(
+    {"time_h": [1.0, 2.0], "position": [1, 3], "distance_m": [0.5, 4.0], "success": [True, False]}
+)
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_roundtrip(tmp_path, suffix):
+    path = tmp_path / f"log{suffix}"
+    write_log(GOOD, path)
+    log = read_log(path, n_positions=3, time_bounds_h=(0, 12), distance_bounds_m=(0, 5))
+    assert log["position"].tolist() == [1, 3]
+    assert log["success"].tolist() == [True, False]
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "match"),
+    [
+        ("time_h", float("nan"), "row 1, column time_h"),
+        ("time_h", float("inf"), "row 1, column time_h"),
+        ("time_h", 13.0, "row 1, column time_h = 13.0"),
+        ("distance_m", -1.0, "row 1, column distance_m"),
+        ("position", 4, "row 1, column position = 4"),
+        ("success", 0.5, "row 1, column success = .?0.5"),
+    ],
+)
+def test_bad_values_name_row_and_column(tmp_path, column, value, match):
+    log = GOOD.copy()
+    log[column] = log[column].astype(object)
+    log.loc[1, column] = value
+    path = tmp_path / "log.csv"
+    log.to_csv(path, index=False)
+    with pytest.raises(LogFormatError, match=match):
+        read_log(path, n_positions=3, time_bounds_h=(0, 12), distance_bounds_m=(0, 5))
+
+
+def test_missing_column(tmp_path):
+    path = tmp_path / "log.csv"
+    GOOD.drop(columns="distance_m").to_csv(path, index=False)
+    with pytest.raises(LogFormatError, match="missing column.*distance_m"):
+        read_log(path)
+
+
+@pytest.mark.parametrize(("name", "content"), [("e.csv", ""), ("x.parquet", "not parquet")])
+def test_empty_or_not_a_table(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_text(content)
+    with pytest.raises(LogFormatError):
+        read_log(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(LogFormatError, match="no such file"):
+        read_log(tmp_path / "nope.parquet")
+
+
+def test_header_only(tmp_path):
+    path = tmp_path / "h.csv"
+    path.write_text("time_h,position,distance_m,success\n")
+    with pytest.raises(LogFormatError, match="no rows"):
+        read_log(path)
