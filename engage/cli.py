@@ -4,7 +4,9 @@ Sub-commands:
 
 - ``engage scenario [--scenario FILE] [--json]`` -- the world and its exact baseline rates;
 - ``engage strategies`` -- the registered strategies, one line each;
-- ``engage simulate --strategy NAME --days N --replicates R --seed S --out FILE.parquet``.
+- ``engage simulate --strategy NAME --days N --replicates R --seed S --out FILE.parquet``;
+- ``engage predict --log LOG --position P --time H [--preset …] [--engine …] --json`` -- what a
+  learner makes of a trial log (simulated or a real robot's) at one position and time.
 
 Every user error (bad scenario file, bad option value) prints one line ``engage: error: ...`` on
 standard error and exits with status 2; nothing is written.
@@ -95,6 +97,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", required=True, help="output trial log (.parquet or .csv)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("predict", help="posterior on a distance grid from a trial log")
+    p.add_argument("--log", required=True, help="trial log (.parquet or .csv)")
+    p.add_argument("--position", required=True, type=_positive_int, help="position, 1..P")
+    p.add_argument("--time", required=True, type=float, help="time of day (hours)")
+    p.add_argument("--preset", default="fitted", help="paper | fitted (default fitted)")
+    p.add_argument("--engine", default="exact", help="exact | fast (default exact)")
+    p.add_argument("--scenario", default="paper", help="gives the domain and positions")
+    p.add_argument("--replicate", type=_non_negative_int, default=None, help="which replicate")
+    p.add_argument("--grid-points", type=_positive_int, default=51, help="distances (default 51)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("bench", help="benchmark the GP update paths (make bench)")
+    p.add_argument("--repeats", type=_positive_int, default=5, help="steps per median")
+    p.add_argument(
+        "--sizes", type=_positive_int, nargs="+", default=[100, 400, 1600], help="trial counts n"
+    )
     return parser
 
 
@@ -162,7 +181,70 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"scenario": _cmd_scenario, "strategies": _cmd_strategies, "simulate": _cmd_simulate}
+def _cmd_predict(args: argparse.Namespace) -> int:
+    import dataclasses
+    import math
+
+    import numpy as np
+
+    from engage.inspection import surrogate_from_log
+    from engage.logs import read_log
+    from engage.scenario_file import load_scenario
+    from engage.surrogates import LearnerConfig
+
+    learner = LearnerConfig(preset=args.preset, engine=args.engine)
+    world = load_scenario(args.scenario)
+    if args.position > world.n_positions:
+        raise ConfigError(f"--position {args.position}: valid positions are 1..{world.n_positions}")
+    lo, hi = world.time_bounds_h
+    if not (math.isfinite(args.time) and lo <= args.time <= hi):
+        raise ConfigError(f"--time {args.time}: must lie in the time domain [{lo}, {hi}] h")
+    log = read_log(args.log, world.n_positions, world.time_bounds_h, world.distance_bounds_m)
+    if args.replicate is not None and "replicate" in log.columns:
+        if args.replicate not in set(log["replicate"]):
+            raise ConfigError(f"--replicate {args.replicate}: not in the log")
+    surrogate = surrogate_from_log(log, world, learner.make_surrogate(), args.replicate)
+    if args.preset == "fitted":
+        learner.refit(surrogate)
+    grid = np.linspace(*world.distance_bounds_m, args.grid_points)
+    mean, var = surrogate.predict_grid(np.array([args.time]), grid)
+    k = args.position - 1
+    result = {
+        "position": args.position,
+        "time_h": args.time,
+        "preset": args.preset,
+        "engine": args.engine,
+        "n_observations": int(surrogate.n_observations[0, k]),
+        "distance_m": grid.tolist(),
+        "mean": mean[0, k].tolist(),
+        "std": np.sqrt(np.maximum(var[0, k], 0.0)).tolist(),
+        "hyperparameters": dataclasses.asdict(surrogate.hyperparameters()[0][k]),
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        best = int(np.argmax(result["mean"]))
+        print(
+            f"position {args.position} at {args.time:g} h ({result['n_observations']} trials): "
+            f"best distance {grid[best]:.2f} m, mean {result['mean'][best]:.3f} "
+            f"± {1.96 * result['std'][best]:.3f} (95%)"
+        )
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from engage.bench import main as bench_main
+
+    return bench_main(args.sizes, args.repeats)
+
+
+_COMMANDS = {
+    "bench": _cmd_bench,
+    "scenario": _cmd_scenario,
+    "strategies": _cmd_strategies,
+    "simulate": _cmd_simulate,
+    "predict": _cmd_predict,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

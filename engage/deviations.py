@@ -55,6 +55,30 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "skipping them gives the same trial log at a fraction of the cost.",
     ),
     Deviation(
+        "Noise term of the kernel (Eq. 4)",
+        "Eq. 4 writes k = sigma_f^2 exp(...) + sigma_n^2 delta_ij for each component, and Eq. 2 "
+        "sums two components with alpha_1 = alpha_2 = 1; Table I: sigma_f^2 = 0.5, sigma_n^2 = 1.",
+        "The paper preset reads Eq. 4 literally: each of K_t and K_d carries its own noise term, "
+        "so K = 0.5 k_t + 0.5 k_d + 2 I (total noise variance 2 sigma_n^2 = 2), zero prior mean.",
+        "It is the reading of the equations as printed; the alternative (one noise term, 1) is a "
+        "one-field change (GPHyperparameters.noise_variance).",
+    ),
+    Deviation(
+        "Lengthscale units",
+        "Table I: l = 1 for both kernels, without a unit.",
+        "l = 1 h for time of day and l = 1 m for distance.",
+        "Time is in hours on [0, 12] and distance in metres on [0, 5] throughout the paper.",
+    ),
+    Deviation(
+        "Fitted hyperparameters (extension)",
+        "Fixed hyperparameters (Table I); Sec. V suggests 'an optimization process on every "
+        "learning iteration' as future work.",
+        "A 'fitted' preset maximises the marginal likelihood (lengthscales, outputscales, noise, "
+        "constant mean) inside bounds, refitted at the end of each simulated day, warm-started.",
+        "Table I's noise of 2 on 0/1 outcomes makes learning slow; fitting is the paper's own "
+        "suggestion. The paper preset stays available and is what reproduces the paper.",
+    ),
+    Deviation(
         "Success rate of a policy",
         "Success rate = |T_s| / |T| (Problem 1).",
         "Expected rates are arrival-weighted averages of p over T x D, computed by quadrature.",

@@ -27,6 +27,7 @@ from engage.scenario import Scenario
 __all__ = [
     "STRATEGY_COLOURS",
     "plot_arrivals",
+    "plot_learned_model",
     "plot_optimal_policy",
     "plot_surfaces",
     "save_figure",
@@ -152,4 +153,55 @@ def plot_optimal_policy(scenario: Scenario, n_time: int = 721) -> Figure:
     ax3.set_xlabel("Time of day (h)")
     ax3.set_ylim(0, 1.2)
     ax3.legend(ncol=4, fontsize=8, loc="upper center")
+    return fig
+
+
+def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) -> Figure:
+    """Fig. 5: the learned model beside the ground truth, with its uncertainty.
+
+    Args:
+        frame: Output of :func:`engage.inspection.posterior_grid`.
+        trials: Optional trial log of the same replicate; its approaches are overlaid as dots on
+            the uncertainty row.
+
+    Returns:
+        Rows: ground truth, posterior mean (same colour scale, [0, 1]), and the 95% band width
+        (``upper - lower``); one column per position.
+    """
+    positions = sorted(frame["position"].unique())
+    n = len(positions)
+    fig, axes = plt.subplots(
+        3, n, figsize=(4.2 * n, 8.4), sharex=True, sharey=True, constrained_layout=True
+    )
+    axes = np.asarray(axes).reshape(3, n)
+    width_max = float((frame["upper"] - frame["lower"]).max())
+    images = [None, None, None]
+    for j, k in enumerate(positions):
+        sub = frame[frame["position"] == k]
+        t = np.sort(sub["time_h"].unique())
+        d = np.sort(sub["distance_m"].unique())
+        grid = sub.pivot_table(index="distance_m", columns="time_h", values=["p_true", "mean"])
+        band = (sub["upper"] - sub["lower"]).to_numpy().reshape(len(t), len(d)).T
+        images[0] = axes[0, j].pcolormesh(
+            t, d, grid["p_true"].to_numpy(), vmin=0, vmax=1, cmap="jet", shading="auto"
+        )
+        images[1] = axes[1, j].pcolormesh(
+            t, d, grid["mean"].to_numpy(), vmin=0, vmax=1, cmap="jet", shading="auto"
+        )
+        images[2] = axes[2, j].pcolormesh(
+            t, d, band, vmin=0, vmax=width_max, cmap="viridis", shading="auto"
+        )
+        n_obs = int(sub["n_observations"].iloc[0])
+        axes[0, j].set_title(f"Position {k}: ground truth")
+        axes[1, j].set_title(f"Position {k}: learned mean ({n_obs} trials)")
+        axes[2, j].set_title(f"Position {k}: 95% band width")
+        if trials is not None:
+            seen = trials[trials["position"] == k]
+            axes[2, j].scatter(seen["time_h"], seen["distance_m"], s=2, c="white", alpha=0.5)
+        axes[2, j].set_xlabel("Time of day (h)")
+    for i in range(3):
+        axes[i, 0].set_ylabel("Approach distance (m)")
+    fig.colorbar(images[0], ax=list(axes[0]), label="P(engagement)")
+    fig.colorbar(images[1], ax=list(axes[1]), label="posterior mean")
+    fig.colorbar(images[2], ax=list(axes[2]), label="upper − lower (95%)")
     return fig

@@ -1,8 +1,15 @@
 import os
 
-import pytest
-
+# One thread per process, before NumPy/torch load their thread pools (NOTES-performance: torch's
+# OpenMP and OpenBLAS fighting over 2 cores made fits ~10x slower).
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,57 @@
+"""Surrogates: the robot's knowledge, one additive time + distance GP per (replicate, position).
+
+Which to use:
+
+- :class:`ExactIncrementalGP` -- exact GP regression (paper Eqs 5-6), updated by appending one
+  Cholesky row per trial: O(n^2) per update and per grid prediction. The reference engine; use it
+  for single runs, for validation, and wherever exactness matters more than speed.
+- :class:`HilbertGP` -- the constant-cost engine: a reduced-rank Hilbert-space GP whose cost per
+  trial does not grow with n, batched over replicates (torch). Matches the exact GP within 1e-4 on
+  the scenario's domain for lengthscales in its basis' range. Use it for studies.
+- :class:`BernoulliHilbertGP` -- a probit (Bernoulli-likelihood) learner on the same basis,
+  updated by assumed-density filtering: the alternative to regressing 0/1 outcomes.
+- :class:`SurrogateModel` -- either of them as a BoTorch ``Model`` (acquisition functions run
+  unchanged).
+- :mod:`engage.surrogates.reference` -- the GPyTorch ``ExactGP`` both engines are tested against,
+  and the BoTorch marginal-likelihood fit.
+
+Pick them by name with :func:`make_surrogate` or :class:`LearnerConfig` (``preset`` x ``engine``).
+"""
+
+from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
+from engage.surrogates.bernoulli import BernoulliHilbertGP, make_bernoulli_surrogate
+from engage.surrogates.botorch_model import SurrogateModel
+from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning
+from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.hsgp import FITTED_BASIS, PAPER_BASIS, BasisConfig, HilbertGP
+from engage.surrogates.presets import (
+    ENGINES,
+    FITTED_START,
+    PRESETS,
+    LearnerConfig,
+    make_surrogate,
+    refit,
+)
+
+__all__ = [
+    "DEFAULT_BOUNDS",
+    "ENGINES",
+    "FITTED_BASIS",
+    "FITTED_START",
+    "PAPER_BASIS",
+    "PAPER_HYPERPARAMETERS",
+    "PRESETS",
+    "BasisConfig",
+    "BernoulliHilbertGP",
+    "ExactIncrementalGP",
+    "GPHyperparameters",
+    "HilbertGP",
+    "HyperparameterBounds",
+    "LearnerConfig",
+    "NumericalWarning",
+    "Surrogate",
+    "SurrogateModel",
+    "make_bernoulli_surrogate",
+    "make_surrogate",
+    "refit",
+]

@@ -1,0 +1,685 @@
+"""A binary-likelihood learner: probit GP classification in the Hilbert basis, updated by ADF.
+
+Use :class:`BernoulliHilbertGP` when outcomes should be modelled as what they are -- Bernoulli
+trials with success probability ``Phi(f(t, d))`` -- rather than by the paper's Gaussian regression
+on 0/1 (:class:`~engage.surrogates.hsgp.HilbertGP`,
+:class:`~engage.surrogates.exact.ExactIncrementalGP`). It keeps the batched
+:class:`~engage.surrogates.base.Surrogate` interface and a constant cost per trial (``O(M^2)`` per
+model, all ``B x P`` models in a few batched torch operations), so every strategy can use it
+unchanged. Prefer the Gaussian engines to reproduce the paper, and the exact GP whenever exact
+conditioning matters: this learner is an approximation (assumed-density filtering) of a model the
+paper did not use.
+
+The model. Per (replicate, position), the latent function is the additive GP of the paper's kernel
+(Eq. 2) in the reduced-rank basis of :mod:`engage.surrogates.hsgp` (the same
+:class:`~engage.surrogates.hsgp.HilbertBasis`, features and spectral densities):
+
+``f(t, d) = c + phi(t, d)^T w``,  ``w ~ N(0, Lambda)``,  ``P(y = 1 | f) = Phi(f)`` (probit).
+
+The posterior over ``w`` is kept Gaussian, ``N(mu, Sigma)`` with ``Sigma = R R^T``, and each trial
+is absorbed by assumed-density filtering (ADF; Minka 2001; the one-site probit moments of
+Rasmussen & Williams 2006, Sec. 3.6): the tilted distribution ``Phi(s f) N(w | mu, Sigma)`` is
+replaced by the Gaussian with the same mean and covariance, which in closed form is, with
+``m = c + phi^T mu``, ``v = phi^T Sigma phi``, ``s = 2 y - 1``, ``z = s m / sqrt(1 + v)`` and
+``r = N(z) / Phi(z)`` (computed as ``exp(log N(z) - log Phi(z))`` with ``log_ndtr``):
+
+``mu <- mu + s r Sigma phi / sqrt(1 + v)``,
+``Sigma <- Sigma - kappa Sigma phi phi^T Sigma / (1 + v)``,  ``kappa = r (z + r)`` in ``(0, 1)``.
+
+The covariance step is applied to the square root ``R`` (Potter's form, as in
+:class:`~engage.surrogates.hsgp.HilbertGP`), so ``Sigma`` stays positive semi-definite to rounding.
+ADF is one pass of expectation propagation without the revisits: it depends on the order of the
+trials (kept: :meth:`BernoulliHilbertGP.set_hyperparameters` replays them in their original order)
+and its posterior is close to, not equal to, the exact one. Measured in predictive probability
+(``tests/surrogates/test_bernoulli.py``, 200-300 trials): against the exact posterior (MCMC) max
+0.012-0.017, mean 0.004; against GPyTorch's variational probit GP (``BernoulliLikelihood``, all
+inputs as inducing points) max 0.006-0.017, mean 0.003-0.006. VI, which sees all trials at once,
+is the closer of the two to the exact posterior (max 0.007, mean 0.002).
+
+Predictions are of the *latent* ``f`` (``mean = c + phi^T mu``, ``var = phi^T Sigma phi``), so
+strategies act on ``f``: the argmax of the mean is the argmax of the predictive probability (the
+probit link is monotone), while upper bounds and Thompson draws on ``f`` are the usual BoTorch
+choice for a ``BernoulliLikelihood`` model (its ``posterior`` returns ``f`` too).
+:meth:`BernoulliHilbertGP.predict_probability` gives ``P(y = 1) = Phi(m / sqrt(1 + v))``.
+
+Pick it by name with :func:`make_bernoulli_surrogate` (preset ``paper`` | ``fitted``, engine
+``fast`` only).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import Tensor
+
+from engage.errors import ConfigError, InputDataError
+from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
+from engage.surrogates.fitting_bounds import HyperparameterBounds
+from engage.surrogates.hsgp import (
+    PAPER_BASIS,
+    BasisConfig,
+    HilbertBasis,
+    basis_for_lengthscales,
+    hyperparameter_tensor,
+)
+
+__all__ = [
+    "BERNOULLI_ENGINES",
+    "BERNOULLI_FITTED",
+    "BERNOULLI_PAPER",
+    "BERNOULLI_PRESETS",
+    "BernoulliHilbertGP",
+    "make_bernoulli_surrogate",
+]
+
+_DTYPE = torch.float64
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+_FIELDS = tuple(f.name for f in fields(GPHyperparameters))
+#: Below this ``z`` the moments come from their asymptotic series: ``z + r`` cancels (1 - kappa is
+#: 3% off at ``z = -250`` and kappa exceeds 1 near ``z = -1000`` when computed directly).
+_TAIL_Z = -40.0
+
+#: Preset names of :func:`make_bernoulli_surrogate`.
+BERNOULLI_PRESETS = ("paper", "fitted")
+#: Engines available for the Bernoulli likelihood (the exact GP has no probit version).
+BERNOULLI_ENGINES = ("fast",)
+
+#: The paper's kernel (Table I: ``l_t = l_d = 1``, ``s_t = s_d = 0.5``) with zero mean: the latent
+#: prior is ``N(0, 1)`` everywhere, so the prior success probability is ``Phi(0 / sqrt(2)) = 0.5``.
+#: ``noise_variance`` is not used by the probit likelihood (kept at Table I's value).
+BERNOULLI_PAPER = PAPER_HYPERPARAMETERS
+
+#: The ``fitted`` preset's fixed hyperparameters: lengthscales at the geometric middle of the
+#: fitting bounds (``sqrt(0.5 x 10) ~ 2.24`` h and m, as
+#: :data:`~engage.surrogates.presets.FITTED_START`), latent prior sd 1 (``s_t = s_d = 0.5``) and
+#: zero mean. ``noise_variance`` is unused (1 is a placeholder). Not refitted: see
+#: :meth:`BernoulliHilbertGP.fit`.
+BERNOULLI_FITTED = GPHyperparameters(
+    time_lengthscale_h=5.0**0.5,
+    distance_lengthscale_m=5.0**0.5,
+    time_outputscale=0.5,
+    distance_outputscale=0.5,
+    noise_variance=1.0,
+    mean_constant=0.0,
+)
+
+
+def _probit_moments(z: Tensor, log_cdf: Tensor) -> tuple[Tensor, Tensor]:
+    """``r = N(z) / Phi(z)`` and ``kappa = r (z + r)`` of the probit ADF step, stable for any z.
+
+    ``r = exp(log N(z) - log Phi(z))``; for ``z < -40`` (where ``z + r`` cancels) the Mills-ratio
+    series in ``e = 1 / z^2``: ``r = -z (1 + e - 2 e^2 + 10 e^3)``, ``kappa = 1 - e + 6 e^2 -
+    50 e^3``. Checked against mpmath for ``z`` from -1e6 to 30: relative error of ``r`` below
+    2e-11, absolute error of ``kappa`` below 3e-10. ``kappa`` is clamped to ``[0, 1)``, the range
+    of a truncated normal's variance reduction.
+    """
+    ratio = torch.exp(-0.5 * z * z - _HALF_LOG_2PI - log_cdf)
+    kappa = ratio * (z + ratio)
+    tail = z < _TAIL_Z
+    if bool(tail.any()):
+        zt = torch.where(tail, z, _TAIL_Z)
+        e = 1.0 / (zt * zt)
+        ratio = torch.where(tail, -zt * (1.0 + e * (1.0 - e * (2.0 - 10.0 * e))), ratio)
+        kappa = torch.where(tail, 1.0 - e * (1.0 - e * (6.0 - 50.0 * e)), kappa)
+    return ratio, kappa.clamp(0.0, 1.0 - 1e-15)
+
+
+def _check_hyperparameters(hp: Tensor) -> None:
+    """Raise :class:`ConfigError` unless all finite with positive lengthscales and outputscales."""
+    bad = ~torch.isfinite(hp).all(-1) | (hp[..., :4] <= 0).any(-1)
+    if bool(bad.any()):
+        values = hp[bad][0].tolist()
+        raise ConfigError(
+            f"hyperparameters {dict(zip(_FIELDS, values, strict=True))} must be finite, "
+            "with positive lengthscales and outputscales"
+        )
+
+
+class _GridVariance:
+    """``v_g = Phi^d_g Sigma_dd Phi^d_g^T`` (``K x G``) on one distance grid, kept up to date.
+
+    The ADF step ``Sigma -= beta w w^T`` (``w = Sigma phi``) makes it ``v -= beta (Phi^d w_d)^2``,
+    ``O(G m_d)`` per trial.
+    """
+
+    def __init__(self, distances: NDArray[np.float64], phi_d: Tensor) -> None:
+        self.distances = distances
+        self.phi_d = phi_d
+        self.v = torch.empty(0, dtype=_DTYPE)
+
+    def rebuild(self, root: Tensor, m_time: int) -> None:
+        rows = torch.matmul(self.phi_d, root[:, m_time:, :])
+        self.v = (rows * rows).sum(-1)
+
+    def update(self, idx: Tensor, w: Tensor, beta: Tensor, m_time: int) -> None:
+        proj = w[:, m_time:] @ self.phi_d.T
+        self.v.index_add_(0, idx, proj * proj * (-beta).unsqueeze(-1))
+
+
+class BernoulliHilbertGP(Surrogate):
+    """``B x P`` probit GP classifiers in the reduced-rank Hilbert basis, updated online by ADF.
+
+    Per model (see the module docstring) ``f(t, d) = c + phi(t, d)^T w``, ``w ~ N(0, Lambda)``,
+    ``P(y = 1 | f) = Phi(f)``. The Gaussian posterior ``N(mu, R R^T)`` absorbs a trial ``(phi, y)``
+    by moment matching: with ``a = R^T phi``, ``v = a^T a``, ``w = R a = Sigma phi``, ``m = c +
+    phi^T mu``, ``s = 2 y - 1``, ``z = s m / sqrt(1 + v)``, ``r = N(z) / Phi(z)``,
+    ``kappa = r (z + r)`` and ``beta = kappa / (1 + v)``:
+
+    ``mu <- mu + w s r / sqrt(1 + v)``,
+    ``R <- R - g w a^T`` with ``g = beta / (1 + sqrt(1 - beta v))``,
+
+    which is ``Sigma <- Sigma - beta w w^T`` (``2 g - g^2 v = beta``): ``O(M^2)`` per trial, batched
+    over every active replicate (each one updates the model of the position it chose). The
+    sequential predictive log-probabilities ``log Phi(z)`` add up to the ADF approximation of the
+    log evidence, :attr:`log_evidence`.
+
+    Predictions (:meth:`predict_grid`, :meth:`joint_grid`, :meth:`predict_points`,
+    :meth:`joint_points`, :meth:`sample_grid`) are of the latent ``f``, as for the Gaussian
+    engines, so every strategy runs unchanged; :meth:`predict_probability` gives
+    ``P(y = 1) = Phi(m / sqrt(1 + v))``.
+
+    Hyperparameters are :class:`~engage.surrogates.base.GPHyperparameters`: lengthscales,
+    outputscales and the constant prior mean ``c`` of ``f``. ``noise_variance`` is **not used**
+    (the probit likelihood has no noise parameter; its "noise" is the unit variance inside
+    ``Phi``); it is stored and returned unchanged. They are not fitted (:meth:`fit` is a no-op).
+
+    Args:
+        hyperparameters: Hyperparameters of every model (default: the paper's kernel, zero mean).
+        basis: Basis size; default :func:`~engage.surrogates.hsgp.basis_for_lengthscales` for the
+            lengthscales, computed in :meth:`start`.
+
+    Example:
+        >>> import numpy as np
+        >>> gp = BernoulliHilbertGP(basis=PAPER_BASIS)
+        >>> gp.start(2, 3, (0.0, 12.0), (0.0, 5.0))
+        >>> for _ in range(5):
+        ...     gp.observe(np.array([0, 2]), np.array([1.0, 6.0]), np.array([2.0, 3.0]),
+        ...                np.array([1.0, 0.0]), np.array([True, True]))
+        >>> grid = np.linspace(0.0, 5.0, 51)
+        >>> mean, var = gp.predict_grid(np.array([1.0, 6.0]), grid)
+        >>> prob = gp.predict_probability(np.array([1.0, 6.0]), grid)
+        >>> mean.shape, prob.shape, gp.n_observations.tolist()
+        ((2, 3, 51), (2, 3, 51), [[5, 0, 0], [0, 0, 5]])
+        >>> bool(prob[0, 0, 20] > 0.8), bool(prob[1, 2, 30] < 0.2), round(float(prob[0, 1, 20]), 6)
+        (True, True, 0.5)
+    """
+
+    #: Number of distance grids whose variance caches are kept up to date.
+    max_cached_grids = 4
+
+    def __init__(
+        self,
+        hyperparameters: GPHyperparameters = BERNOULLI_PAPER,
+        basis: BasisConfig | None = None,
+    ) -> None:
+        self.initial_hyperparameters = hyperparameters
+        self.basis = basis
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def start(
+        self,
+        n_replicates: int,
+        n_positions: int,
+        time_bounds_h: tuple[float, float],
+        distance_bounds_m: tuple[float, float],
+    ) -> None:
+        """Create empty models (the prior) for ``n_replicates x n_positions``."""
+        if n_replicates < 1 or n_positions < 1:
+            raise ConfigError(
+                f"n_replicates = {n_replicates}, n_positions = {n_positions} must be >= 1"
+            )
+        h = self.initial_hyperparameters
+        config = self.basis
+        if config is None:
+            config = basis_for_lengthscales(
+                time_bounds_h,
+                distance_bounds_m,
+                h.time_lengthscale_h,
+                h.time_lengthscale_h,
+                h.distance_lengthscale_m,
+                h.distance_lengthscale_m,
+            )
+        self.basis_ = HilbertBasis(config, time_bounds_h, distance_bounds_m)
+        self.n_replicates_ = n_replicates
+        self.n_positions_ = n_positions
+        k = n_replicates * n_positions
+        hp = hyperparameter_tensor(h).expand(k, 6).clone()
+        _check_hyperparameters(hp)
+        self.hp_ = hp
+        self.n_ = np.zeros(k, dtype=np.int64)
+        self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []
+        self._grids: list[_GridVariance] = []
+        self._reset_to_prior()
+
+    def _reset_to_prior(self) -> None:
+        k, m = self.hp_.shape[0], self.basis_.n_features
+        scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
+        self.root_ = torch.diag_embed(scale).contiguous()
+        self.mean_ = torch.zeros(k, m, dtype=_DTYPE)
+        self.log_evidence_ = torch.zeros(k, dtype=_DTYPE)
+
+    @property
+    def n_features(self) -> int:
+        """``M = m_t + m_d``, the weight dimension (last axis of :meth:`sample_grid`'s ``z``)."""
+        return self.basis_.n_features
+
+    @property
+    def n_observations(self) -> NDArray[np.int64]:
+        """Number of trials seen by each model, ``B x P``."""
+        return self.n_.reshape(self.n_replicates_, self.n_positions_).copy()
+
+    @property
+    def log_evidence(self) -> NDArray[np.float64]:
+        """ADF log evidence ``sum_i log Phi(z_i)`` of each model's trials in order, ``B x P``.
+
+        The sum of the sequential predictive log-probabilities ``log P(y_i | y_1 .. y_i-1)`` under
+        the ADF posteriors: the quantity a hyperparameter fit of this model would maximise.
+        """
+        return self.log_evidence_.reshape(self.n_replicates_, self.n_positions_).numpy().copy()
+
+    # -- learning ----------------------------------------------------------------------------
+
+    def observe(
+        self,
+        position: NDArray[np.int64],
+        time_h: NDArray[np.float64],
+        distance_m: NDArray[np.float64],
+        y: NDArray[np.float64],
+        active: NDArray[np.bool_],
+    ) -> None:
+        """Absorb trial ``(time_h[b], distance_m[b]) -> y[b]`` into model ``(b, position[b])``.
+
+        One ADF step per active replicate (class docstring), all in a few batched operations.
+
+        Raises:
+            InputDataError: An active replicate's position, time, distance or outcome is invalid.
+        """
+        b_count, p_count = self.n_replicates_, self.n_positions_
+        arrays = {}
+        for name, value in (
+            ("position", position),
+            ("time_h", time_h),
+            ("distance_m", distance_m),
+            ("y", y),
+            ("active", active),
+        ):
+            arr = np.asarray(value)
+            if arr.shape != (b_count,):
+                raise InputDataError(f"{name} has shape {arr.shape}; expected ({b_count},)")
+            arrays[name] = arr
+        rows = np.flatnonzero(arrays["active"].astype(bool))
+        if rows.size == 0:
+            return
+        pos = arrays["position"][rows]
+        t = arrays["time_h"][rows].astype(np.float64)
+        d = arrays["distance_m"][rows].astype(np.float64)
+        yv = arrays["y"][rows].astype(np.float64)
+        ok = np.isfinite(pos) & (pos >= 0) & (pos < p_count) & (pos == np.floor(pos))
+        if not np.all(ok):
+            bad = rows[np.flatnonzero(~ok)[0]]
+            raise InputDataError(
+                f"position = {arrays['position'][bad]} (replicate {bad}) must be an integer "
+                f"in [0, {p_count - 1}]"
+            )
+        self._check_inside("time_h", t, self.basis_.time_bounds, rows)
+        self._check_inside("distance_m", d, self.basis_.distance_bounds, rows)
+        if not np.all((yv == 0.0) | (yv == 1.0)):
+            bad = rows[np.flatnonzero(~((yv == 0.0) | (yv == 1.0)))[0]]
+            raise InputDataError(f"y = {arrays['y'][bad]} (replicate {bad}) must be 0 or 1")
+        flat = rows * p_count + pos.astype(np.int64)
+        self._log.append((flat, t, d, yv))
+        self.n_[flat] += 1
+        self._adf_step(flat, t, d, yv, update_grids=True)
+
+    def _check_inside(
+        self, name: str, values: NDArray[np.float64], bounds: tuple[float, float], rows: NDArray
+    ) -> None:
+        ok = np.isfinite(values) & (values >= bounds[0]) & (values <= bounds[1])
+        if not np.all(ok):
+            k = np.flatnonzero(~ok)[0]
+            raise InputDataError(
+                f"{name} = {values[k]} (replicate {rows[k]}) must be finite and in "
+                f"[{bounds[0]}, {bounds[1]}]"
+            )
+
+    def _adf_step(
+        self,
+        flat: NDArray[np.int64],
+        t: NDArray[np.float64],
+        d: NDArray[np.float64],
+        yv: NDArray[np.float64],
+        *,
+        update_grids: bool,
+    ) -> None:
+        """One ADF step for each of the models ``flat`` (distinct), batched.
+
+        Rows are processed in blocks of ~1 MB of ``R`` so each block stays in cache.
+        """
+        idx = torch.from_numpy(flat)
+        phi = self.basis_.features(torch.from_numpy(t), torch.from_numpy(d))
+        sign = torch.from_numpy(2.0 * yv - 1.0)
+        c = self.hp_[:, 5].index_select(0, idx)
+        mean_f = c + (phi * self.mean_.index_select(0, idx)).sum(-1)
+        m = self.basis_.n_features
+        block = max(8, (1 << 17) // (m * m))
+        # One reused buffer: a fresh ~1 MB tensor per block is a new mmap, page-faulted on every
+        # call (measured 4x slower at M = 80).
+        buffer = torch.empty(min(block, len(flat)), m, m, dtype=_DTYPE)
+        ws, betas, steps, log_cdfs = [], [], [], []
+        for start in range(0, len(flat), block):
+            sl = slice(start, start + block)
+            rows = idx[sl]
+            root = torch.index_select(self.root_, 0, rows, out=buffer[: len(rows)])
+            a = torch.bmm(phi[sl].unsqueeze(1), root)  # (R^T phi)^T
+            w = torch.bmm(root, a.transpose(1, 2))  # Sigma phi
+            v = (a * a).sum((1, 2))
+            sd = torch.sqrt(1.0 + v)
+            z = sign[sl] * mean_f[sl] / sd
+            log_cdf = torch.special.log_ndtr(z)
+            ratio, kappa = _probit_moments(z, log_cdf)
+            beta = kappa / (1.0 + v)
+            g = beta / (1.0 + torch.sqrt(1.0 - beta * v))
+            root.baddbmm_(w * g[:, None, None], a, alpha=-1.0)
+            self.root_.index_copy_(0, rows, root)
+            ws.append(w.squeeze(-1))
+            betas.append(beta)
+            steps.append(sign[sl] * ratio / sd)
+            log_cdfs.append(log_cdf)
+        w, beta, step, log_cdf = (torch.cat(x) for x in (ws, betas, steps, log_cdfs))
+        self.mean_.index_add_(0, idx, w * step.unsqueeze(-1))
+        self.log_evidence_.index_add_(0, idx, log_cdf)
+        if update_grids:
+            for grid in self._grids:
+                grid.update(idx, w, beta, self.basis_.m_time)
+
+    def _consolidated_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        if len(self._log) > 1:
+            self._log = [tuple(np.concatenate([p[i] for p in self._log]) for i in range(4))]
+        return self._log[0]
+
+    def _replay(self) -> None:
+        """Rebuild every posterior from the prior by ADF over the stored trials, in order.
+
+        Step ``j`` absorbs the ``j``-th trial of every model that has one (models are independent,
+        so this is each model's own order): ``max n`` batched steps of ``O(K M^2)``.
+        """
+        self._reset_to_prior()
+        if self._log:
+            flat, t, d, yv = self._consolidated_log()
+            order = np.argsort(flat, kind="stable")
+            _, starts, counts = np.unique(flat[order], return_index=True, return_counts=True)
+            rank = np.arange(len(flat)) - np.repeat(starts, counts)  # index within its model
+            by_step = order[np.argsort(rank, kind="stable")]
+            step_sizes = np.bincount(rank)
+            bounds = np.concatenate([[0], np.cumsum(step_sizes)])
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+                rows = by_step[lo:hi]
+                self._adf_step(flat[rows], t[rows], d[rows], yv[rows], update_grids=False)
+        for grid in self._grids:
+            grid.rebuild(self.root_, self.basis_.m_time)
+
+    # -- hyperparameters ---------------------------------------------------------------------
+
+    def hyperparameters(self) -> list[list[GPHyperparameters]]:
+        """Current hyperparameters, ``[replicate][position]`` (``noise_variance`` is unused)."""
+        hp = self.hp_.reshape(self.n_replicates_, self.n_positions_, 6).tolist()
+        return [[GPHyperparameters(*values) for values in row] for row in hp]
+
+    def set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
+        """Replace every model's hyperparameters and re-run ADF over its trials in their order.
+
+        Costs a replay of the whole history (``O(n M^2)`` per model), unlike the Gaussian
+        engines' ``O(M^3)`` rebuild from sufficient statistics: ADF has none.
+
+        Raises:
+            ConfigError: Wrong shape, or a non-finite or non-positive lengthscale or outputscale.
+        """
+        hp = hyperparameter_tensor(hyperparameters)
+        if hp.shape != (self.n_replicates_, self.n_positions_, 6):
+            raise ConfigError(
+                f"hyperparameters have shape {tuple(hp.shape[:-1])}; expected "
+                f"({self.n_replicates_}, {self.n_positions_}) [replicate][position]"
+            )
+        hp = hp.reshape(-1, 6)
+        _check_hyperparameters(hp)
+        self.hp_ = hp.clone()
+        self._replay()
+
+    def fit(self, bounds: HyperparameterBounds | None = None, min_trials: int = 1) -> None:
+        """Do nothing: this learner keeps its hyperparameters fixed.
+
+        The natural objective would be :attr:`log_evidence` (``sum log Phi(z_i)``), but ADF has no
+        sufficient statistics: each evaluation at new hyperparameters is a replay of the whole
+        history (``O(n M^2)`` per model, sequential in ``n``), so an optimiser's tens of
+        evaluations per refit would cost tens of times the whole run so far. The method exists so
+        that the strategies' refit hook (:func:`~engage.surrogates.presets.refit`) can call it.
+
+        Args:
+            bounds: Ignored.
+            min_trials: Ignored.
+        """
+        del bounds, min_trials
+
+    # -- prediction ----------------------------------------------------------------------------
+
+    def _grid(self, distances: NDArray[np.float64]) -> _GridVariance:
+        for grid in self._grids:
+            if grid.distances.shape == distances.shape and np.array_equal(
+                grid.distances, distances
+            ):
+                return grid
+        grid = _GridVariance(
+            distances.copy(), self.basis_.distance_features(torch.from_numpy(distances))
+        )
+        grid.rebuild(self.root_, self.basis_.m_time)
+        self._grids.append(grid)
+        if len(self._grids) > self.max_cached_grids:
+            self._grids.pop(0)
+        return grid
+
+    def _grid_inputs(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        t = np.asarray(time_h, dtype=np.float64)
+        d = np.asarray(distances_m, dtype=np.float64)
+        if t.shape != (self.n_replicates_,):
+            raise InputDataError(f"time_h has shape {t.shape}; expected ({self.n_replicates_},)")
+        if d.ndim != 1 or d.size == 0:
+            raise InputDataError(f"distances_m has shape {d.shape}; expected (G,) with G >= 1")
+        self._check_inside("time_h", t, self.basis_.time_bounds, np.arange(len(t)))
+        lo, hi = self.basis_.distance_bounds
+        ok = np.isfinite(d) & (d >= lo) & (d <= hi)
+        if not ok.all():
+            k = np.flatnonzero(~ok)[0]
+            raise InputDataError(f"distances_m[{k}] = {d[k]} must be finite and in [{lo}, {hi}]")
+        return t, d
+
+    def _grid_mean(self, phi_t: Tensor, grid: _GridVariance) -> Tensor:
+        b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
+        mean = self.mean_.reshape(b, p, -1)
+        c = self.hp_[:, 5].reshape(b, p, 1)
+        time_part = (mean[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
+        return c + time_part + mean[..., m_t:] @ grid.phi_d.T
+
+    def _predict_grid(self, time_h: NDArray, distances_m: NDArray) -> tuple[Tensor, Tensor]:
+        t, d = self._grid_inputs(time_h, distances_m)
+        grid = self._grid(d)
+        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        mean = self._grid_mean(phi_t, grid)
+        root = self.root_.view(b, p, m, m)
+        u = torch.matmul(phi_t.view(b, 1, 1, m_t), root[..., :m_t, :])  # (R_t^T phi^t)^T
+        rd_u = torch.matmul(root[..., m_t:, :], u.transpose(-1, -2)).squeeze(-1)
+        var = (u * u).sum(-1) + 2.0 * rd_u @ grid.phi_d.T + grid.v.view(b, p, -1)
+        return mean, var.clamp_min_(0.0)
+
+    def predict_grid(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Latent mean and variance of ``f`` at ``(time_h[b], distances_m[g])``, ``B x P x G``.
+
+        With ``u = R_t^T phi^t(t_b)``: ``var_g = |u|^2 + 2 (R_d u) . Phi^d_g + v_g``, the last term
+        from the grid's cache, ``O(M^2 + G m_d)`` per model.
+        """
+        mean, var = self._predict_grid(time_h, distances_m)
+        return mean.numpy(), var.numpy()
+
+    def predict_probability(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Predictive success probability ``P(y = 1) = Phi(m / sqrt(1 + v))``, ``B x P x G``.
+
+        The probit likelihood integrated against the latent ``N(m, v)`` of :meth:`predict_grid`.
+        """
+        mean, var = self._predict_grid(time_h, distances_m)
+        return torch.special.ndtr(mean / torch.sqrt(1.0 + var)).numpy()
+
+    def joint_grid(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Latent mean ``B x P x G``, joint covariance ``Phi_g Sigma Phi_g^T`` (``B x P x G x G``).
+
+        Computed as ``(Phi_g R)(Phi_g R)^T``, positive semi-definite to rounding.
+        """
+        t, d = self._grid_inputs(time_h, distances_m)
+        grid = self._grid(d)
+        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        root = self.root_.reshape(b, p, m, m)
+        time_rows = torch.matmul(phi_t.reshape(b, 1, 1, m_t), root[..., :m_t, :])
+        rows = time_rows + torch.matmul(grid.phi_d, root[..., m_t:, :])
+        cov = rows @ rows.transpose(-1, -2)
+        return self._grid_mean(phi_t, grid).numpy(), cov.numpy()
+
+    def sample_grid(
+        self,
+        time_h: NDArray[np.float64],
+        distances_m: NDArray[np.float64],
+        z: NDArray[np.float64] | Tensor,
+    ) -> NDArray[np.float64]:
+        """Joint draws of the latent ``f`` on the grid, in weight space: ``c + Phi_g (mu + R z)``.
+
+        Args:
+            time_h: ``B`` times.
+            distances_m: ``G`` distances.
+            z: Standard normals ``... x B x P x M`` (any leading sample axes), supplied by the
+                caller so the draw is reproducible from its generator.
+
+        Returns:
+            ``... x B x P x G`` draws.
+        """
+        t, d = self._grid_inputs(time_h, distances_m)
+        grid = self._grid(d)
+        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
+        z_t = torch.as_tensor(z, dtype=_DTYPE)
+        if z_t.shape[-3:] != (b, p, m):
+            raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
+        root = self.root_.reshape(b, p, m, m)
+        weights = self.mean_.reshape(b, p, m) + (root @ z_t.unsqueeze(-1)).squeeze(-1)
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        c = self.hp_[:, 5].reshape(b, p, 1)
+        time_part = (weights[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
+        return (c + time_part + weights[..., m_t:] @ grid.phi_d.T).numpy()
+
+    def _point_mean_rows(self, x: NDArray[np.float64]) -> tuple[Tensor, Tensor]:
+        x = np.array(x, dtype=np.float64)  # a copy: torch cannot wrap read-only (broadcast) views
+        b, p, m = self.n_replicates_, self.n_positions_, self.n_features
+        if x.ndim != 4 or x.shape[:2] != (b, p) or x.shape[-1] != 2:
+            raise InputDataError(f"x has shape {x.shape}; expected ({b}, {p}, n, 2)")
+        for col, name, (lo, hi) in (
+            (0, "time_h", self.basis_.time_bounds),
+            (1, "distance_m", self.basis_.distance_bounds),
+        ):
+            values = x[..., col]
+            ok = np.isfinite(values) & (values >= lo) & (values <= hi)
+            if not ok.all():
+                bad = np.argwhere(~ok)[0]
+                raise InputDataError(
+                    f"x[{', '.join(map(str, bad))}, {col}] = {values[tuple(bad)]} ({name}, "
+                    f"replicate {bad[0]}) must be finite and in [{lo}, {hi}]"
+                )
+        xt = torch.from_numpy(x)
+        phi = self.basis_.features(xt[..., 0], xt[..., 1])
+        mean = self.hp_[:, 5].reshape(b, p, 1) + (phi @ self.mean_.reshape(b, p, m, 1)).squeeze(-1)
+        return mean, phi @ self.root_.reshape(b, p, m, m)
+
+    def predict_points(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Latent mean and variance at ``x`` (``B x P x n x 2``): ``B x P x n`` each."""
+        mean, rows = self._point_mean_rows(x)
+        return mean.numpy(), (rows * rows).sum(-1).numpy()
+
+    def joint_points(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Joint latent posterior at ``x`` (``B x P x q x 2``).
+
+        Returns:
+            Mean ``B x P x q`` and covariance ``B x P x q x q``.
+        """
+        mean, rows = self._point_mean_rows(x)
+        return mean.numpy(), (rows @ rows.transpose(-1, -2)).numpy()
+
+    def training_data(
+        self, replicate: int, position: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The trials of model ``(replicate, position)``, in order: ``x`` ``n x 2``, ``y`` ``n``."""
+        if not (0 <= replicate < self.n_replicates_ and 0 <= position < self.n_positions_):
+            raise InputDataError(
+                f"(replicate, position) = ({replicate}, {position}) must lie in "
+                f"[0, {self.n_replicates_ - 1}] x [0, {self.n_positions_ - 1}]"
+            )
+        if not self._log:
+            return np.zeros((0, 2)), np.zeros(0)
+        flat, t, d, yv = self._consolidated_log()
+        sel = flat == replicate * self.n_positions_ + position
+        return np.stack([t[sel], d[sel]], axis=1), yv[sel].copy()
+
+
+def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> BernoulliHilbertGP:
+    """A fresh (unstarted) probit learner for ``preset`` on ``engine``.
+
+    - ``paper``: the paper's kernel (``l_t = l_d = 1``, ``s_t = s_d = 0.5``), zero mean (prior
+      success probability 0.5), :data:`~engage.surrogates.hsgp.PAPER_BASIS`.
+    - ``fitted``: :data:`BERNOULLI_FITTED` (lengthscales 2.24, latent prior sd 1, zero mean).
+      Despite the name it is *not* refitted (:meth:`BernoulliHilbertGP.fit` is a no-op); the name
+      matches the Gaussian preset's starting lengthscales. Because the lengthscales never move,
+      the basis is sized for them on the scenario's domain in :meth:`~BernoulliHilbertGP.start`
+      (:func:`~engage.surrogates.hsgp.basis_for_lengthscales`; ``M = 29`` on 12 h x 5 m, largest
+      error of the prior kernel 3e-6) rather than the Gaussian engine's
+      :data:`~engage.surrogates.hsgp.FITTED_BASIS`, which resolves the whole fitting box
+      (``M = 187``, about 40 times the memory and time per trial) for no benefit here.
+
+    Args:
+        preset: ``"paper"`` or ``"fitted"``.
+        engine: ``"fast"`` (the Hilbert basis engine), the only engine with a probit likelihood.
+
+    Raises:
+        ConfigError: An unknown preset, or an engine other than ``"fast"``.
+
+    Example:
+        >>> make_bernoulli_surrogate("paper").basis == PAPER_BASIS
+        True
+        >>> make_bernoulli_surrogate("paper", "exact")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        engage.errors.ConfigError: engine 'exact' has no Bernoulli (probit) likelihood; ...: fast
+    """
+    if preset not in BERNOULLI_PRESETS:
+        raise ConfigError(
+            f"unknown preset {preset!r}; valid presets: {', '.join(BERNOULLI_PRESETS)}"
+        )
+    if engine not in BERNOULLI_ENGINES:
+        raise ConfigError(
+            f"engine {engine!r} has no Bernoulli (probit) likelihood; valid engine for "
+            f"likelihood 'bernoulli': {', '.join(BERNOULLI_ENGINES)}"
+        )
+    if preset == "paper":
+        return BernoulliHilbertGP(BERNOULLI_PAPER, basis=PAPER_BASIS)
+    return BernoulliHilbertGP(BERNOULLI_FITTED)

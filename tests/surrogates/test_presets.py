@@ -1,0 +1,110 @@
+import warnings
+
+import numpy as np
+import pytest
+
+from engage.errors import ConfigError
+from engage.surrogates import (
+    DEFAULT_BOUNDS,
+    ExactIncrementalGP,
+    HilbertGP,
+    LearnerConfig,
+    make_surrogate,
+)
+from engage.surrogates.base import PAPER_HYPERPARAMETERS
+from engage.surrogates.reference import exact_mll, fit_exact
+
+
+def feed(gp, n, seed=0, replicates=1):
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 12, (n, replicates))
+    d = rng.uniform(0, 5, (n, replicates))
+    p = 0.8 * np.exp(-0.5 * ((t - 6) / 2.5) ** 2 - 0.5 * ((d - 2.5) / 2.0) ** 2)
+    y = (rng.random((n, replicates)) < p).astype(float)
+    for i in range(n):
+        gp.observe(np.zeros(replicates, int), t[i], d[i], y[i], np.ones(replicates, bool))
+    return np.column_stack([t[:, 0], d[:, 0]]), y[:, 0]
+
+
+@pytest.mark.parametrize(("engine", "cls"), [("exact", ExactIncrementalGP), ("fast", HilbertGP)])
+def test_make_surrogate_engines(engine, cls):
+    gp = make_surrogate("paper", engine)
+    assert isinstance(gp, cls)
+    gp.start(1, 2, (0.0, 12.0), (0.0, 5.0))
+    assert gp.hyperparameters()[0][0] == PAPER_HYPERPARAMETERS
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"preset": "fancy"}, "valid presets: paper, fitted"),
+        ({"engine": "slow"}, "valid engines: exact, fast"),
+        ({"likelihood": "poisson"}, "valid likelihoods: gaussian, bernoulli"),
+        ({"likelihood": "bernoulli", "engine": "exact"}, "valid engine: fast"),
+        ({"refit_every_days": 0}, "refit_every_days"),
+    ],
+)
+def test_learner_config_validation(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        LearnerConfig(**kwargs)
+
+
+def test_refit_schedule():
+    assert not LearnerConfig(preset="paper").should_refit(1)
+    weekly = LearnerConfig(preset="fitted", refit_every_days=7)
+    assert [d for d in range(1, 22) if weekly.should_refit(d)] == [7, 14, 21]
+
+
+def test_exact_refit_matches_botorch_and_stays_in_bounds():
+    config = LearnerConfig(preset="fitted", engine="exact")
+    gp = config.make_surrogate()
+    gp.start(1, 1, (0.0, 12.0), (0.0, 5.0))
+    x, y = feed(gp, 150)
+    config.refit(gp)
+    fitted = gp.hyperparameters()[0][0]
+    assert config.bounds.contains(fitted)
+    reference = fit_exact(x, y, bounds=DEFAULT_BOUNDS)
+    assert exact_mll(x, y, fitted) == pytest.approx(exact_mll(x, y, reference), rel=1e-3)
+
+
+def test_fast_refit_reaches_the_exact_optimum():
+    """The weight-space fit's optimum has the exact marginal likelihood of BoTorch's fit (1e-3)."""
+    config = LearnerConfig(preset="fitted", engine="fast")
+    gp = config.make_surrogate()
+    gp.start(1, 1, (0.0, 12.0), (0.0, 5.0))
+    x, y = feed(gp, 400, seed=3)
+    bounds = gp.recommended_bounds() if hasattr(gp, "recommended_bounds") else config.bounds
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        gp.fit(bounds)
+    fitted = gp.hyperparameters()[0][0]
+    reference = fit_exact(x, y, initial=fitted, bounds=bounds)
+    assert exact_mll(x, y, fitted) == pytest.approx(exact_mll(x, y, reference), rel=1e-3)
+
+
+def test_models_with_too_few_trials_keep_their_hyperparameters():
+    config = LearnerConfig(preset="fitted", engine="exact", min_trials_to_fit=10)
+    gp = config.make_surrogate()
+    gp.start(1, 2, (0.0, 12.0), (0.0, 5.0))
+    feed(gp, 5)
+    before = gp.hyperparameters()
+    config.refit(gp)
+    assert gp.hyperparameters() == before
+
+
+def test_failed_exact_fit_keeps_previous_with_a_warning(monkeypatch):
+    from engage.errors import ModelFittingError
+    from engage.surrogates import reference
+
+    def broken(*args, **kwargs):
+        raise ModelFittingError("optimiser diverged")
+
+    monkeypatch.setattr(reference, "fit_exact", broken)
+    config = LearnerConfig(preset="fitted", engine="exact")
+    gp = config.make_surrogate()
+    gp.start(1, 1, (0.0, 12.0), (0.0, 5.0))
+    feed(gp, 30)
+    before = gp.hyperparameters()
+    with pytest.warns(RuntimeWarning, match="keep their previous"):
+        config.refit(gp)
+    assert gp.hyperparameters() == before
