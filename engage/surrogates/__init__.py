@@ -8,6 +8,9 @@ Which to use:
 - :class:`HilbertGP` -- the constant-cost engine: a reduced-rank Hilbert-space GP whose cost per
   trial does not grow with n, batched over replicates (torch). Matches the exact GP within 1e-4 on
   the scenario's domain for lengthscales in its basis' range. Use it for studies.
+- :class:`SharedPositionGP` -- one exact GP per replicate across positions, with the kernel
+  ``(s_t k_t + s_d k_d) (rho + (1 - rho) [p = p'])``: what is seen at one position informs the
+  others (``rho = 0`` is the paper's independent models).
 - :class:`BernoulliHilbertGP` -- a probit (Bernoulli-likelihood) learner on the same basis,
   updated by assumed-density filtering: the alternative to regressing 0/1 outcomes.
 - :class:`SurrogateModel` -- either of them as a BoTorch ``Model`` (acquisition functions run
@@ -32,6 +35,7 @@ from engage.surrogates.presets import (
     make_surrogate,
     refit,
 )
+from engage.surrogates.shared import SharedPositionGP
 
 __all__ = [
     "DEFAULT_BOUNDS",
@@ -49,6 +53,7 @@ __all__ = [
     "HyperparameterBounds",
     "LearnerConfig",
     "NumericalWarning",
+    "SharedPositionGP",
     "Surrogate",
     "SurrogateModel",
     "make_bernoulli_surrogate",

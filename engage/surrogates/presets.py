@@ -65,15 +65,35 @@ def _check_choice(kind: str, value: str, valid: tuple[str, ...]) -> None:
         raise ConfigError(f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}")
 
 
-def make_surrogate(preset: str = "fitted", engine: str = "fast") -> Surrogate:
+def make_surrogate(
+    preset: str = "fitted", engine: str = "fast", position_correlation: float | None = None
+) -> Surrogate:
     """A fresh (unstarted) surrogate for ``preset`` on ``engine``.
 
+    Args:
+        preset: ``"paper"`` or ``"fitted"``.
+        engine: ``"exact"`` or ``"fast"``.
+        position_correlation: ``None`` (default): one independent GP per position, as the paper.
+            A number ``rho`` in [0, 1]: one GP per replicate shared across positions
+            (:class:`~engage.surrogates.shared.SharedPositionGP`, exact engine, fixed
+            hyperparameters), so trials at one position inform the others.
+
     Raises:
-        ConfigError: An unknown preset or engine (the message lists the valid names).
+        ConfigError: An unknown preset or engine (the message lists the valid names), or a
+            shared model asked of the fast engine or of the fitted preset.
     """
     _check_choice("preset", preset, PRESETS)
     _check_choice("engine", engine, ENGINES)
     hp = PAPER_HYPERPARAMETERS if preset == "paper" else FITTED_START
+    if position_correlation is not None:
+        if engine != "exact":
+            raise ConfigError(
+                f"position_correlation = {position_correlation!r}: the shared model runs on the "
+                "exact engine only (valid engine: exact)"
+            )
+        from engage.surrogates.shared import SharedPositionGP
+
+        return SharedPositionGP(hp, position_correlation=position_correlation)
     if engine == "exact":
         from engage.surrogates.exact import ExactIncrementalGP
 
@@ -137,6 +157,8 @@ class LearnerConfig:
         refit_every_days: With the ``fitted`` preset, refit after every this many days.
         bounds: Box bounds of the fit.
         min_trials_to_fit: Models with fewer trials keep their hyperparameters.
+        position_correlation: ``None``: independent GPs per position (the paper). A number in
+            [0, 1]: the shared model across positions (exact engine, ``paper`` preset).
     """
 
     preset: str = "fitted"
@@ -145,6 +167,7 @@ class LearnerConfig:
     refit_every_days: int = 1
     bounds: HyperparameterBounds = field(default_factory=HyperparameterBounds)
     min_trials_to_fit: int = 10
+    position_correlation: float | None = None
 
     def __post_init__(self) -> None:
         _check_choice("preset", self.preset, PRESETS)
@@ -155,6 +178,12 @@ class LearnerConfig:
                 f"engine {self.engine!r} with likelihood 'bernoulli': the Bernoulli learner "
                 "runs on "
                 "the fast engine only (valid engine: fast)"
+            )
+        if self.position_correlation is not None and self.preset != "paper":
+            raise ConfigError(
+                f"position_correlation = {self.position_correlation!r} with preset "
+                f"{self.preset!r}: the shared model keeps fixed hyperparameters (valid preset: "
+                "paper); fitting its kernel is not implemented"
             )
         if isinstance(self.refit_every_days, bool) or not (
             isinstance(self.refit_every_days, int | np.integer) and self.refit_every_days >= 1
@@ -169,7 +198,7 @@ class LearnerConfig:
             from engage.surrogates.bernoulli import make_bernoulli_surrogate
 
             return make_bernoulli_surrogate(self.preset, self.engine)
-        return make_surrogate(self.preset, self.engine)
+        return make_surrogate(self.preset, self.engine, self.position_correlation)
 
     def should_refit(self, day: int) -> bool:
         """Whether to refit after day ``day`` (1-based): the Gaussian ``fitted`` preset only."""

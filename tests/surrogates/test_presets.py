@@ -108,3 +108,19 @@ def test_failed_exact_fit_keeps_previous_with_a_warning(monkeypatch):
     with pytest.warns(RuntimeWarning, match="keep their previous"):
         config.refit(gp)
     assert gp.hyperparameters() == before
+
+
+def test_shared_model_through_the_learner_config():
+    from engage.surrogates import SharedPositionGP
+
+    config = LearnerConfig(preset="paper", engine="exact", position_correlation=0.7)
+    gp = config.make_surrogate()
+    assert isinstance(gp, SharedPositionGP)
+    gp.start(1, 3, (0.0, 12.0), (0.0, 5.0))
+    gp.observe(np.array([0]), np.array([6.0]), np.array([2.0]), np.array([1.0]), np.ones(1, bool))
+    mean, _ = gp.predict_grid(np.array([6.0]), np.array([2.0]))
+    assert mean[0, 1, 0] > 0  # a trial at position 1 moved position 2
+    with pytest.raises(ConfigError, match="valid engine: exact"):
+        make_surrogate("paper", "fast", position_correlation=0.5)
+    with pytest.raises(ConfigError, match="valid preset: paper"):
+        LearnerConfig(preset="fitted", engine="exact", position_correlation=0.5)

@@ -1,0 +1,620 @@
+"""A shared exact GP across positions: what is seen at one position informs the others.
+
+Use :class:`SharedPositionGP` when the positions are believed to be alike -- the same mall, the
+same passers-by -- so that trials at one position should also move the posterior at the others
+(issue 3). Per replicate it is *one* exact GP over ``(position, time, distance)`` whose kernel
+multiplies the paper's additive kernel (Eq. 2) by a categorical position kernel, in the spirit of
+BoTorch's ``MixedSingleTaskGP``. With ``position_correlation = 0`` it is the paper's model (one
+independent GP per position, :class:`~engage.surrogates.exact.ExactIncrementalGP`, to rounding);
+with ``1`` the position is ignored. Prefer :class:`~engage.surrogates.exact.ExactIncrementalGP`
+for reproducing the paper: it is cheaper (its ``n`` counts the trials of one position only).
+
+The engine is the exact engine's, generalised: one Cholesky row per trial and grid caches kept
+row by row (see :mod:`engage.surrogates.exact`); run it one thread per process too.
+Hyperparameters are one :class:`~engage.surrogates.base.GPHyperparameters` per replicate, so
+:func:`engage.surrogates.presets.refit` (which fits each position alone) does not apply.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg.lapack import dtrttp
+
+from engage.errors import ConfigError, InputDataError
+from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
+from engage.surrogates.exact import (
+    JITTER,
+    PIVOT_TOLERANCE,
+    ExactIncrementalGP,
+    NumericalWarning,
+    _check_hyperparameters,
+    _ExactGP,
+    _GridCache,
+    _packed_size,
+    _rbf,
+)
+
+__all__ = ["SharedPositionGP"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _check_correlation(value: object) -> float:
+    """``value`` as a float if it is a number in ``[0, 1]``, else :class:`ConfigError`."""
+    rho = float(value) if isinstance(value, numbers.Real) else math.nan
+    if isinstance(value, bool) or not 0.0 <= rho <= 1.0:
+        raise ConfigError(
+            f"position_correlation = {value!r} must be a number in [0, 1] "
+            "(0: independent positions, 1: position ignored)"
+        )
+    return rho
+
+
+class _SharedGP(_ExactGP):
+    """One replicate's exact GP over ``(position, t, d)``, grown one Cholesky row per trial.
+
+    Storage, packed solves and the component kernels are :class:`_ExactGP`'s; every method whose
+    answer depends on the kernel is overridden to multiply by the position factor
+    ``c(p, p') = rho + (1 - rho) [p = p']``; those that need the test position take it as an
+    extra trailing argument, so a call in the base form fails instead of ignoring positions.
+    The grid cache of a grid ``g`` (``G`` points) holds ``M = [M_0 | ... | M_{P-1}]``
+    (``n x P G``), ``M_p = L^-1 diag(c_p) k_d(D, g)`` with ``c_p[i] = c(p_i, p)``, with its
+    column norms and ``M^T v``.
+    """
+
+    def __init__(self, hp: GPHyperparameters, n_positions: int, correlation: float, max_grids: int):
+        self.n_positions = n_positions
+        self.correlation = correlation
+        super().__init__(hp, max_grids)
+
+    # -- storage ---------------------------------------------------------------------------
+    def _allocate(self, capacity: int) -> None:
+        super()._allocate(capacity)
+        self.positions = np.empty(capacity, dtype=np.int64)
+
+    def _grow(self) -> None:
+        n, positions = self.n, self.positions
+        super()._grow()
+        self.positions[:n] = positions[:n]
+
+    # -- kernels ---------------------------------------------------------------------------
+    def position_factor(self, position: ArrayLike) -> FloatArray:
+        """``c(p_i, position_j)`` for the training positions ``p_i``, ``n x len(position)``."""
+        rho = self.correlation
+        same = self.positions[: self.n, None] == np.asarray(position)[None, :]
+        return rho + (1.0 - rho) * same
+
+    def k_cross(self, x: FloatArray, position: ArrayLike) -> FloatArray:
+        """``k(X_train, x)`` for points ``x`` (``q x 2``) at ``position`` (``q``), ``n x q``."""
+        return (self.k_time(x[:, 0]) + self.k_distance(x[:, 1])) * self.position_factor(position)
+
+    # -- updates ---------------------------------------------------------------------------
+    def append(self, t: float, d: float, y: float, position: int) -> float | None:
+        """Add one trial at ``position``; return the pivot before jitter if it needed jitter.
+
+        As :meth:`_ExactGP.append` with ``k = c_p (k_t(T, t) + k_d(D, d))``; the grid cache gains
+        the row ``(c(position, q) k_d(d, g) - l^T M_q) / L_nn`` in each block ``q``.
+        Cost O(n^2 + n P G).
+        """
+        n, hp = self.n, self.hp
+        if n == self.capacity:
+            self._grow()
+        if n > 0:
+            k = self.k_cross(np.array([[t, d]]), [position])[:, 0]
+            lvec = self.solve(k, overwrite=True)
+            pivot_sq = self.diagonal - float(lvec @ lvec)
+        else:
+            lvec = np.empty(0)
+            pivot_sq = self.diagonal
+        repaired = None
+        if not pivot_sq > PIVOT_TOLERANCE * self.diagonal:
+            repaired = pivot_sq
+            pivot_sq = max(pivot_sq, 0.0) + JITTER * self.diagonal
+        pivot = math.sqrt(pivot_sq)
+        start = _packed_size(n)
+        self.packed[start : start + n] = lvec
+        self.packed[start + n] = pivot
+        v_new = (y - hp.mean_constant - float(lvec @ self.v[:n])) / pivot
+        self.v[n] = v_new
+        self.inputs[n] = (t, d)
+        self.outcomes[n] = y
+        self.positions[n] = position
+        scale = np.full(self.n_positions, self.correlation)
+        scale[position] = 1.0
+        for cache in self.grids.values():
+            kd = _rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, cache.grid)
+            row = np.multiply.outer(scale, kd).ravel()
+            if n > 0:
+                row -= lvec @ cache.w[:n]
+            row /= pivot
+            cache.w[n] = row
+            cache.col_sq += row * row
+            cache.wv += row * v_new
+        self.n = n + 1
+        return repaired
+
+    def refactorise(self, hp: GPHyperparameters) -> list[float]:
+        """Adopt ``hp`` and recompute ``L`` and ``v`` from the stored trials (O(n^3)).
+
+        :meth:`_ExactGP.refactorise` with the position factor in the Gram matrix: a batch
+        Cholesky, or, if it fails or has a pivot below :data:`PIVOT_TOLERANCE`, a row-by-row
+        rebuild with the jitter rule of :meth:`append`. Returns the pivots that needed jitter.
+        """
+        self.hp = hp
+        self.grids.clear()
+        n = self.n
+        if n == 0:
+            return []
+        x, y, positions = (a[:n].copy() for a in (self.inputs, self.outcomes, self.positions))
+        gram = self.k_cross(x, positions)
+        gram[np.diag_indices(n)] += hp.noise_variance
+        try:
+            lower = cholesky(gram, lower=True, overwrite_a=True, check_finite=False)
+            ok = bool(np.all(np.diagonal(lower) ** 2 > PIVOT_TOLERANCE * self.diagonal))
+        except np.linalg.LinAlgError:
+            ok = False
+        if ok:
+            packed, info = dtrttp(lower.T, uplo="U")
+            if info != 0:  # pragma: no cover - only on invalid arguments
+                raise RuntimeError(f"LAPACK dtrttp failed with info = {info}")
+            self.packed[: packed.size] = packed
+            self.v[:n] = solve_triangular(
+                lower, y - hp.mean_constant, lower=True, check_finite=False
+            )
+            return []
+        self.n = 0
+        repaired = [
+            self.append(float(t), float(d), float(o), int(p))
+            for (t, d), o, p in zip(x, y, positions, strict=True)
+        ]
+        return [p for p in repaired if p is not None]
+
+    # -- grid predictions ------------------------------------------------------------------
+    def grid_cache(self, grid: FloatArray) -> _GridCache:
+        """The cache of ``M`` for ``grid``, built in O(n^2 P G) if not held (LRU out)."""
+        key = grid.tobytes()
+        cache = self.grids.get(key)
+        if cache is not None:
+            self.grids.move_to_end(key)
+            return cache
+        n, width = self.n, self.n_positions * grid.size
+        w = np.empty((self.capacity, width))
+        if n > 0:
+            factor = self.position_factor(np.arange(self.n_positions))  # n x P
+            cross = factor[:, :, None] * self.k_distance(grid)[:, None, :]
+            w[:n] = self.solve_many(cross.reshape(n, width))
+        valid = w[:n]
+        cache = _GridCache(
+            grid.copy(), w, np.einsum("ij,ij->j", valid, valid), valid.T @ self.v[:n]
+        )
+        self.grids[key] = cache
+        while len(self.grids) > self.max_grids:
+            self.grids.popitem(last=False)
+        return cache
+
+    def _time_terms(self, t: float, cache: _GridCache) -> list[tuple[float, float, FloatArray]]:
+        """Per position ``p``: ``(a^T v, ||a||^2, M_p^T a)``, ``a = L^-1 (c_p k_t(T, t))``.
+
+        One triangular solve per position plus O(n P G).
+        """
+        n, size = self.n, cache.grid.size
+        if n == 0:
+            return [(0.0, 0.0, np.zeros(size))] * self.n_positions
+        kt = self.k_time(t)
+        factor = self.position_factor(np.arange(self.n_positions))
+        w, v, terms = cache.w[:n], self.v[:n], []
+        for p in range(self.n_positions):
+            a = self.solve(kt * factor[:, p], overwrite=True)
+            terms.append((float(a @ v), float(a @ a), a @ w[:, p * size : (p + 1) * size]))
+        return terms
+
+    def predict_grid(self, t: float, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Mean and latent variance, ``P x G``, at time ``t`` on ``grid`` for every position."""
+        hp = self.hp
+        cache = self.grid_cache(grid)
+        shape = (self.n_positions, grid.size)
+        terms = self._time_terms(t, cache)
+        av, aa = (np.array([term[i] for term in terms])[:, None] for i in (0, 1))
+        wa = np.stack([term[2] for term in terms])
+        mean = hp.mean_constant + av + cache.wv.reshape(shape)
+        var = hp.time_outputscale + hp.distance_outputscale
+        var = var - (aa + 2.0 * wa + cache.col_sq.reshape(shape))
+        return mean, np.maximum(var, 0.0)
+
+    def joint_grid(self, t: float, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Mean ``P x G`` and joint covariance within each position ``P x G x G``."""
+        hp = self.hp
+        cache = self.grid_cache(grid)
+        size, n = grid.size, self.n
+        prior = hp.time_outputscale + _rbf(
+            hp.distance_outputscale, hp.distance_lengthscale_m, grid, grid
+        )
+        mean = np.empty((self.n_positions, size))
+        cov = np.empty((self.n_positions, size, size))
+        for p, (av, aa, wa) in enumerate(self._time_terms(t, cache)):
+            block = slice(p * size, (p + 1) * size)
+            w = cache.w[:n, block]
+            mean[p] = hp.mean_constant + av + cache.wv[block]
+            cov_p = prior - (aa + wa[:, None] + wa[None, :] + w.T @ w)
+            cov[p] = 0.5 * (cov_p + cov_p.T)
+        return mean, cov
+
+    # -- arbitrary points ------------------------------------------------------------------
+    def _point_terms(self, x: FloatArray, position: NDArray[np.int64]) -> FloatArray:
+        """``A = L^-1 k(X, x)`` for points ``x`` (``q x 2``) at ``position`` (``q``), ``n x q``."""
+        cross = self.k_cross(x, position)
+        if x.shape[0] == 1:
+            return self.solve(cross[:, 0], overwrite=True)[:, None]
+        return self.solve_many(cross)
+
+    def predict_points(
+        self, x: FloatArray, position: NDArray[np.int64]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Marginal mean and latent variance at points ``x`` (``q x 2``) at ``position`` (``q``)."""
+        hp = self.hp
+        prior = np.full(x.shape[0], hp.time_outputscale + hp.distance_outputscale)
+        if self.n == 0 or x.shape[0] == 0:
+            return np.full(x.shape[0], hp.mean_constant), prior
+        a = self._point_terms(x, position)
+        mean = hp.mean_constant + a.T @ self.v[: self.n]
+        var = prior - np.einsum("ij,ij->j", a, a)
+        return mean, np.maximum(var, 0.0)
+
+    def joint_points(
+        self, x: FloatArray, position: NDArray[np.int64]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Joint mean and covariance at points ``x`` (``q x 2``) at ``position`` (``q``)."""
+        hp = self.hp
+        rho = self.correlation
+        prior = _rbf(hp.time_outputscale, hp.time_lengthscale_h, x[:, 0], x[:, 0]) + _rbf(
+            hp.distance_outputscale, hp.distance_lengthscale_m, x[:, 1], x[:, 1]
+        )
+        prior *= rho + (1.0 - rho) * np.equal.outer(position, position)
+        if self.n == 0 or x.shape[0] == 0:
+            return np.full(x.shape[0], hp.mean_constant), prior
+        a = self._point_terms(x, position)
+        mean = hp.mean_constant + a.T @ self.v[: self.n]
+        cov = prior - a.T @ a
+        return mean, 0.5 * (cov + cov.T)
+
+
+class SharedPositionGP(Surrogate):
+    r"""Per replicate, one exact GP over ``(position, time, distance)`` shared by all positions.
+
+    The kernel of replicate ``b`` is the paper's additive kernel (Eqs 2 and 4) times a position
+    factor:
+
+    ``k((p, t, d), (p', t', d')) = [s_t k_t(t, t') + s_d k_d(d, d')] (rho + (1 - rho) [p = p'])``
+
+    with noise ``sigma^2`` and constant mean ``c``. ``rho`` (``position_correlation``) is the
+    prior correlation of the success surfaces of two different positions: ``rho = 0`` gives the
+    paper's independent GPs, ``rho = 1`` one surface for all positions. The factor is BoTorch's
+    ``IndexKernel`` with ``B = rho 1 1^T + (1 - rho) I``, and for one categorical input the
+    Hamming ``CategoricalKernel`` of ``MixedSingleTaskGP`` with ``rho = exp(-1 / l)``.
+
+    With ``L`` the lower Cholesky factor of ``K + sigma^2 I`` over the replicate's ``n`` trials
+    (all positions) and ``v = L^-1 (y - c)``, a trial appends one row to ``L`` (one triangular
+    solve, O(n^2)). For position ``p`` at time ``t`` the grid cross-covariance is
+    ``c_p * (k_t(T, t) 1^T + K_d(D, grid))`` with ``c_p[i] = rho + (1 - rho) [p_i = p]``, so with
+    ``a_p = L^-1 (c_p * k_t(T, t))`` (one solve per position) and the cached
+    ``M_p = L^-1 diag(c_p) K_d(D, grid) = rho W_all + (1 - rho) W_p`` (kept row by row, with its
+    squared column norms and ``M_p^T v``):
+
+    ``mean_pg = c + a_p^T v + (M_p^T v)_g``,
+    ``var_pg = s_t + s_d - (||a_p||^2 + 2 a_p^T M_pg + ||M_pg||^2)``.
+
+    An update costs O(n^2 + n P G) and a grid prediction O(P n^2 + n P G); the first use of a
+    grid builds its cache in O(n^2 P G). Memory is about ``4 n^2 + 8 n P G`` bytes per replicate
+    and cached grid. Numerical breakdown is repaired with jitter and a :class:`NumericalWarning`,
+    as in :class:`~engage.surrogates.exact.ExactIncrementalGP`.
+
+    :meth:`joint_grid` and :meth:`joint_points` give the joint posterior *within* each position
+    (the :class:`~engage.surrogates.base.Surrogate` interface); positions are correlated a
+    posteriori too, but that cross-covariance is not returned.
+
+    Args:
+        hyperparameters: the hyperparameters of every replicate at :meth:`start` (Table I by
+            default).
+        position_correlation: ``rho`` in ``[0, 1]``.
+        max_cached_grids: how many distance grids to keep ``M`` for (each costs O(n P G) per
+            trial).
+
+    Example:
+        >>> import numpy as np
+        >>> gp = SharedPositionGP(position_correlation=0.5)
+        >>> gp.start(n_replicates=1, n_positions=2, time_bounds_h=(0.0, 12.0),
+        ...          distance_bounds_m=(0.0, 5.0))
+        >>> gp.observe(np.array([1]), np.array([2.0]), np.array([1.0]), np.array([1.0]),
+        ...            np.array([True]))
+        >>> mean, var = gp.predict_grid(np.array([2.0]), np.array([1.0, 5.0]))
+        >>> mean.shape
+        (1, 2, 2)
+        >>> np.round(mean[0], 4).tolist(), np.round(var[0], 4).tolist()
+        ([[0.1667, 0.0834], [0.3333, 0.1667]], [[0.9167, 0.9792], [0.6667, 0.9166]])
+    """
+
+    def __init__(
+        self,
+        hyperparameters: GPHyperparameters = PAPER_HYPERPARAMETERS,
+        position_correlation: float = 0.5,
+        max_cached_grids: int = 2,
+    ):
+        self.default_hyperparameters = hyperparameters
+        self.position_correlation = position_correlation
+        self.max_cached_grids = max_cached_grids
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(
+        self,
+        n_replicates: int,
+        n_positions: int,
+        time_bounds_h: tuple[float, float],
+        distance_bounds_m: tuple[float, float],
+    ) -> None:
+        """Create ``n_replicates`` empty shared models over ``n_positions`` positions (the prior).
+
+        Raises:
+            ValueError: if a count is below 1 or a bound is not a finite ``lower < upper``.
+            ConfigError: if ``position_correlation`` is not in ``[0, 1]``, or the hyperparameters
+                are not valid (see :class:`~engage.surrogates.exact.ExactIncrementalGP`).
+        """
+        for name, count in (("n_replicates", n_replicates), ("n_positions", n_positions)):
+            if int(count) != count or count < 1:
+                raise ValueError(f"{name} = {count!r} must be a positive integer")
+        for name, (lower, upper) in (
+            ("time_bounds_h", time_bounds_h),
+            ("distance_bounds_m", distance_bounds_m),
+        ):
+            if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
+                raise ValueError(f"{name} = ({lower!r}, {upper!r}) must be finite, lower < upper")
+        _check_hyperparameters(self.default_hyperparameters, "hyperparameters")
+        rho = _check_correlation(self.position_correlation)
+        if self.max_cached_grids < 1:
+            raise ValueError(f"max_cached_grids = {self.max_cached_grids!r} must be at least 1")
+        self.time_bounds_h_ = (float(time_bounds_h[0]), float(time_bounds_h[1]))
+        self.distance_bounds_m_ = (float(distance_bounds_m[0]), float(distance_bounds_m[1]))
+        self.models_ = [
+            _SharedGP(self.default_hyperparameters, int(n_positions), rho, self.max_cached_grids)
+            for _ in range(int(n_replicates))
+        ]
+
+    @property
+    def n_replicates(self) -> int:
+        """``B``, the number of replicates (after :meth:`start`)."""
+        return len(self._models())
+
+    @property
+    def n_positions(self) -> int:
+        """``P``, the number of positions (after :meth:`start`)."""
+        return self._models()[0].n_positions
+
+    def _models(self) -> list[_SharedGP]:
+        try:
+            return self.models_
+        except AttributeError:
+            raise RuntimeError("SharedPositionGP: call start() before using the model") from None
+
+    # The exact engine's input checks need only n_positions, the bounds and len(_models()).
+    _validate_trial = ExactIncrementalGP._validate_trial
+    _grid_inputs = ExactIncrementalGP._grid_inputs
+    _points = ExactIncrementalGP._points
+
+    # -- observe ---------------------------------------------------------------------------
+    def observe(
+        self,
+        position: ArrayLike,
+        time_h: ArrayLike,
+        distance_m: ArrayLike,
+        y: ArrayLike,
+        active: ArrayLike,
+    ) -> None:
+        """Append trial ``(position[b], time_h[b], distance_m[b]) -> y[b]`` to replicate ``b``.
+
+        Only replicates with ``active[b]`` are validated and updated. All are validated before
+        any model changes, so a bad value leaves the surrogate as it was.
+
+        Args:
+            position: ``B`` 0-based positions.
+            time_h: ``B`` times (hours), within ``time_bounds_h``.
+            distance_m: ``B`` distances (metres), within ``distance_bounds_m``.
+            y: ``B`` outcomes, each 0 or 1.
+            active: ``B`` booleans.
+
+        Raises:
+            InputDataError: an array has the wrong shape, or an active entry is NaN or infinite,
+                outside the domain, a position out of range, or an outcome other than 0/1; the
+                message names it.
+
+        Warns:
+            NumericalWarning: if a new Cholesky pivot needed jitter.
+        """
+        models = self._models()
+        n_rep = len(models)
+        arrays = {
+            "position": np.asarray(position),
+            "time_h": np.asarray(time_h, dtype=np.float64),
+            "distance_m": np.asarray(distance_m, dtype=np.float64),
+            "y": np.asarray(y, dtype=np.float64),
+            "active": np.asarray(active, dtype=bool),
+        }
+        for name, array in arrays.items():
+            if array.shape != (n_rep,):
+                raise InputDataError(
+                    f"observe: {name} has shape {array.shape}, expected ({n_rep},) "
+                    "(one entry per replicate)"
+                )
+        pos, t, d, y_arr, act = arrays.values()
+        rows = np.flatnonzero(act)
+        for b in rows:
+            self._validate_trial(int(b), pos[b].item(), float(t[b]), float(d[b]), float(y_arr[b]))
+        repaired = []
+        for b in rows:
+            p = int(pos[b])
+            pivot = models[b].append(float(t[b]), float(d[b]), float(y_arr[b]), p)
+            if pivot is not None:
+                repaired.append((int(b), p, pivot))
+        if repaired:
+            _warn_jitter(repaired)
+
+    # -- predictions -----------------------------------------------------------------------
+    def predict_grid(
+        self, time_h: ArrayLike, distances_m: ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """Posterior mean and latent variance on a distance grid at each replicate's time.
+
+        One triangular solve per position plus O(n P G) per replicate once the grid's cache
+        exists (see the class docstring).
+
+        Args:
+            time_h: ``B`` times (hours), one per replicate.
+            distances_m: ``G`` test distances (metres), shared by every position.
+
+        Returns:
+            ``(mean, variance)``, each ``B x P x G``.
+        """
+        t, grid = self._grid_inputs(time_h, distances_m)
+        mean = np.empty((len(self.models_), self.n_positions, grid.size))
+        var = np.empty_like(mean)
+        for b, model in enumerate(self.models_):
+            mean[b], var[b] = model.predict_grid(float(t[b]), grid)
+        return mean, var
+
+    def joint_grid(
+        self, time_h: ArrayLike, distances_m: ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """Posterior mean (``B x P x G``) and joint covariance in each position (``B x P x G x G``).
+
+        ``Cov_pgh = s_t + k_d(d_g, d_h) - (a_p + M_pg)^T (a_p + M_ph)``; O(P (n^2 + n G^2)).
+        """
+        t, grid = self._grid_inputs(time_h, distances_m)
+        n_grid = grid.size
+        mean = np.empty((len(self.models_), self.n_positions, n_grid))
+        cov = np.empty((len(self.models_), self.n_positions, n_grid, n_grid))
+        for b, model in enumerate(self.models_):
+            mean[b], cov[b] = model.joint_grid(float(t[b]), grid)
+        return mean, cov
+
+    def predict_points(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Marginal posterior mean and latent variance at arbitrary points of every position.
+
+        One triangular solve with the ``n x P q`` cross-covariance per replicate.
+
+        Args:
+            x: ``B x P x q x 2`` points ``(time_h, distance_m)``; ``x[b, p]`` are at position
+                ``p`` of replicate ``b``.
+
+        Returns:
+            ``(mean, variance)``, each ``B x P x q``.
+        """
+        points = self._points(x)
+        n_pos, q = points.shape[1], points.shape[2]
+        position = np.repeat(np.arange(n_pos), q)
+        mean = np.empty(points.shape[:3])
+        var = np.empty_like(mean)
+        for b, model in enumerate(self.models_):
+            m, v = model.predict_points(points[b].reshape(n_pos * q, 2), position)
+            mean[b], var[b] = m.reshape(n_pos, q), v.reshape(n_pos, q)
+        return mean, var
+
+    def joint_points(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Joint posterior within each position: mean ``B x P x q``, covariance ``B x P x q x q``.
+
+        ``Cov = K(x, x) - A^T A`` with ``A = L^-1 k(X, x)``, ``x = x[b, p]`` at position ``p``.
+        """
+        points = self._points(x)
+        q = points.shape[2]
+        mean = np.empty(points.shape[:3])
+        cov = np.empty(points.shape[:3] + (q,))
+        for b, model in enumerate(self.models_):
+            for p in range(self.n_positions):
+                mean[b, p], cov[b, p] = model.joint_points(points[b, p], np.full(q, p))
+        return mean, cov
+
+    # -- hyperparameters and data ----------------------------------------------------------
+    def hyperparameters(self) -> list[list[GPHyperparameters]]:
+        """Current hyperparameters, ``[replicate][position]`` (one set repeated per position)."""
+        return [[model.hp] * model.n_positions for model in self._models()]
+
+    def set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
+        """Replace every replicate's hyperparameters and refactorise from its stored trials.
+
+        O(n^3) per replicate (a batch Cholesky); grid caches are dropped and rebuilt on next use.
+        ``position_correlation`` is not changed.
+
+        Args:
+            hyperparameters: ``[replicate][position]`` nested lists of :class:`GPHyperparameters`;
+                the entries of one replicate must be equal (one shared model per replicate).
+
+        Raises:
+            InputDataError: if the nesting does not match ``B x P``.
+            ConfigError: if an entry is not a valid :class:`GPHyperparameters`, or the entries
+                of a replicate differ (nothing changes).
+
+        Warns:
+            NumericalWarning: if the new factor needed jitter.
+        """
+        models = self._models()
+        if len(hyperparameters) != len(models) or any(
+            len(row) != self.n_positions for row in hyperparameters
+        ):
+            raise InputDataError(
+                f"set_hyperparameters: expected [replicate][position] lists of shape "
+                f"{len(models)} x {self.n_positions}"
+            )
+        for b, hp_row in enumerate(hyperparameters):
+            for p, hp in enumerate(hp_row):
+                _check_hyperparameters(hp, f"set_hyperparameters: hyperparameters[{b}][{p}]")
+                if hp != hp_row[0]:
+                    raise ConfigError(
+                        f"set_hyperparameters: hyperparameters[{b}][{p}] = {hp!r} differs from "
+                        f"hyperparameters[{b}][0] = {hp_row[0]!r}; SharedPositionGP has one set "
+                        "per replicate, shared by its positions"
+                    )
+        repaired = []
+        for b, (model, hp_row) in enumerate(zip(models, hyperparameters, strict=True)):
+            repaired.extend((b, -1, pivot) for pivot in model.refactorise(hp_row[0]))
+        if repaired:
+            _warn_jitter(repaired)
+
+    def training_data(self, replicate: int, position: int) -> tuple[FloatArray, FloatArray]:
+        """The trials of replicate ``replicate`` at ``position``: inputs ``n x 2``, outcomes ``n``.
+
+        Raises:
+            IndexError: if ``replicate`` or ``position`` is out of range.
+        """
+        model = self._models()[replicate]
+        if not -model.n_positions <= position < model.n_positions:
+            raise IndexError(
+                f"training_data: position = {position!r} must be in [0, {model.n_positions - 1}]"
+            )
+        mask = model.positions[: model.n] == position % model.n_positions
+        return model.inputs[: model.n][mask].copy(), model.outcomes[: model.n][mask].copy()
+
+    @property
+    def n_observations(self) -> NDArray[np.int64]:
+        """Number of trials seen at each position of each replicate, ``B x P``."""
+        models = self._models()
+        return np.array(
+            [np.bincount(m.positions[: m.n], minlength=m.n_positions) for m in models],
+            dtype=np.int64,
+        ).reshape(len(models), self.n_positions)
+
+
+def _warn_jitter(repaired: list[tuple[int, int, float]]) -> None:
+    """One :class:`NumericalWarning` for the pivots that needed jitter (position -1: a refit)."""
+    b, p, pivot = repaired[0]
+    where = f"replicate {b}" + (f", trial at position {p}" if p >= 0 else " (refit)")
+    more = f" (and {len(repaired) - 1} more)" if len(repaired) > 1 else ""
+    warnings.warn(
+        f"SharedPositionGP: {where}: Cholesky pivot^2 = {pivot:.3g} is at most "
+        f"{PIVOT_TOLERANCE:g} x the prior variance (duplicate inputs with a small noise "
+        f"variance?); added jitter {JITTER:g} x the prior variance{more}",
+        NumericalWarning,
+        stacklevel=3,
+    )
