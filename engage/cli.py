@@ -95,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="minutes between position decisions (default: every step)",
     )
+    _learner_options(p)
     p.add_argument("--out", required=True, help="output trial log (.parquet or .csv)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -115,6 +116,39 @@ def build_parser() -> argparse.ArgumentParser:
         "--sizes", type=_positive_int, nargs="+", default=[100, 400, 1600], help="trial counts n"
     )
     return parser
+
+
+def _learner_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--preset", default=None, help="paper | fitted (learning strategies; default per strategy)"
+    )
+    p.add_argument("--engine", default=None, help="exact | fast (default fast)")
+    p.add_argument("--likelihood", default=None, help="gaussian | bernoulli (default gaussian)")
+
+
+def strategy_from_args(name: str, args: argparse.Namespace):
+    """The strategy ``name`` with the learner chosen by ``--preset/--engine/--likelihood``.
+
+    Raises:
+        ConfigError: An unknown strategy, preset, engine or likelihood, or learner options
+            given to a baseline that has no learner.
+    """
+    from engage.strategies import STRATEGIES, LearningStrategy, make_strategy
+    from engage.surrogates import LearnerConfig
+
+    options = {
+        key: getattr(args, key)
+        for key in ("preset", "engine", "likelihood")
+        if getattr(args, key, None) is not None
+    }
+    cls = STRATEGIES.get(name)
+    if cls is None or not issubclass(cls, LearningStrategy):
+        if options:
+            flags = ", ".join(f"--{k}" for k in options)
+            raise ConfigError(f"{flags}: strategy {name!r} has no learner (a baseline)")
+        return make_strategy(name)
+    options.setdefault("preset", cls.default_preset)
+    return make_strategy(name, learner=LearnerConfig(**options))
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
@@ -158,14 +192,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from engage.logs import write_log
     from engage.scenario_file import load_scenario
     from engage.simulation import SimulationConfig, simulate
-    from engage.strategies import make_strategy
 
     out = Path(args.out)
     if out.suffix not in {".parquet", ".csv"}:
         raise ConfigError(f"--out {args.out!r}: the file name must end in .parquet or .csv")
     if not out.parent.exists():
         raise ConfigError(f"--out {args.out!r}: folder {str(out.parent)!r} does not exist")
-    strategy = make_strategy(args.strategy)
+    strategy = strategy_from_args(args.strategy, args)
     world = load_scenario(args.scenario)
     config = SimulationConfig(
         n_days=args.days,

@@ -79,6 +79,22 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "suggestion. The paper preset stays available and is what reproduces the paper.",
     ),
     Deviation(
+        "Distance draws outside D (Eq. 12)",
+        "d ~ N(d_mean, sigma_d^2) or N(d_std, sigma_d^2); the paper does not say what happens to a "
+        "draw outside D = [0, 5] m.",
+        "The Normal is truncated to D (drawn exactly by the inverse CDF), so every logged "
+        "distance has an exact density: the three-branch mixture of Eq. 12.",
+        "Clipping would put probability atoms at 0 and 5 m; rejection would change nothing but "
+        "cost. The density is needed for off-policy evaluation.",
+    ),
+    Deviation(
+        "Test distances x* (Eqs 7-11)",
+        "'we select some test values (x*)'; their number is not given.",
+        "51 evenly spaced distances over D (every 10 cm); ties go to the first position and "
+        "the shortest distance.",
+        "Finer than the Normal jitter (sd 0.5 m) of Eq. 12, so the grid does not limit the policy.",
+    ),
+    Deviation(
         "Success rate of a policy",
         "Success rate = |T_s| / |T| (Problem 1).",
         "Expected rates are arrival-weighted averages of p over T x D, computed by quadrature.",

@@ -25,7 +25,7 @@ from engage.logs import validate_log
 from engage.scenario import Scenario
 from engage.surrogates.base import Surrogate
 
-__all__ = ["posterior_grid", "surrogate_from_log"]
+__all__ = ["decisions_through_day", "posterior_grid", "surrogate_from_log"]
 
 #: 95% two-sided normal quantile (the paper's "95% C.I.", Eq. 8).
 Z95 = 1.959963984540054
@@ -112,3 +112,54 @@ def surrogate_from_log(
             active,
         )
     return surrogate
+
+
+def decisions_through_day(
+    strategy,
+    scenario: Scenario,
+    n_times: int = 241,
+    seed: int = 0,
+    replicate: int = 0,
+) -> pd.DataFrame:
+    """What a started strategy would decide through a day with its current model (Fig. 6, 7).
+
+    At each of ``n_times`` times of day the strategy chooses a position and, at that position, a
+    distance, with fresh uniforms from ``seed``; its model is not updated. The optimal position
+    and distance (the oracle's) are given for comparison.
+
+    Args:
+        strategy: A strategy after :func:`~engage.simulation.simulate` (or ``start``).
+        scenario: The world (for the optimal decisions).
+        n_times: Times of day evaluated, evenly spaced over the time domain.
+        seed: Seed of the uniforms handed to the strategy.
+        replicate: Which replicate's model to ask.
+
+    Returns:
+        Columns ``time_h``, ``position`` (1-based), ``distance_m``, ``position_branch``,
+        ``distance_branch``, ``optimal_position`` (1-based), ``optimal_distance_m``.
+    """
+    rng = np.random.default_rng(seed)
+    n = strategy.n_replicates_
+    times = np.linspace(*scenario.time_bounds_h, n_times)
+    rows = []
+    for t in times:
+        u = rng.random((n, strategy.n_uniforms))
+        t_all = np.full(n, t)
+        position = strategy.choose_position(t_all, u)
+        distance = strategy.choose_distance(position.value, t_all, u)
+        rows.append(
+            (
+                t,
+                int(position.value[replicate]) + 1,
+                float(distance.value[replicate]),
+                str(position.branch[replicate]),
+                str(distance.branch[replicate]),
+            )
+        )
+    frame = pd.DataFrame(
+        rows, columns=["time_h", "position", "distance_m", "position_branch", "distance_branch"]
+    )
+    best = scenario.optimal_position(times)
+    frame["optimal_position"] = best + 1
+    frame["optimal_distance_m"] = scenario.best_distance(best, times)
+    return frame

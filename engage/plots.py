@@ -27,7 +27,10 @@ from engage.scenario import Scenario
 __all__ = [
     "STRATEGY_COLOURS",
     "plot_arrivals",
+    "plot_daily_success",
+    "plot_distance_decisions",
     "plot_learned_model",
+    "plot_position_decisions",
     "plot_optimal_policy",
     "plot_surfaces",
     "save_figure",
@@ -204,4 +207,82 @@ def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) 
     fig.colorbar(images[0], ax=list(axes[0]), label="P(engagement)")
     fig.colorbar(images[1], ax=list(axes[1]), label="posterior mean")
     fig.colorbar(images[2], ax=list(axes[2]), label="upper − lower (95%)")
+    return fig
+
+
+def plot_daily_success(
+    daily: pd.DataFrame, references: dict[str, float] | None = None, title: str | None = None
+) -> Figure:
+    """Fig. 4 / Fig. 8: success rate by day for each strategy, with 95% bands where available.
+
+    Args:
+        daily: Columns ``strategy``, ``day``, ``success_rate`` and optionally ``ci_low``,
+            ``ci_high`` (e.g. :func:`engage.analysis.summarize_days`).
+        references: Horizontal reference lines, e.g. ``{"random": 0.13, "optimal": 0.61}``
+            (exact expectations), drawn dashed in the strategy's colour.
+        title: Axes title.
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    for name, group in daily.groupby("strategy", observed=True, sort=False):
+        group = group.sort_values("day")
+        colour = strategy_colour(str(name))
+        ax.plot(group["day"], group["success_rate"], color=colour, label=str(name), lw=1.5)
+        if {"ci_low", "ci_high"} <= set(group.columns) and group["ci_low"].notna().any():
+            ax.fill_between(
+                group["day"], group["ci_low"], group["ci_high"], color=colour, alpha=0.2, lw=0
+            )
+    for name, value in (references or {}).items():
+        ax.axhline(value, color=strategy_colour(name), ls="--", lw=1, label=f"{name} (exact)")
+    ax.set_xlabel("Day")
+    ax.set_ylabel("Success rate (engaged / approached)")
+    ax.set_ylim(0, 1)
+    ax.set_xlim(left=1)
+    ax.legend(loc="upper left", ncol=2, fontsize=9)
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def plot_position_decisions(decisions: pd.DataFrame, n_positions: int) -> Figure:
+    """Fig. 6: the position the policy would choose through a day (black) and the optimal (blue)."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.2), constrained_layout=True)
+    ax.step(
+        decisions["time_h"],
+        decisions["optimal_position"],
+        where="mid",
+        color=STRATEGY_COLOURS["optimal"],
+        lw=3,
+        alpha=0.6,
+        label="optimal",
+    )
+    ax.plot(decisions["time_h"], decisions["position"], "k.", ms=4, label="policy (learned model)")
+    agree = (decisions["position"] == decisions["optimal_position"]).mean()
+    ax.set_yticks(range(1, n_positions + 1))
+    ax.set_ylim(0.5, n_positions + 0.5)
+    ax.set_xlabel("Time of day (h)")
+    ax.set_ylabel("Position")
+    ax.set_title(f"Position decisions through a day ({100 * agree:.0f}% at the optimal position)")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
+    return fig
+
+
+def plot_distance_decisions(decisions: pd.DataFrame, bounds_m: tuple[float, float]) -> Figure:
+    """Fig. 7: the distance the policy would choose through a day (black) and the optimal (blue)."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.2), constrained_layout=True)
+    ax.plot(
+        decisions["time_h"],
+        decisions["optimal_distance_m"],
+        color=STRATEGY_COLOURS["optimal"],
+        lw=3,
+        alpha=0.6,
+        label="optimal",
+    )
+    ax.plot(
+        decisions["time_h"], decisions["distance_m"], "k.", ms=4, label="policy (learned model)"
+    )
+    ax.set_ylim(*bounds_m)
+    ax.set_xlabel("Time of day (h)")
+    ax.set_ylabel("Approach distance (m)")
+    ax.set_title("Distance decisions through a day")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
     return fig

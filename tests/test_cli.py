@@ -62,7 +62,10 @@ def test_simulate_writes_the_log(tmp_path, suffix, capsys):
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["--strategy", "nope"], "valid strategies: random, oracle"),
+        (
+            ["--strategy", "nope"],
+            "valid strategies: paper-mixed, decaying-mixed, ucb, thompson, random, oracle",
+        ),
         (["--strategy", "random", "--replicates", "0"], "--replicates"),
         (["--strategy", "random", "--days", "-3"], "--days"),
         (["--strategy", "random", "--days", "two"], "--days"),
