@@ -99,6 +99,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output trial log (.parquet or .csv)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("study", help="replicates x strategies into a resumable Parquet folder")
+    p.add_argument(
+        "--strategy", action="append", required=True, help="repeat for several strategies"
+    )
+    p.add_argument("--replicates", type=_positive_int, default=300, help="robots per strategy")
+    p.add_argument("--days", type=_positive_int, default=60, help="days per robot (default 60)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
+    p.add_argument("--out", required=True, help="study folder (created; rerun to resume)")
+    p.add_argument("--scenario", default="paper", help="built-in name or TOML file")
+    _learner_options(p)
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: one per core)",
+    )
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address, tcp://host:port")
+    p.add_argument(
+        "--block-size", type=_positive_int, default=50, help="replicates per unit of work"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("summary", help="the paper's Sec. IV numbers for a study folder")
+    p.add_argument("folder", help="a folder written by engage study")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
     p = sub.add_parser("predict", help="posterior on a distance grid from a trial log")
     p.add_argument("--log", required=True, help="trial log (.parquet or .csv)")
     p.add_argument("--position", required=True, type=_positive_int, help="position, 1..P")
@@ -214,6 +240,63 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from engage.study import StudyConfig, run_study
+
+    config = StudyConfig(
+        strategies=tuple(args.strategy),
+        n_replicates=args.replicates,
+        n_days=args.days,
+        seed=args.seed,
+        scenario=args.scenario,
+        preset=args.preset,
+        engine=args.engine or "fast",
+        likelihood=args.likelihood or "gaussian",
+        block_size=args.block_size,
+    )
+    from engage.scenario_file import load_scenario
+
+    load_scenario(args.scenario)  # fail early, before any folder is created
+    result = run_study(
+        config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet
+    )
+    if not args.quiet:
+        print(
+            f"{args.out}: {result.units_run} units run, {result.units_skipped} already done, "
+            f"{result.trials} trials in {result.seconds:.1f} s"
+        )
+    return 0
+
+
+def _cmd_summary(args: argparse.Namespace) -> int:
+    import math
+
+    from engage.analysis import summarize_study
+    from engage.scenario_file import load_scenario
+    from engage.study import load_manifest, load_study
+
+    manifest = load_manifest(args.folder)
+    world = load_scenario(manifest["config"]["scenario"])
+    summary = summarize_study(load_study(args.folder), world)
+    if args.json:
+        clean = {
+            s: {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+            for s, row in summary.items()
+        }
+        print(json.dumps(clean))
+        return 0
+    for strategy, row in summary.items():
+        print(f"{strategy}:")
+        for key, value in row.items():
+            if key.endswith(("_ci_low", "_ci_high")):
+                continue
+            low, high = row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
+            interval = f"  [{low:.4g}, {high:.4g}]" if low is not None and high is not None else ""
+            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+            print(f"  {key:>26}: {shown}{interval}")
+    return 0
+
+
 def _cmd_predict(args: argparse.Namespace) -> int:
     import dataclasses
     import math
@@ -277,6 +360,8 @@ _COMMANDS = {
     "strategies": _cmd_strategies,
     "simulate": _cmd_simulate,
     "predict": _cmd_predict,
+    "study": _cmd_study,
+    "summary": _cmd_summary,
 }
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["figures_dir", "project_root", "reports_dir", "tables_dir"]
+__all__ = ["figures_dir", "project_root", "reports_dir", "study_dir", "tables_dir"]
 
 
 def project_root() -> Path:
@@ -44,5 +44,12 @@ def figures_dir() -> Path:
 def tables_dir() -> Path:
     """``reports/tables``, created if missing."""
     folder = reports_dir() / "tables"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def study_dir(name: str) -> Path:
+    """``reports/studies/<name>``: where a notebook's study keeps its (resumable) results."""
+    folder = reports_dir() / "studies" / name
     folder.mkdir(parents=True, exist_ok=True)
     return folder

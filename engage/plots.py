@@ -26,6 +26,7 @@ from engage.scenario import Scenario
 
 __all__ = [
     "STRATEGY_COLOURS",
+    "plot_approaches_per_day",
     "plot_arrivals",
     "plot_daily_success",
     "plot_distance_decisions",
@@ -33,6 +34,7 @@ __all__ = [
     "plot_position_decisions",
     "plot_optimal_policy",
     "plot_surfaces",
+    "plot_time_constant",
     "save_figure",
     "strategy_colour",
 ]
@@ -285,4 +287,54 @@ def plot_distance_decisions(decisions: pd.DataFrame, bounds_m: tuple[float, floa
     ax.set_ylabel("Approach distance (m)")
     ax.set_title("Distance decisions through a day")
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
+    return fig
+
+
+def plot_approaches_per_day(curves: pd.DataFrame, expected: float | None = None) -> Figure:
+    """Fig. 9: approach trials per day, mean and 95% band across replicates.
+
+    Args:
+        curves: Columns ``strategy``, ``day``, ``approaches`` and optionally
+            ``approaches_ci_low`` / ``approaches_ci_high`` (:func:`engage.analysis.summarize_days`).
+        expected: The expected number a day (``int lambda(t) dt``), drawn dashed.
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 3.6), constrained_layout=True)
+    first = curves[curves["strategy"] == curves["strategy"].iloc[0]].sort_values("day")
+    ax.plot(first["day"], first["approaches"], color="black", label="mean over replicates")
+    if "approaches_ci_low" in first:
+        ax.fill_between(
+            first["day"],
+            first["approaches_ci_low"],
+            first["approaches_ci_high"],
+            color="grey",
+            alpha=0.3,
+            lw=0,
+            label="95% interval",
+        )
+    if expected is not None:
+        ax.axhline(expected, color="black", ls="--", lw=1, label=f"expected ({expected:.1f})")
+    ax.set_xlabel("Day")
+    ax.set_ylabel("Approach trials per day")
+    ax.set_ylim(0, max(float(first["approaches"].max()) * 1.3, 1.0))
+    ax.set_xlim(left=1)
+    ax.legend(loc="lower right")
+    return fig
+
+
+def plot_time_constant(
+    days: np.ndarray, rates: np.ndarray, r_inf: float, r_1: float, tau_days: float, label: str
+) -> Figure:
+    """The learning curve and its fitted exponential ``r_inf - (r_inf - r_1) exp(-(d-1)/tau)``."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.6), constrained_layout=True)
+    ax.plot(days, rates, "o", ms=3, color=strategy_colour(label), label=f"{label}: mean daily rate")
+    if np.isfinite(tau_days):
+        d = np.linspace(days.min(), days.max(), 400)
+        fit = r_inf - (r_inf - r_1) * np.exp(-(d - 1) / tau_days)
+        ax.plot(d, fit, color="grey", lw=2, label=f"exponential fit, τ = {tau_days:.1f} days")
+        ax.axvline(1 + tau_days, color="grey", ls=":", lw=1)
+        ax.axhline(r_inf, color="grey", ls="--", lw=1, label=f"asymptote {r_inf:.3f}")
+    ax.set_xlabel("Day")
+    ax.set_ylabel("Success rate")
+    ax.set_ylim(0, 1)
+    ax.legend(loc="lower right")
     return fig

@@ -1,0 +1,130 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from engage.errors import ConfigError
+from engage.study import StudyConfig, Unit, load_study, plan_units, run_study
+
+SMALL = StudyConfig(strategies=("paper-mixed", "random"), n_replicates=6, n_days=3, block_size=2)
+
+
+def test_one_worker_equals_two_workers(tmp_path):
+    run_study(SMALL, tmp_path / "a", workers=1, progress=False)
+    run_study(SMALL, tmp_path / "b", workers=2, progress=False)
+    pd.testing.assert_frame_equal(load_study(tmp_path / "a"), load_study(tmp_path / "b"))
+
+
+def test_dask_local_cluster_equals_local_run(tmp_path):
+    from dask.distributed import LocalCluster
+
+    run_study(SMALL, tmp_path / "local", progress=False)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        run_study(SMALL, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    pd.testing.assert_frame_equal(load_study(tmp_path / "local"), load_study(tmp_path / "dask"))
+
+
+def test_block_size_and_order_do_not_change_results(tmp_path):
+    run_study(SMALL, tmp_path / "a", progress=False)
+    other = StudyConfig(**{**SMALL.__dict__, "block_size": 5})
+    run_study(other, tmp_path / "b", progress=False)
+    pd.testing.assert_frame_equal(load_study(tmp_path / "a"), load_study(tmp_path / "b"))
+
+
+def test_adding_replicates_leaves_the_first_unchanged(tmp_path):
+    run_study(SMALL, tmp_path / "s", progress=False)
+    first = load_study(tmp_path / "s")
+    files = {p: p.stat().st_mtime_ns for p in (tmp_path / "s").rglob("*.parquet")}
+    bigger = StudyConfig(**{**SMALL.__dict__, "n_replicates": 9})
+    result = run_study(bigger, tmp_path / "s", progress=False)
+    assert result.units_run == 4  # replicates 6-7 and 8 of each strategy
+    assert all(p.stat().st_mtime_ns == t for p, t in files.items())  # nothing rewritten
+    extended = load_study(tmp_path / "s")
+    again = extended[extended["replicate"] < 6].reset_index(drop=True)
+    pd.testing.assert_frame_equal(again, first)
+    run_study(bigger, tmp_path / "fresh", progress=False)
+    pd.testing.assert_frame_equal(extended, load_study(tmp_path / "fresh"))
+
+
+def test_rerun_skips_done_units_and_cleans_temporaries(tmp_path):
+    run_study(SMALL, tmp_path, progress=False)
+    stale = tmp_path / "trials" / "random" / ".replicates-00000-00002.parquet.x.tmp"
+    stale.write_text("half a file")
+    result = run_study(SMALL, tmp_path, progress=False)
+    assert result.units_run == 0 and result.units_skipped == 6
+    assert not stale.exists()
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["complete"] and len(manifest["runs"]) == 2
+    assert manifest["config"]["strategies"] == ["paper-mixed", "random"]
+    assert "git revision" in manifest["provenance"] and "torch" in manifest["provenance"]
+
+
+def test_a_different_study_is_refused(tmp_path):
+    run_study(SMALL, tmp_path, progress=False)
+    other = StudyConfig(**{**SMALL.__dict__, "seed": 1})
+    with pytest.raises(ConfigError, match="different study.*seed"):
+        run_study(other, tmp_path, progress=False)
+    assert len(load_study(tmp_path)) > 0
+
+
+def test_plan_units_aligns_blocks_and_fills_gaps(tmp_path):
+    units = plan_units(StudyConfig(strategies=("random",), n_replicates=5, block_size=2))
+    assert units == [Unit("random", 0, 2), Unit("random", 2, 4), Unit("random", 4, 5)]
+    assert Unit.from_path(tmp_path / "random" / "replicates-00002-00004.parquet") == units[1]
+    assert Unit.from_path(tmp_path / "random" / ".replicates-00002-00004.parquet.tmp") is None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"strategies": ("nope",)}, "valid strategies"),
+        ({"strategies": ()}, "at least one"),
+        ({"strategies": ("random", "random")}, "repeated"),
+        ({"n_replicates": 0}, "n_replicates"),
+        ({"block_size": 0}, "block_size"),
+        ({"engine": "warp"}, "valid engines"),
+    ],
+)
+def test_config_validation(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        StudyConfig(**kwargs)
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_gives_identical_results(tmp_path):
+    """Must show: a study killed with SIGKILL mid-run and rerun equals an uninterrupted run."""
+    args = [
+        "--strategy",
+        "paper-mixed",
+        "--strategy",
+        "random",
+        "--replicates",
+        "8",
+        "--days",
+        "8",
+        "--block-size",
+        "1",
+        "--quiet",
+    ]
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "engage.cli", "study", *args, "--out", str(killed)]
+    env = os.environ | {"PYTHONWARNINGS": "ignore"}
+    process = subprocess.Popen(command, env=env)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(killed.glob("trials/*/replicates-*.parquet"))) < 2:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    done = len(list(killed.glob("trials/*/replicates-*.parquet")))
+    assert 2 <= done < 16, f"the kill should land mid-study ({done} of 16 units done)"
+    subprocess.run(command, env=env, check=True)
+    clean = tmp_path / "clean"
+    subprocess.run([*command[:-1], str(clean)], env=env, check=True)
+    pd.testing.assert_frame_equal(load_study(killed), load_study(clean))
