@@ -1,7 +1,19 @@
-"""Analysis of trial logs: daily success rates, and means with 95% intervals across replicates.
+"""Analysis of trial logs: the paper's Sec. IV numbers, with intervals across replicates.
 
-Replicates are the independent unit: every interval here is a Student-t interval over
-per-replicate values (e.g. one robot's success rate on day 20), never over pooled trials.
+Replicates are the independent unit: every interval here is over per-replicate values (e.g. one
+robot's success rate on day 20), never over pooled trials. What to use when:
+
+* :func:`daily_rates`, :func:`overall_rates` -- per-replicate success rates (``|T_s| / |T|``) by
+  day or over the whole run; :func:`mean_interval` -- the Student-t interval of such values.
+* :func:`summarize_days` -- the mean learning curve with its band (Fig. 4 / Fig. 8);
+  :func:`learning_curves` adds approaches per day (Fig. 9) and the cumulative expected regret.
+* :func:`expected_regret` -- per replicate and day, the expected regret against the oracle
+  ``pi*(t)``, computed from the true probabilities (not from the noisy outcomes).
+* :func:`fit_time_constant` -- the paper's "learning time constant": an exponential fitted to a
+  mean learning curve; :func:`bootstrap_time_constant` / :func:`time_constant_interval` add a
+  bootstrap interval over replicates and the constant in approaches (7 days ~ 560 approaches).
+* :func:`summarize_study` -- every Sec. IV number of a study, per strategy, as plain floats
+  (the keys are :data:`SUMMARY_KEYS`); what ``engage summary`` prints.
 
 Example:
     >>> import pandas as pd
@@ -13,14 +25,39 @@ Example:
 
 from __future__ import annotations
 
+import math
+import warnings
+import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from numpy.typing import ArrayLike
-from scipy import stats
+from numpy.typing import ArrayLike, NDArray
+from scipy import optimize, stats
 
-__all__ = ["Interval", "daily_rates", "mean_interval", "overall_rates", "summarize_days"]
+from engage.errors import InputDataError, LogFormatError
+from engage.expected import random_expected
+from engage.scenario import Scenario
+
+__all__ = [
+    "CONVERGED_DAYS",
+    "SUMMARY_KEYS",
+    "SUMMARY_KEY_HELP",
+    "Interval",
+    "TimeConstantFit",
+    "TimeConstantInterval",
+    "bootstrap_time_constant",
+    "daily_rates",
+    "expected_regret",
+    "fit_time_constant",
+    "learning_curves",
+    "mean_interval",
+    "overall_rates",
+    "summarize_days",
+    "summarize_study",
+    "time_constant_interval",
+]
 
 
 @dataclass(frozen=True)
@@ -102,3 +139,736 @@ def summarize_days(log: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------------
+# Expected regret against the oracle
+
+
+def _require_columns(log: pd.DataFrame, columns: Sequence[str], what: str) -> None:
+    missing = [c for c in columns if c not in log.columns]
+    if missing:
+        raise LogFormatError(
+            f"{what}: the trial log lacks column(s) {', '.join(missing)}; it has "
+            f"{', '.join(map(str, log.columns)) or 'no columns'} "
+            "(see engage.simulation.LOG_COLUMNS)"
+        )
+
+
+def expected_regret(log: pd.DataFrame, scenario: Scenario) -> pd.DataFrame:
+    """Per (strategy, replicate, day): the expected regret against the oracle, and the successes.
+
+    For the approaches ``i`` of one replicate on day ``d``, made at times ``t_i`` with true
+    success probabilities ``p_i = p(k_i, t_i, d_i)`` (the log's ``p_true``),
+
+    ``regret_d = sum_i (p*(t_i) - p_i)``,  ``p*(t) = max_k max_d p(k, t, d)``
+
+    (:meth:`~engage.scenario.Scenario.optimal_probability`): the contextual regret against the
+    oracle ``pi*(t)``, which meets the same people at the same times. It is computed from the true
+    probabilities, so it carries none of the outcome noise; ``cumulative_regret`` sums it over the
+    replicate's days so far. Realised counts come alongside: ``successes`` is ``|T_s|`` of the day.
+
+    With the default ``SimulationConfig`` (a position decision at every ``Delta t``) the oracle's
+    regret is exactly 0; with a coarser ``position_interval_minutes`` it places itself for the
+    decision time before the arrival, and its regret is small but positive.
+
+    Args:
+        log: Trial log with columns ``replicate, day, time_h, p_true, success`` (and
+            ``strategy``, kept as a key when present).
+        scenario: The world that produced the log.
+
+    Returns:
+        One row per (strategy, replicate, day) with an approach, sorted; columns the keys,
+        ``approaches``, ``successes``, ``expected_successes`` (``sum p_i``),
+        ``optimal_successes`` (``sum p*(t_i)``), ``regret``, and the running sums
+        ``cumulative_approaches``, ``cumulative_successes``, ``cumulative_regret``.
+
+    Raises:
+        LogFormatError: A required column is missing.
+
+    Example:
+        >>> from engage.scenario_file import load_scenario
+        >>> from engage.simulation import SimulationConfig, simulate
+        >>> from engage.strategies import make_strategy
+        >>> world = load_scenario("paper")
+        >>> log = simulate(world, make_strategy("oracle"), SimulationConfig(n_days=2))
+        >>> expected_regret(log, world)["cumulative_regret"].tolist()
+        [0.0, 0.0]
+    """
+    _require_columns(log, ("replicate", "day", "time_h", "p_true", "success"), "expected_regret")
+    keys = [k for k in ("strategy", "replicate", "day") if k in log.columns]
+    # The log's times lie on the Delta-t grid: evaluate p* once per distinct time.
+    times, inverse = np.unique(log["time_h"].to_numpy(dtype=float), return_inverse=True)
+    optimal = np.asarray(scenario.optimal_probability(times), dtype=float)[inverse.ravel()]
+    p_true = log["p_true"].to_numpy(dtype=float)
+    frame = log[keys].copy()
+    frame["success"] = log["success"].to_numpy(dtype=bool)
+    frame["p_true"] = p_true
+    frame["optimal"] = optimal
+    frame["gap"] = optimal - p_true
+    out = (
+        frame.groupby(keys, observed=True, sort=True)
+        .agg(
+            approaches=("success", "size"),
+            successes=("success", "sum"),
+            expected_successes=("p_true", "sum"),
+            optimal_successes=("optimal", "sum"),
+            regret=("gap", "sum"),
+        )
+        .reset_index()
+    )
+    out["successes"] = out["successes"].astype(np.int64)
+    running = out.groupby(keys[:-1], observed=True, sort=False) if len(keys) > 1 else None
+    for column in ("approaches", "successes", "regret"):
+        total = running[column].cumsum() if running is not None else out[column].cumsum()
+        out[f"cumulative_{column}"] = total
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The learning time constant
+
+#: Time constants closer than this to the fit's bounds are reported as undetermined (NaN).
+_BOUND_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class TimeConstantFit:
+    """An exponential learning curve fitted to a mean success rate by day.
+
+    ``r(d) = r_inf - (r_inf - r_1) * exp(-(d - 1) / tau)``, with ``d`` the 1-based day: the curve
+    starts at ``r_1`` on day 1 and closes ``1 - 1/e`` (63%) of the gap to ``r_inf`` in ``tau`` days
+    (the paper's "learning time constant" of 7 days, Sec. IV).
+
+    Args:
+        r_inf: Asymptotic success rate (the constant level of a flat curve).
+        r_1: Success rate on day 1 (the constant level of a flat curve).
+        tau_days: Time constant in days; NaN unless ``status == "ok"``.
+        status: ``"ok"``; ``"flat"`` (the exponential does not explain the curve better than a
+            constant, at the F-test level ``flat_alpha``: e.g. a random or oracle policy, whose
+            ``tau`` is undefined); ``"tau at bound"`` (``tau`` ran to the smallest resolvable
+            value -- a step at day 1 -- or to the largest allowed); ``"too few days"`` (fewer
+            than 4 finite points); ``"fit failed"`` (the optimiser raised).
+        p_flat: p-value of the F-test of the constant curve against the exponential
+            (2 extra parameters); small means the curve clearly moves. NaN when not computed.
+    """
+
+    r_inf: float
+    r_1: float
+    tau_days: float
+    status: str
+    p_flat: float = float("nan")
+
+    @property
+    def ok(self) -> bool:
+        """Whether ``tau_days`` is a finite, fitted value."""
+        return self.status == "ok"
+
+    def predict(self, days: ArrayLike) -> NDArray[np.float64]:
+        """The fitted curve ``r(d)`` at ``days`` (the constant ``r_inf`` unless ``ok``)."""
+        d = np.asarray(days, dtype=float)
+        if not self.ok:
+            return np.full(d.shape, self.r_inf)
+        return self.r_inf - (self.r_inf - self.r_1) * np.exp(-(d - 1.0) / self.tau_days)
+
+
+def _exponential(d: NDArray, r_inf: float, r_1: float, tau: float) -> NDArray:
+    return r_inf - (r_inf - r_1) * np.exp(-(d - 1.0) / tau)
+
+
+def _grid_start(d: NDArray, y: NDArray, taus: NDArray) -> tuple[float, float, float]:
+    """Best ``(r_inf, r_1, tau)`` over a grid of ``tau``: for fixed ``tau`` the model is linear.
+
+    ``y = a + b e`` with ``e = exp(-(d - 1) / tau)``, ``a = r_inf``, ``b = r_1 - r_inf``.
+    """
+    e = np.exp(-(d[None, :] - 1.0) / taus[:, None])  # G x n
+    e_c = e - e.mean(axis=1, keepdims=True)
+    y_c = y - y.mean()
+    var = np.einsum("gn,gn->g", e_c, e_c)
+    b = np.where(var > 1e-12, (e_c @ y_c) / np.maximum(var, 1e-300), 0.0)
+    a = y.mean() - b * e.mean(axis=1)
+    sse = ((y[None, :] - a[:, None] - b[:, None] * e) ** 2).sum(axis=1)
+    g = int(np.argmin(sse))
+    return float(a[g]), float(a[g] + b[g]), float(taus[g])
+
+
+def fit_time_constant(
+    days: ArrayLike, rates: ArrayLike, flat_alpha: float = 0.01
+) -> TimeConstantFit:
+    """Least-squares fit of ``r(d) = r_inf - (r_inf - r_1) exp(-(d - 1) / tau)`` to a curve.
+
+    The start comes from a grid over ``tau`` (for fixed ``tau`` the model is linear in ``r_inf``
+    and ``r_1``, solved in closed form); :func:`scipy.optimize.curve_fit` (trust-region,
+    bounded) then polishes it. Bounds: ``r_inf, r_1`` in ``[min(0, min r), max(1, max r)]``,
+    ``tau`` in ``[0.1 h_d, 100 S]`` with ``h_d`` the median day spacing and ``S`` the span of
+    days. The curve is declared flat -- ``tau`` undefined, NaN -- when the F-test of the
+    constant against the exponential, ``F = ((SSE_0 - SSE_1) / 2) / (SSE_1 / (n - 3))``, has
+    a p-value above ``flat_alpha``. It never raises for data it cannot fit: the status says why.
+
+    Args:
+        days: ``n`` days (1-based; the model's ``r_1`` is the value at day 1).
+        rates: ``n`` mean success rates; NaN points are dropped.
+        flat_alpha: Level of the flatness F-test.
+
+    Returns:
+        The fit; ``tau_days`` is NaN unless ``fit.ok``.
+
+    Raises:
+        InputDataError: ``days`` and ``rates`` are not 1-D arrays of one length.
+
+    Example:
+        >>> import numpy as np
+        >>> d = np.arange(1, 61)
+        >>> fit = fit_time_constant(d, 0.48 - (0.48 - 0.18) * np.exp(-(d - 1) / 7.0))
+        >>> round(fit.tau_days, 6), round(fit.r_1, 6), round(fit.r_inf, 6)
+        (7.0, 0.18, 0.48)
+        >>> fit_time_constant(d, np.full(60, 0.13)).status
+        'flat'
+    """
+    d = np.asarray(days, dtype=float)
+    y = np.asarray(rates, dtype=float)
+    if d.ndim != 1 or d.shape != y.shape:
+        raise InputDataError(
+            f"fit_time_constant: days has shape {d.shape} and rates {y.shape}; "
+            "give two 1-D arrays of one length"
+        )
+    keep = np.isfinite(d) & np.isfinite(y)
+    order = np.argsort(d[keep], kind="stable")
+    d, y = d[keep][order], y[keep][order]
+    nan = float("nan")
+    n = d.size
+    if n < 4:
+        return TimeConstantFit(nan, nan, nan, "too few days")
+    mean = float(y.mean())
+    sse_0 = float(((y - mean) ** 2).sum())
+    if sse_0 <= 1e-24 * max(1.0, mean * mean) * n:
+        return TimeConstantFit(mean, mean, nan, "flat", 1.0)
+    spacing = float(np.median(np.diff(d))) if n > 1 else 1.0
+    tau_lo, tau_hi = 0.1 * max(spacing, 1e-12), 100.0 * max(float(d[-1] - d[0]), spacing)
+    r_lo, r_hi = min(0.0, float(y.min())), max(1.0, float(y.max()))
+    r_inf0, r_10, tau0 = _grid_start(d, y, np.geomspace(tau_lo, tau_hi, 64))
+    # Strictly inside the bounds, as the trust-region method requires.
+    p0 = np.clip([r_inf0, r_10, tau0], [r_lo, r_lo, tau_lo * 1.01], [r_hi, r_hi, tau_hi * 0.99])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optimize.OptimizeWarning)
+            params, _ = optimize.curve_fit(
+                _exponential,
+                d,
+                y,
+                p0=p0,
+                bounds=([r_lo, r_lo, tau_lo], [r_hi, r_hi, tau_hi]),
+                method="trf",
+                x_scale=[0.1, 0.1, max(tau0, 1.0)],
+                ftol=1e-12,
+                xtol=1e-12,
+                gtol=1e-12,
+            )
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return TimeConstantFit(nan, nan, nan, "fit failed")
+    r_inf, r_1, tau = (float(v) for v in params)
+    sse_1 = float(((y - _exponential(d, r_inf, r_1, tau)) ** 2).sum())
+    if sse_1 <= 1e-24 * sse_0:
+        p_flat = 0.0
+    else:
+        f_stat = max(sse_0 - sse_1, 0.0) / 2.0 / (sse_1 / (n - 3))
+        p_flat = float(stats.f.sf(f_stat, 2, n - 3))
+    if not p_flat <= flat_alpha:
+        return TimeConstantFit(mean, mean, nan, "flat", p_flat)
+    if tau <= tau_lo * (1 + _BOUND_TOLERANCE) or tau >= tau_hi * (1 - _BOUND_TOLERANCE):
+        return TimeConstantFit(r_inf, r_1, nan, "tau at bound", p_flat)
+    return TimeConstantFit(r_inf, r_1, tau, "ok", p_flat)
+
+
+@dataclass(frozen=True)
+class TimeConstantInterval:
+    """The time constant of a mean learning curve with bootstrap intervals over replicates.
+
+    Args:
+        fit: The fit to the mean curve across all replicates.
+        tau_days: ``mean`` holds the point estimate ``fit.tau_days`` (not a bootstrap mean);
+            ``low``/``high`` the percentile bootstrap interval; ``n`` the replicates.
+        tau_approaches: The same for ``tau_days x approaches_per_day`` (the paper: 7 days x
+            80 a day ~ 560 approaches), bootstrapped jointly (both from each resample).
+        approaches_per_day: Mean approaches over all replicate-days.
+        n_boot: Bootstrap resamples drawn.
+        n_failed: Resamples whose fit was not ``ok`` (left out of the percentiles; the interval
+            is NaN when more than half fail, or when the point fit is not ``ok``, or with fewer
+            than 2 replicates).
+        level: Coverage of the intervals.
+    """
+
+    fit: TimeConstantFit
+    tau_days: Interval
+    tau_approaches: Interval
+    approaches_per_day: float
+    n_boot: int
+    n_failed: int
+    level: float
+
+
+def bootstrap_time_constant(
+    days: ArrayLike,
+    rates: ArrayLike,
+    approaches: ArrayLike | None = None,
+    n_boot: int = 200,
+    seed: int | np.random.Generator = 0,
+    level: float = 0.95,
+    flat_alpha: float = 0.01,
+) -> TimeConstantInterval:
+    """Time constant of the mean of a ``replicates x days`` matrix, with a replicate bootstrap.
+
+    The point estimate fits :func:`fit_time_constant` to the mean curve ``r_bar(d) =
+    mean_r rates[r, d]`` (NaN cells -- replicate-days without approaches -- skipped). Each of
+    ``n_boot`` resamples draws ``R`` replicates (rows) with replacement, forms its mean curve
+    (one matrix product over the resample counts) and refits; the interval is the
+    ``(1 - level) / 2`` and ``(1 + level) / 2`` percentiles of the refitted ``tau``.
+
+    Args:
+        days: ``D`` day numbers (1-based), the matrix columns.
+        rates: ``R x D`` daily success rates per replicate.
+        approaches: ``R x D`` approach counts (missing cells 0); ``None``: the approach-scaled
+            constant is NaN.
+        n_boot: Bootstrap resamples.
+        seed: Seed or generator of the resampling.
+        level: Coverage of the percentile interval.
+        flat_alpha: Passed to :func:`fit_time_constant`.
+
+    Returns:
+        The fit and its intervals.
+
+    Example:
+        >>> import numpy as np
+        >>> d = np.arange(1, 41)
+        >>> rng = np.random.default_rng(1)
+        >>> curve = 0.5 - 0.3 * np.exp(-(d - 1) / 5.0)
+        >>> rates = rng.binomial(80, curve, size=(50, 40)) / 80
+        >>> est = bootstrap_time_constant(d, rates, np.full((50, 40), 80.0), n_boot=50)
+        >>> est.tau_days.low < 5.0 < est.tau_days.high, round(est.approaches_per_day)
+        (True, 80)
+    """
+    d = np.asarray(days, dtype=float)
+    x = np.asarray(rates, dtype=float)
+    if x.ndim != 2 or x.shape[1] != d.size:
+        raise InputDataError(
+            f"bootstrap_time_constant: rates has shape {x.shape}; it must be replicates x days "
+            f"with {d.size} columns (one per day)"
+        )
+    n_rep = x.shape[0]
+    nan = float("nan")
+    if approaches is None:
+        counts = np.full(x.shape, np.nan)
+    else:
+        counts = np.asarray(approaches, dtype=float)
+        if counts.shape != x.shape:
+            raise InputDataError(
+                f"bootstrap_time_constant: approaches has shape {counts.shape}, rates {x.shape}; "
+                "give one count per replicate-day"
+            )
+    seen = np.isfinite(x)
+    filled = np.where(seen, x, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_curve = filled.sum(axis=0) / seen.sum(axis=0)
+    fit = fit_time_constant(d, mean_curve, flat_alpha)
+    per_day = float(counts.mean()) if counts.size else nan
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if n_rep < 2 or n_boot < 1 or not fit.ok:
+        empty = Interval(fit.tau_days, nan, nan, n_rep)
+        point_appr = fit.tau_days * per_day
+        return TimeConstantInterval(
+            fit, empty, Interval(point_appr, nan, nan, n_rep), per_day, 0, 0, level
+        )
+    picks = rng.integers(0, n_rep, size=(n_boot, n_rep))
+    weights = np.zeros((n_boot, n_rep))
+    np.add.at(weights, (np.arange(n_boot)[:, None], picks), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        curves = (weights @ filled) / (weights @ seen.astype(float))
+    boot_per_day = (weights @ counts.sum(axis=1)) / (n_rep * d.size)
+    taus = np.array([fit_time_constant(d, c, flat_alpha).tau_days for c in curves])
+    good = np.isfinite(taus)
+    n_failed = int((~good).sum())
+    q = 100.0 * np.array([(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    if good.sum() * 2 < n_boot:
+        days_ci = appr_ci = (nan, nan)
+    else:
+        days_ci = tuple(float(v) for v in np.percentile(taus[good], q))
+        scaled = taus[good] * boot_per_day[good]
+        appr_ci = (
+            tuple(float(v) for v in np.percentile(scaled, q))
+            if np.isfinite(scaled).all()
+            else (nan, nan)
+        )
+    return TimeConstantInterval(
+        fit,
+        Interval(fit.tau_days, days_ci[0], days_ci[1], n_rep),
+        Interval(fit.tau_days * per_day, appr_ci[0], appr_ci[1], n_rep),
+        per_day,
+        n_boot,
+        n_failed,
+        level,
+    )
+
+
+def _matrices(daily: pd.DataFrame) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """``(replicates, days, rates, approaches)`` from one strategy's per-replicate-day rows.
+
+    ``days`` is ``1..last day``; ``rates`` is ``R x D`` with NaN where a replicate made no
+    approach that day, ``approaches`` the same with 0 there.
+    """
+    reps, row = np.unique(daily["replicate"].to_numpy(), return_inverse=True)
+    day = daily["day"].to_numpy(dtype=np.int64)
+    last = int(day.max()) if day.size else 0
+    days = np.arange(1, last + 1)
+    rates = np.full((reps.size, last), np.nan)
+    counts = np.zeros((reps.size, last))
+    n = daily["approaches"].to_numpy(dtype=float)
+    rates[row.ravel(), day - 1] = daily["successes"].to_numpy(dtype=float) / n
+    counts[row.ravel(), day - 1] = n
+    return reps, days, rates, counts
+
+
+def _one_strategy(log: pd.DataFrame, what: str) -> None:
+    if "strategy" in log.columns:
+        names = pd.unique(log["strategy"].astype(str))
+        if len(names) > 1:
+            raise LogFormatError(
+                f"{what}: the log holds strategies {', '.join(names)}; give the rows of one "
+                "(e.g. log[log['strategy'] == 'paper-mixed'])"
+            )
+
+
+def time_constant_interval(
+    log_one_strategy: pd.DataFrame,
+    n_boot: int = 200,
+    seed: int | np.random.Generator = 0,
+    level: float = 0.95,
+) -> TimeConstantInterval:
+    """The learning time constant of one strategy's log, in days and in approaches.
+
+    Builds the ``replicates x days`` matrix of daily success rates (:func:`daily_rates`) once
+    and hands it to :func:`bootstrap_time_constant`: the fit of
+    ``r(d) = r_inf - (r_inf - r_1) exp(-(d - 1) / tau)`` to the mean curve across replicates, a
+    percentile bootstrap over replicates, and ``tau_approaches = tau_days x`` mean approaches
+    per replicate-day (the paper: 7 days ~ 560 approaches at ~80 a day).
+
+    Args:
+        log_one_strategy: Trial log of one strategy (``replicate, day, success``).
+        n_boot: Bootstrap resamples.
+        seed: Seed or generator of the resampling.
+        level: Coverage of the intervals.
+
+    Returns:
+        The fit and its intervals (NaN where ``tau`` is undefined, e.g. a random policy).
+
+    Raises:
+        LogFormatError: A column is missing or the log holds several strategies.
+    """
+    _require_columns(log_one_strategy, ("replicate", "day", "success"), "time_constant_interval")
+    _one_strategy(log_one_strategy, "time_constant_interval")
+    _, days, rates, counts = _matrices(daily_rates(log_one_strategy))
+    return bootstrap_time_constant(days, rates, counts, n_boot, seed, level)
+
+
+# --------------------------------------------------------------------------------------------
+# The Sec. IV summary
+
+#: Days over which ``converged`` averages each replicate's daily rate (the run's last days).
+CONVERGED_DAYS = 10
+_DAYS_REPORTED = (1, 20, 30, 60)
+
+
+def _with_ci(*names: str) -> tuple[str, ...]:
+    return tuple(k for name in names for k in (name, f"{name}_ci_low", f"{name}_ci_high"))
+
+
+#: Keys of each strategy's entry in :func:`summarize_study`, in order.
+SUMMARY_KEYS: tuple[str, ...] = (
+    *_with_ci(*(f"day{d}" for d in _DAYS_REPORTED), "final"),
+    "last_day",
+    *_with_ci("converged", "ratio_to_random_day20", "ratio_to_random_day30"),
+    "ratio_reference",
+    *_with_ci("day1_gain_over_random"),
+    "days_to_50",
+    *_with_ci(
+        "time_constant_days",
+        "time_constant_approaches",
+        "approaches_per_day",
+        "cumulative_regret",
+        "regret_per_approach",
+    ),
+    "time_constant_r_1",
+    "time_constant_r_inf",
+    "replicates",
+    "days",
+)
+
+#: One line per key of :data:`SUMMARY_KEYS` (``*_ci_low`` / ``*_ci_high`` are its interval).
+SUMMARY_KEY_HELP: dict[str, str] = {
+    "day1": "mean daily success rate on day 1 across replicates (paper: ~18%)",
+    "day20": "mean daily success rate on day 20 (NaN if the run is shorter)",
+    "day30": "mean daily success rate on day 30 (paper: 50% in under 30 days)",
+    "day60": "mean daily success rate on day 60 (NaN if the run is shorter)",
+    "final": "mean daily success rate on the last simulated day",
+    "last_day": "the last simulated day",
+    "converged": (
+        f"mean over replicates of each one's mean rate over the last {CONVERGED_DAYS} days"
+    ),
+    "ratio_to_random_day20": "day-20 success / the random policy's (paper: 3.5x); delta method",
+    "ratio_to_random_day30": "day-30 success / the random policy's (paper: ~4x); delta method",
+    "ratio_reference": "'simulated random' (the log's random strategy) or 'exact random'",
+    "day1_gain_over_random": "day-1 success / random's - 1 (paper: ~40%)",
+    "days_to_50": "first day the mean curve reaches 0.5 (NaN if never)",
+    "time_constant_days": "tau of r(d) = r_inf - (r_inf - r_1) exp(-(d-1)/tau) (paper: 7 days); "
+    "percentile bootstrap over replicates; NaN if the curve is flat",
+    "time_constant_approaches": "tau x mean approaches per day (paper: ~560); bootstrap",
+    "approaches_per_day": "mean approaches per replicate-day (paper Fig. 9: ~80)",
+    "cumulative_regret": "total expected regret sum(p*(t) - p_true) per replicate, whole run",
+    "regret_per_approach": "per replicate: total expected regret / its approaches",
+    "time_constant_r_1": "fitted day-1 level r_1 of the exponential",
+    "time_constant_r_inf": "fitted asymptote r_inf of the exponential (paper: ~46%)",
+    "replicates": "number of replicates",
+    "days": "number of distinct days in the log",
+}
+
+
+def _column(rates: NDArray, day: int) -> NDArray:
+    """Column of ``day`` (1-based), or all-NaN beyond the matrix."""
+    if 1 <= day <= rates.shape[1]:
+        return rates[:, day - 1]
+    return np.full(rates.shape[0], np.nan)
+
+
+def _ratio_interval(num: NDArray, den: NDArray, level: float, paired: bool) -> Interval:
+    """Ratio of means ``R = mean(num) / mean(den)`` with a delta-method Student-t interval.
+
+    ``Var R ~ (Var m_n - 2 R Cov(m_n, m_d) + R^2 Var m_d) / m_d^2``, with ``Var m = s^2 / n``;
+    ``Cov`` is the paired sample covariance over ``n`` when ``paired`` (the same replicate
+    numbers: common random numbers make the two policies' replicates correlated), else 0.
+    Degrees of freedom ``n - 1`` (paired) or ``min(n_n, n_d) - 1``.
+    """
+    nan = float("nan")
+    if paired:
+        both = np.isfinite(num) & np.isfinite(den)
+        num, den = num[both], den[both]
+    else:
+        num, den = num[np.isfinite(num)], den[np.isfinite(den)]
+    n_n, n_d = num.size, den.size
+    if n_n == 0 or n_d == 0:
+        return Interval(nan, nan, nan, 0)
+    m_n, m_d = float(num.mean()), float(den.mean())
+    if m_d == 0:
+        return Interval(nan, nan, nan, min(n_n, n_d))
+    ratio = m_n / m_d
+    if min(n_n, n_d) < 2:
+        return Interval(ratio, nan, nan, min(n_n, n_d))
+    if paired:
+        (var_n, cov), (_, var_d) = np.cov(num, den, ddof=1) / n_n
+    else:
+        var_n, var_d, cov = num.var(ddof=1) / n_n, den.var(ddof=1) / n_d, 0.0
+    var = max(var_n - 2.0 * ratio * cov + ratio * ratio * var_d, 0.0) / (m_d * m_d)
+    half = float(stats.t.ppf(0.5 + level / 2, min(n_n, n_d) - 1) * math.sqrt(var))
+    return Interval(ratio, ratio - half, ratio + half, min(n_n, n_d))
+
+
+def _put(row: dict[str, float | str], name: str, ci: Interval) -> None:
+    row[name], row[f"{name}_ci_low"], row[f"{name}_ci_high"] = (
+        float(ci.mean),
+        float(ci.low),
+        float(ci.high),
+    )
+
+
+def _strategy_seed(seed: int, name: str) -> np.random.SeedSequence:
+    return np.random.SeedSequence(seed, spawn_key=(zlib.crc32(name.encode()),))
+
+
+def summarize_study(
+    log: pd.DataFrame,
+    scenario: Scenario,
+    level: float = 0.95,
+    n_boot: int = 200,
+    seed: int = 0,
+) -> dict[str, dict[str, float | str]]:
+    """The paper's Sec. IV numbers for each strategy of a study, with intervals.
+
+    Per strategy, the keys :data:`SUMMARY_KEYS` (described in :data:`SUMMARY_KEY_HELP`). Daily
+    rates are per replicate (``|T_s| / |T|`` of that day) and averaged across replicates with a
+    Student-t interval (:func:`mean_interval`); days beyond the log's last day are NaN.
+
+    Ratios to random (``ratio_to_random_day20/30``, ``day1_gain_over_random = day1 / random - 1``)
+    are ratios of means. With a strategy named ``"random"`` in the log the denominator is its
+    per-replicate rates on that day, and the interval is the delta method (paired by replicate
+    number when both strategies ran the same replicates -- common random numbers correlate them
+    -- else independent); ``ratio_reference = "simulated random"``. Otherwise the denominator is
+    the exact :func:`~engage.expected.random_expected` and the interval is the numerator's
+    divided by it; ``ratio_reference = "exact random"``.
+
+    The time constant is :func:`bootstrap_time_constant` on the replicate x day matrix (a
+    percentile bootstrap over replicates, seeded per strategy from ``seed``), and the regret is
+    :func:`expected_regret` summed per replicate over the run.
+
+    Args:
+        log: Trial log of one or more strategies (``strategy, replicate, day, time_h, success,
+            p_true``); a log without ``strategy`` is one strategy named ``"all"``.
+        scenario: The world that produced the log (for the regret and the exact random rate).
+        level: Coverage of every interval.
+        n_boot: Bootstrap resamples for the time constant.
+        seed: Seed of the bootstrap.
+
+    Returns:
+        ``{strategy: {key: value}}``, strategies sorted (in category order for a categorical
+        ``strategy`` column, as :func:`engage.study.load_study` gives); every value a ``float``
+        (NaN allowed) except ``ratio_reference``, a string. JSON-serialisable.
+
+    Raises:
+        LogFormatError: A required column is missing.
+
+    Example:
+        >>> from engage.scenario_file import load_scenario
+        >>> from engage.simulation import SimulationConfig, simulate
+        >>> from engage.strategies import make_strategy
+        >>> world = load_scenario("paper")
+        >>> config = SimulationConfig(n_days=3, n_replicates=4)
+        >>> log = pd.concat([simulate(world, make_strategy(s), config)
+        ...                  for s in ("random", "oracle")], ignore_index=True)
+        >>> summary = summarize_study(log, world, n_boot=20)
+        >>> summary["oracle"]["ratio_reference"], summary["oracle"]["cumulative_regret"]
+        ('simulated random', 0.0)
+        >>> summary["oracle"]["day20"]  # the run has 3 days
+        nan
+    """
+    _require_columns(log, ("replicate", "day", "time_h", "success", "p_true"), "summarize_study")
+    if "strategy" not in log.columns:
+        log = log.assign(strategy="all")
+    regret = expected_regret(log, scenario)
+    groups = {
+        str(name): group for name, group in regret.groupby("strategy", observed=True, sort=True)
+    }
+    reference = None
+    if "random" in groups:
+        reference = _matrices(groups["random"])
+    exact_random = None if reference is not None else random_expected(scenario)
+    nan = float("nan")
+
+    summary: dict[str, dict[str, float | str]] = {}
+    for name, group in groups.items():
+        reps, days, rates, counts = _matrices(group)
+        row: dict[str, float | str] = {}
+        for day in _DAYS_REPORTED:
+            _put(row, f"day{day}", mean_interval(_column(rates, day), level))
+        last = int(days[-1]) if days.size else 0
+        _put(row, "final", mean_interval(_column(rates, last), level))
+        row["last_day"] = float(last) if last else nan
+        window = rates[:, max(0, last - CONVERGED_DAYS) :]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows -> NaN
+            per_rep = np.nanmean(window, axis=1) if window.size else np.array([])
+        _put(row, "converged", mean_interval(per_rep, level))
+
+        def ratio(day: int, reps=reps, rates=rates) -> Interval:
+            if reference is None:
+                ci = mean_interval(_column(rates, day), level)
+                return Interval(
+                    ci.mean / exact_random, ci.low / exact_random, ci.high / exact_random, ci.n
+                )
+            ref_reps, _, ref_rates, _ = reference
+            num, den = _column(rates, day), _column(ref_rates, day)
+            if np.array_equal(reps, ref_reps):
+                return _ratio_interval(num, den, level, paired=True)
+            return _ratio_interval(num, den, level, paired=False)
+
+        for day in (20, 30):
+            _put(row, f"ratio_to_random_day{day}", ratio(day))
+        row["ratio_reference"] = "exact random" if reference is None else "simulated random"
+        r1 = ratio(1)
+        _put(row, "day1_gain_over_random", Interval(r1.mean - 1, r1.low - 1, r1.high - 1, r1.n))
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            curve = np.nanmean(rates, axis=0) if rates.size else np.array([])
+        reached = np.nonzero(curve >= 0.5)[0]
+        row["days_to_50"] = float(days[reached[0]]) if reached.size else nan
+
+        rng = np.random.default_rng(_strategy_seed(seed, name))
+        tau = bootstrap_time_constant(days, rates, counts, n_boot, rng, level)
+        _put(row, "time_constant_days", tau.tau_days)
+        _put(row, "time_constant_approaches", tau.tau_approaches)
+        _put(row, "approaches_per_day", mean_interval(counts.mean(axis=1), level))
+        totals = group.groupby("replicate", sort=True)[["regret", "approaches"]].sum()
+        _put(row, "cumulative_regret", mean_interval(totals["regret"], level))
+        _put(
+            row,
+            "regret_per_approach",
+            mean_interval(totals["regret"] / totals["approaches"], level),
+        )
+        row["time_constant_r_1"] = float(tau.fit.r_1)
+        row["time_constant_r_inf"] = float(tau.fit.r_inf)
+        row["replicates"] = float(reps.size)
+        row["days"] = float(group["day"].nunique())
+        summary[name] = {key: row[key] for key in SUMMARY_KEYS}
+    return summary
+
+
+# --------------------------------------------------------------------------------------------
+# Learning curves
+
+
+def _grouped_interval(
+    frame: pd.DataFrame, keys: list[str], column: str, level: float, prefix: str
+) -> pd.DataFrame:
+    """Per group of ``keys``: what :func:`mean_interval` gives for ``column``, vectorised."""
+    stats_ = (
+        frame.groupby(keys, observed=True, sort=True)[column]
+        .agg(["mean", "std", "count"])
+        .reset_index()
+    )
+    n = stats_["count"].to_numpy(dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = stats.t.ppf(0.5 + level / 2, np.where(n > 1, n - 1, np.nan))
+        half = q * stats_["std"].to_numpy() / np.sqrt(n)
+    mean = stats_["mean"].to_numpy()
+    return stats_[keys].assign(
+        **{prefix: mean, f"{prefix}_ci_low": mean - half, f"{prefix}_ci_high": mean + half}
+    )
+
+
+def learning_curves(
+    log: pd.DataFrame, level: float = 0.95, scenario: Scenario | None = None
+) -> pd.DataFrame:
+    """Per (strategy, day): the mean learning curve (Fig. 8), approaches (Fig. 9) and regret.
+
+    The success-rate and approach columns are :func:`summarize_days` (``success_rate``,
+    ``ci_low``, ``ci_high``, ``approaches``, ``approaches_ci_low/high``, ``replicates``). With a
+    ``scenario``, the expected regret of :func:`expected_regret` is merged in: ``regret`` (the
+    day's, mean across replicates) and ``cumulative_regret`` (up to and including the day), each
+    with its Student-t ``*_ci_low`` / ``*_ci_high``. Without one there are no regret columns.
+
+    Args:
+        log: Trial log.
+        level: Coverage of every interval.
+        scenario: The world that produced the log; needed for the regret columns.
+
+    Returns:
+        One row per (strategy, day).
+
+    Example:
+        >>> from engage.scenario_file import load_scenario
+        >>> from engage.simulation import SimulationConfig, simulate
+        >>> from engage.strategies import make_strategy
+        >>> world = load_scenario("paper")
+        >>> log = simulate(world, make_strategy("random"), SimulationConfig(n_days=3,
+        ...                n_replicates=4))
+        >>> curves = learning_curves(log, scenario=world)
+        >>> curves["day"].tolist(), bool(curves["cumulative_regret"].is_monotonic_increasing)
+        ([1, 2, 3], True)
+    """
+    curves = summarize_days(log, level)
+    if scenario is None:
+        return curves
+    regret = expected_regret(log, scenario)
+    keys = [k for k in ("strategy", "day") if k in regret.columns]
+    for column in ("regret", "cumulative_regret"):
+        interval = _grouped_interval(regret, keys, column, level, column)
+        interval = interval.astype({k: curves[k].dtype for k in keys})  # keep summarize_days'
+        curves = curves.merge(interval, on=keys, how="left")
+    return curves

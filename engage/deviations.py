@@ -95,6 +95,16 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "Finer than the Normal jitter (sd 0.5 m) of Eq. 12, so the grid does not limit the policy.",
     ),
     Deviation(
+        "Learning time constant (result)",
+        "'If we fit an exponential to the learning curve ... a learning time constant of 7 days' "
+        "(~560 approaches); the fit's form and days are not given.",
+        "r(d) = r_inf - (r_inf - r_1) exp(-(d - 1)/tau) fitted to the mean of 300 replicates over "
+        "all 60 days, with a replicate bootstrap: tau ~ 3.6 days (~290 approaches).",
+        "engage's curve matches the paper's other anchors (day 1 ~19%, 50% by day 19, ~52% "
+        "converged, 3.7x random at day 20) but rises faster: the ground truth is a "
+        "reconstruction (Fig. 3 is only a picture) and the paper's fitting procedure is unknown.",
+    ),
+    Deviation(
         "Success rate of a policy",
         "Success rate = |T_s| / |T| (Problem 1).",
         "Expected rates are arrival-weighted averages of p over T x D, computed by quadrature.",

@@ -42,6 +42,7 @@ from engage.arrivals import sample_arrivals
 from engage.errors import ConfigError
 from engage.scenario import Scenario
 from engage.strategies.base import Strategy
+from engage.threads import single_threaded
 
 __all__ = ["LOG_COLUMNS", "SimulationConfig", "replicate_generators", "simulate"]
 
@@ -140,6 +141,8 @@ def simulate(
 ) -> pd.DataFrame:
     """Run Algorithm 1 for a batch of replicates and return the trial log.
 
+    Runs with one thread per pool (:func:`engage.threads.single_threaded`).
+
     Args:
         scenario: The world.
         strategy: The strategy (reset here with :meth:`~engage.strategies.Strategy.start`).
@@ -155,6 +158,13 @@ def simulate(
     ids = list(range(config.n_replicates)) if replicates is None else [int(r) for r in replicates]
     if not ids:
         raise ConfigError("replicates is empty: give at least one replicate number")
+    with single_threaded():
+        return _simulate(scenario, strategy, config, ids, progress)
+
+
+def _simulate(
+    scenario: Scenario, strategy: Strategy, config: SimulationConfig, ids: list[int], progress: bool
+) -> pd.DataFrame:
     n = len(ids)
     strategy.start(scenario, n)
     generators = [replicate_generators(config.seed, strategy.name, r) for r in ids]

@@ -9,6 +9,11 @@ with ``DIR/manifest.json`` describing the whole configuration.
   :func:`engage.simulation.replicate_generators`), so its trials do not depend on the block it ran
   in, the number of workers, the order units finish in, or on how many replicates the study has:
   extending a study from 300 to 400 replicates leaves the first 300 unchanged.
+- **Variants.** A strategy entry is a registry name, optionally with learner overrides:
+  ``"paper-mixed:likelihood=bernoulli"`` or ``"ucb:preset=fitted,engine=exact"`` (keys
+  ``preset``, ``engine``, ``likelihood``). The label is what the trial log's ``strategy`` column
+  holds. Strategies can be added to an existing study folder: each label's results depend only on
+  the study's other fields.
 - **Parallel.** Units run in worker processes with joblib (``workers``), or on a Dask
   distributed cluster (``scheduler="tcp://host:port"``; the workers must see ``DIR``).
 - **Persisted and resumable.** Each unit is written to a temporary file and renamed, so an
@@ -60,9 +65,37 @@ __all__ = [
 
 _MANIFEST = "manifest.json"
 _TRIALS = "trials"
-#: Fields that may differ between runs into the same folder: more replicates extend a study, and
-#: the block size only changes how replicates are grouped, never their results.
-_EXTENSIBLE = ("n_replicates", "block_size")
+#: Fields that may differ between runs into the same folder: more replicates or strategies extend
+#: a study, and the block size only changes how replicates are grouped, never their results.
+_EXTENSIBLE = ("n_replicates", "block_size", "strategies")
+_OVERRIDES = ("preset", "engine", "likelihood")
+
+
+def parse_label(label: str) -> tuple[str, dict[str, str]]:
+    """Split ``"name:key=value,key=value"`` into the registry name and learner overrides.
+
+    Example:
+        >>> parse_label("paper-mixed:likelihood=bernoulli")
+        ('paper-mixed', {'likelihood': 'bernoulli'})
+
+    Raises:
+        ConfigError: A malformed entry or an unknown key.
+    """
+    name, _, rest = label.partition(":")
+    overrides: dict[str, str] = {}
+    for item in filter(None, rest.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep or key not in _OVERRIDES or not value:
+            raise ConfigError(
+                f"strategy {label!r}: {item!r} is not key=value with a key in {list(_OVERRIDES)}"
+            )
+        overrides[key] = value
+    return name, overrides
+
+
+def _folder_name(label: str) -> str:
+    """A file-system-safe folder name for a strategy label."""
+    return label.replace(":", "__").replace("=", "-").replace(",", "_")
 
 
 @dataclass(frozen=True)
@@ -70,7 +103,8 @@ class StudyConfig:
     """Everything that defines a study's results.
 
     Args:
-        strategies: Registry names, e.g. ``("paper-mixed", "random", "oracle")``.
+        strategies: Strategy labels: registry names, e.g. ``("paper-mixed", "random", "oracle")``,
+            optionally with learner overrides (``"paper-mixed:likelihood=bernoulli"``).
         n_replicates: Independent robots per strategy (the paper: 300).
         n_days: Days per robot (the paper: 60).
         seed: Root seed.
@@ -101,7 +135,8 @@ class StudyConfig:
 
         if not self.strategies:
             raise ConfigError("strategies is empty: give at least one strategy")
-        for name in self.strategies:
+        for label in self.strategies:
+            name, _ = parse_label(label)
             if name not in STRATEGIES:
                 raise ConfigError(
                     f"unknown strategy {name!r}; valid strategies: {', '.join(STRATEGIES)}"
@@ -114,18 +149,26 @@ class StudyConfig:
         for name in self.strategies:
             self.learner_for(name)  # validates preset, engine and likelihood
 
-    def learner_for(self, name: str) -> LearnerConfig | None:
-        """The learner of strategy ``name`` (``None`` for the baselines)."""
+    def learner_for(self, label: str) -> LearnerConfig | None:
+        """The learner of strategy ``label`` (``None`` for the baselines).
+
+        Raises:
+            ConfigError: Invalid learner settings, or overrides given to a baseline.
+        """
         from engage.strategies import STRATEGIES, LearningStrategy
 
+        name, overrides = parse_label(label)
         cls = STRATEGIES[name]
         if not issubclass(cls, LearningStrategy):
+            if overrides:
+                raise ConfigError(f"strategy {label!r}: a baseline has no learner to configure")
             return None
-        return LearnerConfig(
-            preset=self.preset or cls.default_preset,
-            engine=self.engine,
-            likelihood=self.likelihood,
-        )
+        settings = {
+            "preset": self.preset or cls.default_preset,
+            "engine": self.engine,
+            "likelihood": self.likelihood,
+        }
+        return LearnerConfig(**(settings | overrides))
 
     def simulation_config(self) -> SimulationConfig:
         """The per-unit :class:`~engage.simulation.SimulationConfig`."""
@@ -165,8 +208,8 @@ class Unit:
 
     @property
     def filename(self) -> str:
-        """``<strategy>/replicates-<start>-<stop>.parquet``."""
-        return f"{self.strategy}/replicates-{self.start:05d}-{self.stop:05d}.parquet"
+        """``<strategy folder>/replicates-<start>-<stop>.parquet``."""
+        return f"{_folder_name(self.strategy)}/replicates-{self.start:05d}-{self.stop:05d}.parquet"
 
     @classmethod
     def from_path(cls, path: Path) -> Unit | None:
@@ -204,7 +247,7 @@ class StudyResult:
 
 def _done_replicates(folder: Path, strategy: str) -> set[int]:
     done: set[int] = set()
-    for path in (folder / _TRIALS / strategy).glob("replicates-*.parquet"):
+    for path in (folder / _TRIALS / _folder_name(strategy)).glob("replicates-*.parquet"):
         unit = Unit.from_path(path)
         if unit is not None:
             done.update(range(unit.start, unit.stop))
@@ -234,10 +277,11 @@ def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Un
     return units
 
 
-def _make_strategy(config: StudyConfig, name: str):
+def _make_strategy(config: StudyConfig, label: str):
     from engage.strategies import make_strategy
 
-    learner = config.learner_for(name)
+    name, _ = parse_label(label)
+    learner = config.learner_for(label)
     return make_strategy(name) if learner is None else make_strategy(name, learner=learner)
 
 
@@ -261,6 +305,7 @@ def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> tuple[Unit,
         config.simulation_config(),
         replicates=range(unit.start, unit.stop),
     )
+    log["strategy"] = pd.Categorical([unit.strategy] * len(log))
     path = Path(folder) / _TRIALS / unit.filename
     path.parent.mkdir(parents=True, exist_ok=True)
     write_log(log, path)
@@ -298,6 +343,7 @@ def _write_manifest(config: StudyConfig, folder: Path, result: StudyResult | Non
     old = json.loads(path.read_text()) if path.exists() else {}
     manifest = {
         "config": config.to_dict(),
+        "strategies": list(dict.fromkeys([*old.get("strategies", []), *config.strategies])),
         "identity": config.identity(),
         "config_hash": config.hash(),
         "provenance": run_provenance(),
@@ -421,16 +467,19 @@ def load_study(folder: str | Path, strategies: Sequence[str] | None = None) -> p
         ConfigError: ``folder`` is not a study folder or holds no trials.
     """
     manifest = load_manifest(folder)
-    order = list(manifest["config"]["strategies"])
+    order = list(manifest.get("strategies", manifest["config"]["strategies"]))
     wanted = order if strategies is None else list(strategies)
+    unknown = [s for s in wanted if s not in order]
+    if unknown:
+        raise ConfigError(f"{folder}: no strategy {unknown[0]!r} (the study has {order})")
     paths = sorted(
         p
         for name in wanted
-        for p in (Path(folder) / _TRIALS / name).glob("replicates-*.parquet")
+        for p in (Path(folder) / _TRIALS / _folder_name(name)).glob("replicates-*.parquet")
         if Unit.from_path(p) is not None
     )
     if not paths:
         raise ConfigError(f"{folder}: no trial files yet (run the study first)")
     log = pd.concat([pd.read_parquet(p) for p in paths], ignore_index=True)
-    log["strategy"] = pd.Categorical(log["strategy"].astype(str), categories=order)
+    log["strategy"] = pd.Categorical(log["strategy"].astype(str), categories=wanted)
     return log.sort_values(["strategy", "replicate", "trial"], kind="stable").reset_index(drop=True)

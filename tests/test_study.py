@@ -128,3 +128,35 @@ def test_sigkill_then_resume_gives_identical_results(tmp_path):
     clean = tmp_path / "clean"
     subprocess.run([*command[:-1], str(clean)], env=env, check=True)
     pd.testing.assert_frame_equal(load_study(killed), load_study(clean))
+
+
+def test_variants_and_added_strategies_share_a_folder(tmp_path):
+    base = StudyConfig(strategies=("paper-mixed",), n_replicates=3, n_days=2)
+    run_study(base, tmp_path, progress=False)
+    more = StudyConfig(
+        strategies=("paper-mixed", "paper-mixed:likelihood=bernoulli", "random"),
+        n_replicates=3,
+        n_days=2,
+    )
+    result = run_study(more, tmp_path, progress=False)
+    assert result.units_run == 2  # paper-mixed was already done
+    log = load_study(tmp_path)
+    assert list(log["strategy"].cat.categories) == list(more.strategies)
+    assert set(log["strategy"]) == set(more.strategies)
+    assert more.learner_for("paper-mixed:likelihood=bernoulli").likelihood == "bernoulli"
+    assert more.learner_for("random") is None
+    only = load_study(tmp_path, strategies=["random"])
+    assert set(only["strategy"]) == {"random"}
+
+
+@pytest.mark.parametrize(
+    ("label", "match"),
+    [
+        ("paper-mixed:colour=red", "key=value"),
+        ("random:preset=paper", "baseline"),
+        ("ucb:engine=warp", "valid engines"),
+    ],
+)
+def test_bad_variant_labels(label, match):
+    with pytest.raises(ConfigError, match=match):
+        StudyConfig(strategies=(label,))

@@ -1,0 +1,39 @@
+"""One thread per process, for the duration of a simulation.
+
+Every per-trial operation in engage is a small linear-algebra call; with default settings on a
+few cores, torch's OpenMP pool and NumPy/SciPy's OpenBLAS pool fight over the cores and a
+simulation ran up to 40x slower (NOTES-performance: a fit loop 14x slower). engage parallelises
+over replicates and processes instead, so :func:`single_threaded` limits both pools to one thread
+while engage works and restores the caller's settings afterwards.
+
+Example:
+    >>> import torch
+    >>> before = torch.get_num_threads()
+    >>> with single_threaded():
+    ...     torch.get_num_threads()
+    1
+    >>> torch.get_num_threads() == before
+    True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+__all__ = ["single_threaded"]
+
+
+@contextmanager
+def single_threaded() -> Iterator[None]:
+    """Limit torch and the BLAS/OpenMP pools to one thread; restore them on exit."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        torch.set_num_threads(previous)

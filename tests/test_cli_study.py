@@ -1,0 +1,124 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from engage.analysis import SUMMARY_KEYS
+
+FIELDS = (
+    "day1",
+    "day20",
+    "day60",
+    "ratio_to_random_day20",
+    "time_constant_days",
+    "time_constant_approaches",
+    "approaches_per_day",
+    "cumulative_regret",
+)
+
+
+def run_cli(*args):
+    env = os.environ | {"PYTHONWARNINGS": "ignore"}
+    return subprocess.run(
+        [sys.executable, "-m", "engage.cli", *args], capture_output=True, text=True, env=env
+    )
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("study") / "s"
+    result = run_cli(
+        "study",
+        "--strategy",
+        "paper-mixed",
+        "--strategy",
+        "random",
+        "--replicates",
+        "4",
+        "--days",
+        "21",
+        "--out",
+        str(folder),
+        "--workers",
+        "1",
+        "--quiet",
+    )
+    assert result.returncode == 0, result.stderr
+    return folder
+
+
+def test_summary_json_has_the_fields_with_intervals(study):
+    result = run_cli("summary", str(study), "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert set(summary) == {"paper-mixed", "random"}
+    row = summary["paper-mixed"]
+    assert set(SUMMARY_KEYS) <= set(row)
+    for key in FIELDS:
+        assert key in row
+        if key not in ("day60",):
+            assert f"{key}_ci_low" in row and f"{key}_ci_high" in row
+    assert row["day60"] is None  # a 21-day study has no day 60 (NaN -> null)
+    assert row["ratio_reference"] == "simulated random"
+    assert row["day20"] > 0 and row["approaches_per_day"] > 50
+
+
+def test_summary_text(study):
+    result = run_cli("summary", str(study))
+    assert result.returncode == 0 and "paper-mixed:" in result.stdout and "day1" in result.stdout
+
+
+def test_rerun_resumes_and_other_config_is_refused(study):
+    again = run_cli(
+        "study",
+        "--strategy",
+        "paper-mixed",
+        "--strategy",
+        "random",
+        "--replicates",
+        "4",
+        "--days",
+        "21",
+        "--out",
+        str(study),
+        "--workers",
+        "1",
+    )
+    assert again.returncode == 0 and "0 units run" in again.stdout
+    other = run_cli(
+        "study",
+        "--strategy",
+        "random",
+        "--replicates",
+        "4",
+        "--days",
+        "5",
+        "--out",
+        str(study),
+        "--quiet",
+    )
+    assert other.returncode == 2 and "different study" in other.stderr
+    assert len(other.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--strategy", "nope"], "valid strategies"),
+        (["--strategy", "random", "--replicates", "0"], "--replicates"),
+        (["--strategy", "random", "--workers", "0"], "--workers"),
+        (["--strategy", "random:preset=paper"], "baseline"),
+    ],
+)
+def test_bad_study_values(tmp_path, args, match):
+    out = tmp_path / "s"
+    result = run_cli("study", *args, "--out", str(out), "--quiet")
+    assert result.returncode == 2 and match in result.stderr
+    assert not out.exists()
+
+
+def test_summary_of_a_non_study(tmp_path):
+    result = run_cli("summary", str(tmp_path))
+    assert result.returncode == 2 and "not a study folder" in result.stderr
