@@ -7,6 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 SMOKE  ?= 0
+JOBS   ?= 2
 # One thread per process: torch (OpenMP/MKL) and NumPy/SciPy (OpenBLAS) pools fight over the cores
 # otherwise (NOTES-performance: a 14x slow-down); engage parallelises over replicates instead.
 export OMP_NUM_THREADS ?= 1
@@ -40,9 +41,9 @@ test: install
 test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow"
 
-## Execute every notebook with papermill into reports/ and write reports/index.md (SMOKE=1: tiny runs).
+## Execute every notebook with papermill into reports/ and write reports/index.md (SMOKE=1: tiny runs; JOBS=2 side by side).
 report: install
-	$(BIN)/python -m engage.report all --smoke $(SMOKE)
+	$(BIN)/python -m engage.report all --smoke $(SMOKE) --jobs $(JOBS)
 
 ## Execute one notebook, e.g. `make reports/notebooks/01-scenario.ipynb`.
 reports/notebooks/%.ipynb: notebooks/%.ipynb install

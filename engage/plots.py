@@ -28,6 +28,7 @@ __all__ = [
     "STRATEGY_COLOURS",
     "plot_approaches_per_day",
     "plot_arrivals",
+    "plot_cumulative_regret",
     "plot_daily_success",
     "plot_distance_decisions",
     "plot_learned_model",
@@ -49,6 +50,10 @@ STRATEGY_COLOURS: dict[str, str] = {
     "ucb": "#ff7f0e",
     "thompson": "#9467bd",
     "paper-mixed-bernoulli": "#8c564b",
+    "paper-mixed:likelihood=bernoulli": "#8c564b",
+    "paper-mixed:preset=paper": "#000000",
+    "paper-mixed:preset=fitted": "#e377c2",
+    "ucb:preset=fitted": "#bcbd22",
 }
 _POSITION_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860")
 
@@ -337,4 +342,33 @@ def plot_time_constant(
     ax.set_ylabel("Success rate")
     ax.set_ylim(0, 1)
     ax.legend(loc="lower right")
+    return fig
+
+
+def plot_cumulative_regret(curves: pd.DataFrame) -> Figure:
+    """Cumulative expected regret against the oracle by day, mean and 95% band per strategy.
+
+    Args:
+        curves: :func:`engage.analysis.learning_curves` with a scenario (columns ``strategy``,
+            ``day``, ``cumulative_regret``, ``cumulative_regret_ci_low/high``).
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    for name, group in curves.groupby("strategy", observed=True, sort=False):
+        group = group.sort_values("day")
+        colour = strategy_colour(str(name))
+        ax.plot(group["day"], group["cumulative_regret"], color=colour, label=str(name))
+        ax.fill_between(
+            group["day"],
+            group["cumulative_regret_ci_low"],
+            group["cumulative_regret_ci_high"],
+            color=colour,
+            alpha=0.2,
+            lw=0,
+        )
+    ax.set_xlabel("Day")
+    ax.set_ylabel("Cumulative expected regret (lost engagements)")
+    ax.set_xlim(left=1)
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper left", fontsize=9)
+    ax.set_title("Regret against the oracle: Σ (p*(t) − p(position, t, d)) over approaches")
     return fig

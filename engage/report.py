@@ -1,9 +1,10 @@
 """The report: execute the notebooks with papermill and write ``reports/index.md``.
 
-``make report`` calls ``python -m engage.report all``: every ``notebooks/*.ipynb`` is executed in
-order by papermill into ``reports/notebooks/`` (with ``smoke`` passed as a parameter), exported to
-HTML in ``reports/html/``, timed, and then :func:`build_index` writes ``reports/index.md`` from
-what the notebooks saved:
+``make report`` calls ``python -m engage.report all``: every ``notebooks/*.ipynb`` is executed by
+papermill (each in its own process, ``--jobs`` side by side, the notebooks of each
+:data:`SEQUENTIAL_GROUPS` entry in order) into ``reports/notebooks/`` (with ``smoke`` passed as
+a parameter), exported to HTML in ``reports/html/``, timed, and then :func:`build_index` writes
+``reports/index.md`` from what the notebooks saved:
 
 - tables under ``reports/tables/`` (:func:`save_table`: Markdown and CSV);
 - the "paper vs engage" rows each notebook records with :func:`record_comparison`;
@@ -40,7 +41,10 @@ __all__ = [
     "save_table",
 ]
 
-_RUNS_FILE = "runs.json"
+_RUNS_DIR = "runs"
+#: Notebooks that must run one after the other (04 extends the study folder 03 writes); all
+#: other notebooks are independent and may run side by side (``--jobs``).
+SEQUENTIAL_GROUPS: tuple[tuple[str, ...], ...] = (("03-study", "04-strategies"),)
 _PACKAGES = ("engage", "torch", "gpytorch", "botorch", "numpy", "scipy", "pandas", "papermill")
 
 
@@ -151,14 +155,14 @@ def execute_notebook(notebook: Path, smoke: bool = False) -> float:
     elapsed = time.perf_counter() - start
     body, _ = HTMLExporter().from_notebook_node(nbformat.read(output, as_version=4))
     (html_dir / f"{notebook.stem}.html").write_text(body)
-    runs_path = reports_dir() / _RUNS_FILE
-    runs = json.loads(runs_path.read_text()) if runs_path.exists() else {}
-    runs[notebook.stem] = {
+    runs_dir = reports_dir() / _RUNS_DIR
+    runs_dir.mkdir(exist_ok=True)
+    record = {
         "seconds": round(elapsed, 1),
         "smoke": bool(smoke),
         "finished": _dt.datetime.now().isoformat(timespec="seconds"),
     }
-    runs_path.write_text(json.dumps(runs, indent=2))
+    (runs_dir / f"{notebook.stem}.json").write_text(json.dumps(record, indent=2))
     return elapsed
 
 
@@ -184,6 +188,10 @@ def build_index(smoke: bool = False) -> Path:
     else:
         lines += ["(no notebook recorded a comparison)", ""]
 
+    comparison_table = root / "tables" / "04-strategy-comparison.md"
+    if comparison_table.exists():
+        lines += ["## Strategy comparison", "", comparison_table.read_text(), ""]
+
     lines += ["## Deviations from the paper", ""]
     dev = pd.DataFrame(
         [(d.topic, d.paper, d.engage, d.why) for d in DEVIATIONS],
@@ -191,8 +199,7 @@ def build_index(smoke: bool = False) -> Path:
     )
     lines += [_markdown(dev), ""]
 
-    runs_path = root / _RUNS_FILE
-    runs = json.loads(runs_path.read_text()) if runs_path.exists() else {}
+    runs = {p.stem: json.loads(p.read_text()) for p in sorted((root / _RUNS_DIR).glob("*.json"))}
     lines += [
         "## Notebooks",
         "",
@@ -231,6 +238,54 @@ def build_index(smoke: bool = False) -> Path:
     return path
 
 
+def _groups(notebooks: list[Path]) -> list[list[Path]]:
+    """Notebooks grouped into lanes: each :data:`SEQUENTIAL_GROUPS` entry is one lane."""
+    by_stem = {nb.stem: nb for nb in notebooks}
+    lanes: list[list[Path]] = []
+    grouped: set[str] = set()
+    for group in SEQUENTIAL_GROUPS:
+        lane = [by_stem[s] for s in group if s in by_stem]
+        if lane:
+            lanes.append(lane)
+            grouped.update(nb.stem for nb in lane)
+    lanes += [[nb] for nb in notebooks if nb.stem not in grouped]
+    return lanes
+
+
+def _run_lane(lane: list[Path], smoke: bool) -> list[str]:
+    """Execute a lane's notebooks in order, each in its own process; return the failures."""
+    failed = []
+    for nb in lane:
+        print(f"[report] executing {nb.name} (smoke={smoke})", flush=True)
+        command = [
+            sys.executable,
+            "-m",
+            "engage.report",
+            "run",
+            str(nb),
+            "--smoke",
+            str(int(smoke)),
+        ]
+        done = subprocess.run(command, capture_output=True, text=True)
+        if done.returncode != 0:
+            print(f"[report] FAILED: {nb.name}\n{done.stderr[-3000:]}", file=sys.stderr, flush=True)
+            failed.append(nb.name)
+        else:
+            finished = [line for line in done.stdout.splitlines() if line.startswith("[report]")]
+            print(finished[0] if finished else f"[report] {nb.name} done", flush=True)
+    return failed
+
+
+def _run_groups(lanes: list[list[Path]], smoke: bool, jobs: int) -> list[str]:
+    from concurrent.futures import ThreadPoolExecutor
+
+    # longest lanes first, so the short notebooks fill in beside them
+    lanes = sorted(lanes, key=len, reverse=True)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        results = list(pool.map(lambda lane: _run_lane(lane, smoke), lanes))
+    return [name for failed in results for name in failed]
+
+
 def _markdown(frame: pd.DataFrame) -> str:
     """A Markdown table with ``|`` inside cells escaped."""
     escaped = frame.apply(lambda col: col.astype(str).str.replace("|", r"\|", regex=False))
@@ -247,26 +302,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("action", choices=["all", "run", "index"])
     parser.add_argument("notebook", nargs="?", help="with 'run': the notebook to execute")
     parser.add_argument("--smoke", type=int, choices=[0, 1], default=0)
+    parser.add_argument("--jobs", type=int, default=2, help="notebooks executed side by side")
     args = parser.parse_args(argv)
     smoke = bool(args.smoke)
     if args.action == "run" and not args.notebook:
         parser.error("'run' needs a notebook path")
-    notebooks = _notebooks() if args.action == "all" else []
+    failed: list[str] = []
     if args.action == "run":
-        notebooks = [Path(args.notebook)]
-    if args.action == "all":
-        (reports_dir() / _RUNS_FILE).unlink(missing_ok=True)
-        for stale in (reports_dir() / "tables").glob("comparison-*.csv"):
-            stale.unlink()
-    failed = []
-    for nb in notebooks:
-        print(f"[report] executing {nb.name} (smoke={smoke})", flush=True)
+        notebook = Path(args.notebook)
         try:
-            seconds = execute_notebook(nb, smoke=smoke)
-            print(f"[report] {nb.name}: {seconds:.1f} s", flush=True)
+            seconds = execute_notebook(notebook, smoke=smoke)
+            print(f"[report] {notebook.name}: {seconds:.1f} s", flush=True)
         except RuntimeError as err:
             print(f"[report] FAILED: {err}", file=sys.stderr, flush=True)
-            failed.append(nb.name)
+            failed.append(notebook.name)
+    if args.action == "all":
+        for stale in [
+            *(reports_dir() / _RUNS_DIR).glob("*.json"),
+            *(reports_dir() / "tables").glob("comparison-*.csv"),
+        ]:
+            stale.unlink()
+        start = time.perf_counter()
+        failed = _run_groups(_groups(_notebooks()), smoke, max(1, args.jobs))
+        print(f"[report] notebooks done in {time.perf_counter() - start:.1f} s", flush=True)
     index = build_index(smoke=smoke)
     print(f"[report] wrote {index}")
     if failed:

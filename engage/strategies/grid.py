@@ -16,10 +16,12 @@ and distance ties.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from numpy.typing import NDArray
 
 from engage.errors import ConfigError
@@ -184,6 +186,7 @@ class LearningStrategy(Strategy):
         super().start(scenario, n_replicates)
         self.grid_ = DistanceGrid(tuple(scenario.distance_bounds_m), self.n_grid)
         self.learner_ = self._learner()
+        self.hyperparameter_history_: list[tuple[int, list]] = []
         surrogate = self._new_surrogate()
         surrogate.start(
             n_replicates, scenario.n_positions, scenario.time_bounds_h, scenario.distance_bounds_m
@@ -209,9 +212,29 @@ class LearningStrategy(Strategy):
         )
 
     def end_day(self, day: int) -> None:
-        """Refit the hyperparameters if the learner's schedule says so (``fitted`` preset)."""
+        """Refit the hyperparameters if the learner's schedule says so (``fitted`` preset).
+
+        After each refit the new hyperparameters of every model are appended to
+        :attr:`hyperparameter_history_` (see :meth:`hyperparameter_trace`).
+        """
         if self.learner_ is not None and self.learner_.should_refit(day):
             self.learner_.refit(self.surrogate_)
+            self.hyperparameter_history_.append((day, self.surrogate_.hyperparameters()))
+
+    def hyperparameter_trace(self) -> pd.DataFrame:
+        """The fitted hyperparameters after each refit: one row per (day, replicate, position).
+
+        Columns ``day``, ``replicate`` (0-based within this run), ``position`` (1-based), one
+        column per :class:`~engage.surrogates.base.GPHyperparameters` field.
+        Empty for fixed presets.
+        """
+        rows = [
+            {"day": day, "replicate": b, "position": p + 1, **dataclasses.asdict(hp)}
+            for day, table in self.hyperparameter_history_
+            for b, row in enumerate(table)
+            for p, hp in enumerate(row)
+        ]
+        return pd.DataFrame(rows)
 
     def grid_posterior(self, time_h: NDArray[np.float64]) -> GridPosterior:
         """Posterior mean and standard deviation on the grid, ``B x P x G``, at times ``time_h``.

@@ -147,3 +147,18 @@ def test_greedy_decisions_follow_the_stub(paper_world, make_stub):
     assert position.value.tolist() == [0, 0]
     distance = strategy.choose_distance(position.value, np.zeros(2), np.zeros((2, 4)))
     assert distance.value.tolist() == [5.0, 5.0]
+
+
+def test_hyperparameter_trace_records_each_refit(paper_world):
+    from engage.simulation import SimulationConfig, simulate
+    from engage.surrogates import LearnerConfig
+
+    strategy = Greedy(learner=LearnerConfig(preset="fitted", engine="fast", min_trials_to_fit=5))
+    simulate(paper_world, strategy, SimulationConfig(n_days=3, n_replicates=2))
+    trace = strategy.hyperparameter_trace()
+    assert sorted(trace["day"].unique()) == [1, 2, 3]
+    assert len(trace) == 3 * 2 * 3
+    assert trace["time_lengthscale_h"].between(1.0, 10.0).all()
+    paper = Greedy(learner=LearnerConfig(preset="paper"))
+    simulate(paper_world, paper, SimulationConfig(n_days=2, n_replicates=1))
+    assert paper.hyperparameter_trace().empty
