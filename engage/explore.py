@@ -1,0 +1,551 @@
+"""Exploring one run by hand: the learned model and the decisions at any day and time of day.
+
+:class:`Explorer` simulates one robot (one replicate, fast engine) the first time a strategy and a
+preset are asked for, keeps the strategy as it stood at the end of every day, and draws with
+:meth:`Explorer.show` what that strategy knew and would do at a chosen day and time:
+
+- for every position, the learned posterior mean over time x distance after that day (the
+  approaches made so far as dots), with a vertical line at the chosen time of day;
+- along distance at that time, the posterior mean and its 95% band beside the ground truth;
+- where the policy would wait and how close it would approach at that time (marked), and the
+  decisions it would make through the whole day beside the optimal ones.
+
+:func:`widgets` wraps it in ipywidgets controls (strategy, preset, day, time of day) for
+JupyterLab (:class:`ExplorerWidget`); notebook ``00-explore`` uses it. Runs, snapshots and
+per-day posteriors are cached, so only the first draw of a (strategy, preset) simulates; later
+redraws take a fraction of a second.
+
+Example:
+    >>> explorer = Explorer(n_days=1, n_time=7, n_distance=6, n_decisions=5)
+    >>> fig = explorer.show("paper-mixed", "paper", day=1, time_h=6.0)
+    >>> len(fig.axes)  # 3 surfaces, 3 bands, their colour bar, 2 decision strips
+    9
+"""
+
+from __future__ import annotations
+
+import copy
+import html
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import ipywidgets
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+
+from engage.errors import ConfigError, EngageError
+from engage.inspection import Z95, decisions_through_day, posterior_grid
+from engage.plots import STRATEGY_COLOURS, strategy_colour
+from engage.scenario import Scenario
+from engage.scenario_file import load_scenario
+from engage.simulation import SimulationConfig, simulate
+from engage.strategies import STRATEGIES, LearningStrategy, Strategy, make_strategy
+from engage.surrogates.presets import PRESETS, LearnerConfig
+
+__all__ = ["LEARNING_STRATEGIES", "Explorer", "ExplorerRun", "ExplorerWidget", "widgets"]
+
+#: The strategies that learn a model (the ones worth exploring), in registry order.
+LEARNING_STRATEGIES: tuple[str, ...] = tuple(
+    name for name, cls in STRATEGIES.items() if issubclass(cls, LearningStrategy)
+)
+
+#: Fixed y-range of the band panels, so the curves move but the axes do not.
+_BAND_YLIM = (-0.5, 1.5)
+
+
+@dataclass(frozen=True)
+class ExplorerRun:
+    """One simulated run and the strategy as it stood at the end of every day.
+
+    Args:
+        log: The trial log (one replicate).
+        snapshots: ``snapshots[k]`` is a copy of the strategy after day ``k`` (``0``: the prior,
+            before any approach); ``len(snapshots) == n_days + 1``.
+    """
+
+    log: pd.DataFrame
+    snapshots: tuple[Strategy, ...]
+
+
+@dataclass(frozen=True)
+class _DayView:
+    """What is drawn per day, computed once: posterior means on the grid and the day's decisions."""
+
+    times: NDArray[np.float64]
+    distances: NDArray[np.float64]
+    mean: NDArray[np.float64]  # P x T x D
+    n_observations: NDArray[np.int64]  # P
+    decisions: pd.DataFrame
+
+
+class _DailySnapshots(Strategy):
+    """Runs ``inner`` unchanged and keeps a deep copy of it after ``start`` and after every day."""
+
+    name = "snapshots"
+    description = "records a strategy after every day"
+
+    def __init__(self, inner: Strategy, on_day: Callable[[int], None] | None = None):
+        self.inner = inner
+        self.name = inner.name  # simulate keys the strategy's random stream by this name
+        self.on_day = on_day
+        self.snapshots: list[Strategy] = []
+
+    def _snapshot(self) -> None:
+        shared = {id(self.inner.scenario_): self.inner.scenario_}
+        self.snapshots.append(copy.deepcopy(self.inner, shared))
+
+    def start(self, scenario: Scenario, n_replicates: int) -> None:
+        self.inner.start(scenario, n_replicates)
+        self.snapshots = []
+        self._snapshot()
+
+    @property
+    def n_uniforms(self) -> int:
+        return self.inner.n_uniforms
+
+    def choose_position(self, time_h, u):
+        return self.inner.choose_position(time_h, u)
+
+    def choose_distance(self, position, time_h, u):
+        return self.inner.choose_distance(position, time_h, u)
+
+    def observe(self, position, time_h, distance_m, success, active) -> None:
+        self.inner.observe(position, time_h, distance_m, success, active)
+
+    def end_day(self, day: int) -> None:
+        self.inner.end_day(day)
+        self._snapshot()
+        if self.on_day is not None:
+            self.on_day(day)
+
+
+class Explorer:
+    """Simulates one robot per (strategy, preset) on demand and draws its model at any day and time.
+
+    Args:
+        scenario: A built-in scenario name, a TOML path, or a :class:`~engage.scenario.Scenario`.
+        n_days: Days simulated per run (keep it <= 60 for quick first draws).
+        seed: Root seed of the runs, and of the draws in the decision strips.
+        engine: The learners' engine (``"fast"``: constant cost per trial).
+        n_time: Grid points along time of the surfaces.
+        n_distance: Grid points along distance of the surfaces and bands.
+        n_decisions: Times of day at which the decision strips ask the policy.
+        progress: Show a progress bar while a run is simulated.
+
+    Attributes:
+        runs: The cached runs, keyed by ``(strategy, preset, seed, n_days)``.
+
+    Memory: every day's snapshot is a copy of the strategy (about 0.2 MB with the ``paper``
+    preset's basis, 2 MB with the ``fitted`` one), so a 60-day run keeps 10-120 MB.
+    """
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "paper",
+        *,
+        n_days: int = 60,
+        seed: int = 0,
+        engine: str = "fast",
+        n_time: int = 49,
+        n_distance: int = 51,
+        n_decisions: int = 97,
+        progress: bool = False,
+    ):
+        self.scenario = scenario
+        self.n_days = n_days
+        self.seed = seed
+        self.engine = engine
+        self.n_time = n_time
+        self.n_distance = n_distance
+        self.n_decisions = n_decisions
+        self.progress = progress
+        self.runs: dict[tuple[str, str, int, int], ExplorerRun] = {}
+        self._views: dict[tuple, _DayView] = {}
+        self._world: Scenario | None = None
+
+    @property
+    def world(self) -> Scenario:
+        """The scenario (loaded on first use)."""
+        if self._world is None:
+            source = self.scenario
+            self._world = source if isinstance(source, Scenario) else load_scenario(source)
+        return self._world
+
+    def _key(self, strategy: str, preset: str) -> tuple[str, str, int, int]:
+        if strategy not in LEARNING_STRATEGIES:
+            raise ConfigError(
+                f"strategy = {strategy!r}: not a learning strategy; valid strategies: "
+                f"{', '.join(LEARNING_STRATEGIES)}"
+            )
+        if preset not in PRESETS:
+            raise ConfigError(f"preset = {preset!r}: valid presets: {', '.join(PRESETS)}")
+        return strategy, preset, int(self.seed), int(self.n_days)
+
+    def is_cached(self, strategy: str, preset: str) -> bool:
+        """Whether the run of ``strategy`` with ``preset`` is already simulated."""
+        return self._key(strategy, preset) in self.runs
+
+    def run(
+        self, strategy: str, preset: str, on_day: Callable[[int], None] | None = None
+    ) -> ExplorerRun:
+        """The run of ``strategy`` with ``preset``, simulated on first use and then cached.
+
+        Args:
+            strategy: A learning strategy (:data:`LEARNING_STRATEGIES`).
+            preset: ``"paper"`` or ``"fitted"``.
+            on_day: Called with each day number as a new run finishes it (a progress hook).
+
+        Raises:
+            ConfigError: ``strategy`` is not a learning strategy or ``preset`` is unknown.
+        """
+        key = self._key(strategy, preset)
+        if key not in self.runs:
+            learner = LearnerConfig(preset=preset, engine=self.engine)
+            recorder = _DailySnapshots(make_strategy(strategy, learner=learner), on_day)
+            config = SimulationConfig(n_days=self.n_days, n_replicates=1, seed=self.seed)
+            log = simulate(self.world, recorder, config, progress=self.progress)
+            self.runs[key] = ExplorerRun(log, tuple(recorder.snapshots))
+        return self.runs[key]
+
+    def strategy_at(self, strategy: str, preset: str, day: int) -> Strategy:
+        """The strategy after day ``day`` (``0``: before any approach), from the cached run.
+
+        Raises:
+            ConfigError: ``day`` is outside ``0..n_days``.
+        """
+        if isinstance(day, bool) or not isinstance(day, int | np.integer):
+            raise ConfigError(f"day = {day!r}: must be an integer in 0..{self.n_days}")
+        if not 0 <= day <= self.n_days:
+            raise ConfigError(f"day = {day!r}: must lie in 0..{self.n_days} (0: the prior)")
+        return self.run(strategy, preset).snapshots[int(day)]
+
+    def _view(self, strategy: str, preset: str, day: int) -> _DayView:
+        key = (*self._key(strategy, preset), int(day), self.n_time, self.n_distance)
+        key += (self.n_decisions,)
+        if key not in self._views:
+            learned = self.strategy_at(strategy, preset, day)
+            grid = posterior_grid(
+                learned.surrogate_, self.world, n_time=self.n_time, n_distance=self.n_distance
+            )
+            times = np.sort(grid["time_h"].unique())
+            distances = np.sort(grid["distance_m"].unique())
+            n_pos = self.world.n_positions
+            mean = grid["mean"].to_numpy().reshape(n_pos, len(times), len(distances))
+            counts = grid.groupby("position")["n_observations"].first().to_numpy()
+            decisions = decisions_through_day(
+                learned, self.world, n_times=self.n_decisions, seed=self.seed
+            )
+            self._views[key] = _DayView(times, distances, mean, counts, decisions)
+        return self._views[key]
+
+    def decision_at(self, strategy: str, preset: str, day: int, time_h: float) -> dict[str, object]:
+        """What the strategy after day ``day`` would typically do at ``time_h``: its median draw.
+
+        The policy is handed uniforms of 0.5, so the decision moves with the model only, not with
+        the dice: the mixed policies take their exploiting (``mean``) branch and the median of its
+        distance law, Thompson sampling acts on the posterior mean, UCB is deterministic anyway.
+        (The decision strips of :meth:`show` are random draws, exploration included.)
+
+        Returns:
+            ``position`` (1-based), ``distance_m``, ``position_branch``, ``distance_branch``.
+        """
+        lo, hi = self.world.time_bounds_h
+        if not lo <= time_h <= hi:
+            raise ConfigError(f"time_h = {time_h!r}: must lie in the day, [{lo}, {hi}] h")
+        learned = self.strategy_at(strategy, preset, day)
+        u = np.full((1, learned.n_uniforms), 0.5)
+        t = np.array([float(time_h)])
+        position = learned.choose_position(t, u)
+        distance = learned.choose_distance(position.value, t, u)
+        return {
+            "position": int(position.value[0]) + 1,
+            "distance_m": float(distance.value[0]),
+            "position_branch": str(position.branch[0]),
+            "distance_branch": str(distance.branch[0]),
+        }
+
+    def show(self, strategy: str, preset: str, day: int, time_h: float) -> Figure:
+        """Draw the model of ``strategy`` (``preset``) after day ``day``, at time of day ``time_h``.
+
+        Args:
+            strategy: A learning strategy (:data:`LEARNING_STRATEGIES`).
+            preset: ``"paper"`` or ``"fitted"``.
+            day: ``0..n_days``; ``0`` shows the prior.
+            time_h: A time of day in the scenario's time domain (hours).
+
+        Returns:
+            A Figure (not registered with pyplot): row 1 the posterior mean of every position over
+            time x distance, with a colour bar; row 2 the mean and 95% band along distance at
+            ``time_h`` beside the ground truth; rows 3-4 the position and distance decisions
+            through the day (random draws) beside the optimal ones. The policy's median choice at
+            ``time_h`` (:meth:`decision_at`) is circled.
+        """
+        world = self.world
+        view = self._view(strategy, preset, day)
+        chosen = self.decision_at(strategy, preset, day, time_h)
+        learned = self.strategy_at(strategy, preset, day)
+        mean_t, var_t = learned.surrogate_.predict_grid(np.array([float(time_h)]), view.distances)
+        std_t = np.sqrt(np.maximum(var_t[0], 0.0))
+        log = self.run(strategy, preset).log
+        seen = log[log["day"] <= day]
+        best = int(world.optimal_position(np.array([float(time_h)]))[0])
+        best_d = float(world.best_distance(best, float(time_h)))
+        colour = strategy_colour(strategy)
+        optimal = STRATEGY_COLOURS["optimal"]
+        n_pos = world.n_positions
+
+        # A fixed layout: constrained layout would double the cost of every redraw.
+        fig = Figure(figsize=(4.2 * n_pos + 0.6, 10.5))
+        gs = fig.add_gridspec(
+            4,
+            n_pos + 1,
+            width_ratios=[1.0] * n_pos + [0.05],
+            height_ratios=[3.0, 2.4, 1.4, 1.4],
+            left=0.06,
+            right=0.94,
+            bottom=0.05,
+            top=0.91,
+            wspace=0.18,
+            hspace=0.45,
+        )
+        surfaces = [fig.add_subplot(gs[0, k]) for k in range(n_pos)]
+        bands = [fig.add_subplot(gs[1, k]) for k in range(n_pos)]
+        image = None
+        for k in range(n_pos):
+            ax = surfaces[k]
+            image = ax.pcolormesh(
+                view.times,
+                view.distances,
+                view.mean[k].T,
+                vmin=0,
+                vmax=1,
+                cmap="jet",
+                shading="auto",
+            )
+            here = seen[seen["position"] == k + 1]
+            ax.scatter(here["time_h"], here["distance_m"], s=2, c="white", alpha=0.4, lw=0)
+            ax.axvline(time_h, color="white", lw=1.5)
+            if k + 1 == chosen["position"]:
+                ax.plot(
+                    time_h,
+                    chosen["distance_m"],
+                    "o",
+                    ms=9,
+                    mfc="none",
+                    mec="white",
+                    mew=2,
+                    clip_on=False,
+                )
+            ax.set_title(
+                f"{k + 1}: {world.positions[k].name} ({view.n_observations[k]} trials)", fontsize=10
+            )
+            ax.set_xlabel("Time of day (h)")
+            ax.set_xlim(*world.time_bounds_h)
+            ax.set_ylim(*world.distance_bounds_m)
+
+            ax = bands[k]
+            mean, std = mean_t[0, k], std_t[k]
+            ax.fill_between(
+                view.distances,
+                mean - Z95 * std,
+                mean + Z95 * std,
+                color=colour,
+                alpha=0.18,
+                lw=0,
+                label="95% band",
+            )
+            ax.plot(view.distances, mean, color=colour, lw=1.8, label="learned mean")
+            truth = world.probability(k, float(time_h), view.distances)
+            ax.plot(view.distances, truth, color="grey", ls="--", lw=1.5, label="ground truth")
+            if k + 1 == chosen["position"]:
+                ax.axvline(chosen["distance_m"], color=colour, ls=":", lw=1.5, label="policy")
+            if k == best:
+                p_best = float(world.probability(k, float(time_h), best_d))
+                ax.plot(best_d, p_best, "*", ms=12, color=optimal, label="optimal", clip_on=False)
+            ax.set_ylim(*_BAND_YLIM)
+            ax.set_xlim(*world.distance_bounds_m)
+            ax.set_xlabel("Approach distance (m)")
+            ax.set_title(f"Position {k + 1} at t = {time_h:.2f} h", fontsize=10)
+        surfaces[0].set_ylabel("Approach distance (m)")
+        bands[0].set_ylabel("P(engagement)")
+        handles = {}
+        for ax in bands:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                handles.setdefault(label, handle)
+        bands[0].legend(handles.values(), handles.keys(), loc="upper right", fontsize=8)
+        fig.colorbar(image, cax=fig.add_subplot(gs[0, n_pos]), label="posterior mean")
+
+        decisions = view.decisions
+        agree = float((decisions["position"] == decisions["optimal_position"]).mean())
+        ax = fig.add_subplot(gs[2, :n_pos])
+        ax.step(
+            decisions["time_h"],
+            decisions["optimal_position"],
+            where="mid",
+            color=optimal,
+            lw=3,
+            alpha=0.6,
+            label="optimal",
+        )
+        ax.plot(decisions["time_h"], decisions["position"], ".", color=colour, ms=4, label="policy")
+        ax.axvline(time_h, color="grey", lw=1)
+        ax.plot(
+            time_h, chosen["position"], "o", ms=10, mfc="none", mec=colour, mew=2, clip_on=False
+        )
+        ax.set_yticks(range(1, n_pos + 1))
+        ax.set_ylim(0.5, n_pos + 0.5)
+        ax.set_xlim(*world.time_bounds_h)
+        ax.set_ylabel("Position")
+        ax.set_title(
+            f"Decisions through the day with the model after day {day} "
+            f"({100 * agree:.0f}% at the optimal position)",
+            fontsize=10,
+        )
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+
+        ax = fig.add_subplot(gs[3, :n_pos])
+        ax.plot(
+            decisions["time_h"], decisions["optimal_distance_m"], color=optimal, lw=3, alpha=0.6
+        )
+        ax.plot(decisions["time_h"], decisions["distance_m"], ".", color=colour, ms=4)
+        ax.axvline(time_h, color="grey", lw=1)
+        ax.plot(
+            time_h, chosen["distance_m"], "o", ms=10, mfc="none", mec=colour, mew=2, clip_on=False
+        )
+        ax.set_xlim(*world.time_bounds_h)
+        ax.set_ylim(*world.distance_bounds_m)
+        ax.set_xlabel("Time of day (h)")
+        ax.set_ylabel("Distance (m)")
+        ax.set_title("Approach distance at the position chosen", fontsize=10)
+
+        fig.suptitle(
+            f"{strategy} ({preset} preset) after day {day} of {self.n_days}: "
+            f"{len(seen)} approaches so far\n"
+            f"at t = {time_h:.2f} h the policy (median draw) waits at position "
+            f"{chosen['position']} ({chosen['position_branch']}) and approaches from "
+            f"{chosen['distance_m']:.2f} m ({chosen['distance_branch']}); "
+            f"optimal: position {best + 1} from {best_d:.2f} m",
+            fontsize=11,
+        )
+        return fig
+
+    def png(self, strategy: str, preset: str, day: int, time_h: float, dpi: int = 80) -> bytes:
+        """:meth:`show` rendered as PNG bytes (the figure is not kept)."""
+        buffer = io.BytesIO()
+        self.show(strategy, preset, day, time_h).savefig(buffer, format="png", dpi=dpi)
+        return buffer.getvalue()
+
+
+class ExplorerWidget(ipywidgets.VBox):
+    """The explorer's controls and its figure, for JupyterLab (built by :func:`widgets`).
+
+    Two dropdowns (strategy among :data:`LEARNING_STRATEGIES`, preset), an ``IntSlider`` for the
+    day (``0..n_days``) and a ``FloatSlider`` for the time of day; a progress bar and a status
+    line; the figure, as an ``ipywidgets.Image`` redrawn whenever a control changes.
+
+    The figure is an Image widget rather than the output of an ``ipywidgets.interactive``: an
+    ``interactive`` writes into an ``Output`` widget, which the headless executors (nbclient,
+    under papermill and nbconvert) emulate by sending messages back to the kernel while they wait
+    for its reply -- a race that hung about one run in two here (jupyter/nbclient#312). Updating
+    an Image only sends widget state from the kernel, so the notebook executes headless.
+
+    Attributes:
+        explorer: The :class:`Explorer` drawn with.
+        strategy, preset: The dropdowns.
+        day, time_h: The sliders.
+        progress, status: Progress of a new run, and what was drawn (or what went wrong).
+        image: The figure (PNG).
+    """
+
+    def __init__(
+        self,
+        explorer: Explorer,
+        strategy: str = "paper-mixed",
+        preset: str = "paper",
+        day: int | None = None,
+        time_h: float | None = None,
+        dpi: int = 80,
+    ):
+        lo, hi = explorer.world.time_bounds_h
+        self.explorer = explorer
+        self.dpi = dpi
+        self.strategy = ipywidgets.Dropdown(
+            options=list(LEARNING_STRATEGIES), value=strategy, description="strategy"
+        )
+        self.preset = ipywidgets.Dropdown(options=list(PRESETS), value=preset, description="preset")
+        self.day = ipywidgets.IntSlider(
+            value=explorer.n_days if day is None else int(day),
+            min=0,
+            max=explorer.n_days,
+            description="day",
+            continuous_update=False,
+        )
+        self.time_h = ipywidgets.FloatSlider(
+            value=(lo + hi) / 2 if time_h is None else float(time_h),
+            min=lo,
+            max=hi,
+            step=0.25,
+            description="time (h)",
+            continuous_update=False,
+        )
+        self.progress = ipywidgets.IntProgress(value=0, min=0, max=explorer.n_days)
+        self.status = ipywidgets.HTML()
+        self.image = ipywidgets.Image(format="png")
+        super().__init__(
+            [
+                ipywidgets.HBox([self.strategy, self.preset]),
+                ipywidgets.HBox([self.day, self.time_h]),
+                ipywidgets.HBox([self.progress, self.status]),
+                self.image,
+            ]
+        )
+        for control in (self.strategy, self.preset, self.day, self.time_h):
+            control.observe(self.redraw, names="value")
+        self.redraw()
+
+    def _on_day(self, day: int) -> None:
+        self.progress.value = day
+        self.status.value = f"simulating {self.strategy.value} ({self.preset.value}): day {day}"
+
+    def redraw(self, change: object = None) -> None:
+        """Draw the figure for the controls' current values (simulating the run if needed)."""
+        strategy, preset = self.strategy.value, self.preset.value
+        start = time.perf_counter()
+        try:
+            if not self.explorer.is_cached(strategy, preset):
+                self.progress.value = 0
+                self._on_day(0)
+                self.explorer.run(strategy, preset, on_day=self._on_day)
+            self.progress.value = self.progress.max
+            self.image.value = self.explorer.png(
+                strategy, preset, self.day.value, self.time_h.value, dpi=self.dpi
+            )
+        except EngageError as err:
+            self.status.value = f"<span style='color: #b00'>{html.escape(str(err))}</span>"
+            return
+        self.status.value = f"drawn in {time.perf_counter() - start:.2f} s"
+
+
+def widgets(
+    explorer: Explorer,
+    strategy: str = "paper-mixed",
+    preset: str = "paper",
+    day: int | None = None,
+    time_h: float | None = None,
+) -> ExplorerWidget:
+    """The :class:`ExplorerWidget` of ``explorer``, to show in JupyterLab.
+
+    Building it draws the first figure (and simulates that run if it is not cached).
+
+    Args:
+        explorer: The explorer to draw with.
+        strategy: Initial strategy.
+        preset: Initial preset.
+        day: Initial day (default: the last).
+        time_h: Initial time of day (default: the middle of the day).
+    """
+    return ExplorerWidget(explorer, strategy, preset, day, time_h)
