@@ -13,7 +13,8 @@ JOBS   ?= 2
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
-export MPLBACKEND ?= Agg
+# (no MPLBACKEND here: kernels must keep their inline backend so executed notebooks show figures)
+ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
 
@@ -52,7 +53,7 @@ reports/notebooks/%.ipynb: notebooks/%.ipynb install
 ## Open JupyterLab on notebooks/ with the project's environment as the kernel.
 lab: install
 	$(BIN)/python -m ipykernel install --sys-prefix --name engage --display-name "engage (.venv)" >/dev/null
-	$(BIN)/jupyter lab --notebook-dir=notebooks
+	$(BIN)/jupyter lab --notebook-dir=notebooks $(ALLOW_ROOT)
 
 ## Print the benchmark of GP update paths and studies (one run, ratios to the GPyTorch rebuild).
 bench: install
