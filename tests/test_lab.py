@@ -7,6 +7,7 @@ opens, and that a kernel starts. A client then asks the kernel for
 ``sys.prefix``: it must be this environment's. The server is always terminated.
 """
 
+import ast
 import json
 import os
 import re
@@ -171,7 +172,8 @@ def test_lab_lists_the_notebooks_and_starts_a_kernel(lab):
         assert kernel["id"] in {k["id"] for k in kernels}
         # the kernel answers, and runs in this environment (JupyterLab's own clients talk to it
         # over a websocket; here jupyter_client speaks ZeroMQ through its connection file)
-        assert _kernel_prefix(lab.runtime / f"kernel-{kernel['id']}.json") == repr(sys.prefix)
+        prefix = ast.literal_eval(_kernel_prefix(lab.runtime / f"kernel-{kernel['id']}.json"))
+        assert os.path.realpath(prefix) == os.path.realpath(sys.prefix)  # (a .venv may be a link)
         deadline = time.monotonic() + 10.0  # the server reads the kernel's status asynchronously
         while state["execution_state"] == "starting" and time.monotonic() < deadline:
             time.sleep(0.1)
