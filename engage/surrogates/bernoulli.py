@@ -57,13 +57,12 @@ from numpy.typing import NDArray
 from torch import Tensor
 
 from engage.errors import ConfigError, InputDataError
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
+from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.fitting_bounds import HyperparameterBounds
 from engage.surrogates.hsgp import (
     PAPER_BASIS,
     BasisConfig,
-    HilbertBasis,
-    basis_for_lengthscales,
+    _BasisSurrogate,
     hyperparameter_tensor,
 )
 
@@ -160,7 +159,7 @@ class _GridVariance:
         self.v.index_add_(0, idx, proj * proj * (-beta).unsqueeze(-1))
 
 
-class BernoulliHilbertGP(Surrogate):
+class BernoulliHilbertGP(_BasisSurrogate):
     """``B x P`` probit GP classifiers in the reduced-rank Hilbert basis, updated online by ADF.
 
     Per model (see the module docstring) ``f(t, d) = c + phi(t, d)^T w``, ``w ~ N(0, Lambda)``,
@@ -219,6 +218,11 @@ class BernoulliHilbertGP(Surrogate):
         self.initial_hyperparameters = hyperparameters
         self.basis = basis
 
+    @staticmethod
+    def _check_hyperparameters(hp: Tensor) -> None:
+        """As the Gaussian engine's check, but the (unused) noise variance need not be positive."""
+        _check_hyperparameters(hp)
+
     # -- lifecycle -------------------------------------------------------------------------
 
     def start(
@@ -229,30 +233,7 @@ class BernoulliHilbertGP(Surrogate):
         distance_bounds_m: tuple[float, float],
     ) -> None:
         """Create empty models (the prior) for ``n_replicates x n_positions``."""
-        if n_replicates < 1 or n_positions < 1:
-            raise ConfigError(
-                f"n_replicates = {n_replicates}, n_positions = {n_positions} must be >= 1"
-            )
-        h = self.initial_hyperparameters
-        config = self.basis
-        if config is None:
-            config = basis_for_lengthscales(
-                time_bounds_h,
-                distance_bounds_m,
-                h.time_lengthscale_h,
-                h.time_lengthscale_h,
-                h.distance_lengthscale_m,
-                h.distance_lengthscale_m,
-            )
-        self.basis_ = HilbertBasis(config, time_bounds_h, distance_bounds_m)
-        self.n_replicates_ = n_replicates
-        self.n_positions_ = n_positions
-        k = n_replicates * n_positions
-        hp = hyperparameter_tensor(h).expand(k, 6).clone()
-        _check_hyperparameters(hp)
-        self.hp_ = hp
-        self.n_ = np.zeros(k, dtype=np.int64)
-        self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []
+        self._start_basis(n_replicates, n_positions, time_bounds_h, distance_bounds_m)
         self._grids: list[_GridVariance] = []
         self._reset_to_prior()
 
@@ -262,16 +243,6 @@ class BernoulliHilbertGP(Surrogate):
         self.root_ = torch.diag_embed(scale).contiguous()
         self.mean_ = torch.zeros(k, m, dtype=_DTYPE)
         self.log_evidence_ = torch.zeros(k, dtype=_DTYPE)
-
-    @property
-    def n_features(self) -> int:
-        """``M = m_t + m_d``, the weight dimension (last axis of :meth:`sample_grid`'s ``z``)."""
-        return self.basis_.n_features
-
-    @property
-    def n_observations(self) -> NDArray[np.int64]:
-        """Number of trials seen by each model, ``B x P``."""
-        return self.n_.reshape(self.n_replicates_, self.n_positions_).copy()
 
     @property
     def log_evidence(self) -> NDArray[np.float64]:
@@ -335,17 +306,6 @@ class BernoulliHilbertGP(Surrogate):
         self._log.append((flat, t, d, yv))
         self.n_[flat] += 1
         self._adf_step(flat, t, d, yv, update_grids=True)
-
-    def _check_inside(
-        self, name: str, values: NDArray[np.float64], bounds: tuple[float, float], rows: NDArray
-    ) -> None:
-        ok = np.isfinite(values) & (values >= bounds[0]) & (values <= bounds[1])
-        if not np.all(ok):
-            k = np.flatnonzero(~ok)[0]
-            raise InputDataError(
-                f"{name} = {values[k]} (replicate {rows[k]}) must be finite and in "
-                f"[{bounds[0]}, {bounds[1]}]"
-            )
 
     def _adf_step(
         self,
@@ -446,7 +406,7 @@ class BernoulliHilbertGP(Surrogate):
                 f"({self.n_replicates_}, {self.n_positions_}) [replicate][position]"
             )
         hp = hp.reshape(-1, 6)
-        _check_hyperparameters(hp)
+        self._check_hyperparameters(hp)
         self.hp_ = hp.clone()
         self._replay()
 
@@ -481,23 +441,6 @@ class BernoulliHilbertGP(Surrogate):
         if len(self._grids) > self.max_cached_grids:
             self._grids.pop(0)
         return grid
-
-    def _grid_inputs(
-        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        t = np.asarray(time_h, dtype=np.float64)
-        d = np.asarray(distances_m, dtype=np.float64)
-        if t.shape != (self.n_replicates_,):
-            raise InputDataError(f"time_h has shape {t.shape}; expected ({self.n_replicates_},)")
-        if d.ndim != 1 or d.size == 0:
-            raise InputDataError(f"distances_m has shape {d.shape}; expected (G,) with G >= 1")
-        self._check_inside("time_h", t, self.basis_.time_bounds, np.arange(len(t)))
-        lo, hi = self.basis_.distance_bounds
-        ok = np.isfinite(d) & (d >= lo) & (d <= hi)
-        if not ok.all():
-            k = np.flatnonzero(~ok)[0]
-            raise InputDataError(f"distances_m[{k}] = {d[k]} must be finite and in [{lo}, {hi}]")
-        return t, d
 
     def _grid_mean(self, phi_t: Tensor, grid: _GridVariance) -> Tensor:
         b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time

@@ -685,7 +685,107 @@ class _GridCache:
         self.v.index_add_(0, idx, wd_grid * wd_grid * (-inv_beta).unsqueeze(-1))
 
 
-class HilbertGP(Surrogate):
+class _BasisSurrogate(Surrogate):
+    """What both weight-space engines share: the basis, the batch layout and input checks.
+
+    :class:`HilbertGP` (Gaussian likelihood) and
+    :class:`~engage.surrogates.bernoulli.BernoulliHilbertGP` (probit, ADF) keep ``B x P``
+    models flattened to ``K = B P`` rows on one :class:`HilbertBasis`.
+    """
+
+    def __init__(
+        self,
+        hyperparameters: GPHyperparameters = PAPER_HYPERPARAMETERS,
+        basis: BasisConfig | None = None,
+    ) -> None:
+        self.initial_hyperparameters = hyperparameters
+        self.basis = basis
+
+    def _start_basis(
+        self,
+        n_replicates: int,
+        n_positions: int,
+        time_bounds_h: tuple[float, float],
+        distance_bounds_m: tuple[float, float],
+    ) -> int:
+        """Build the basis, the batch layout and the hyperparameter rows; return ``K``."""
+        if n_replicates < 1 or n_positions < 1:
+            raise ConfigError(
+                f"n_replicates = {n_replicates}, n_positions = {n_positions} must be >= 1"
+            )
+        h = self.initial_hyperparameters
+        config = self.basis
+        if config is None:
+            config = basis_for_lengthscales(
+                time_bounds_h,
+                distance_bounds_m,
+                h.time_lengthscale_h,
+                h.time_lengthscale_h,
+                h.distance_lengthscale_m,
+                h.distance_lengthscale_m,
+            )
+        self.basis_ = HilbertBasis(config, time_bounds_h, distance_bounds_m)
+        self.n_replicates_ = n_replicates
+        self.n_positions_ = n_positions
+        k = n_replicates * n_positions
+        hp = hyperparameter_tensor(h).expand(k, 6).clone()
+        self._check_hyperparameters(hp)
+        self.hp_ = hp
+        self.n_ = np.zeros(k, dtype=np.int64)
+        self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []
+        return k
+
+    @staticmethod
+    def _check_hyperparameters(hp: Tensor) -> None:
+        """Raise :class:`ConfigError` for invalid hyperparameter rows (engines may relax it)."""
+        _check_hyperparameters(hp)
+
+    @property
+    def n_features(self) -> int:
+        """``M = m_t + m_d``, the weight dimension (last axis of :meth:`sample_grid`'s ``z``)."""
+        return self.basis_.n_features
+
+    @property
+    def n_observations(self) -> NDArray[np.int64]:
+        """Number of trials seen by each model, ``B x P``."""
+        return self.n_.reshape(self.n_replicates_, self.n_positions_).copy()
+
+    def _check_inside(
+        self, name: str, values: NDArray[np.float64], bounds: tuple[float, float], rows: NDArray
+    ) -> None:
+        ok = np.isfinite(values) & (values >= bounds[0]) & (values <= bounds[1])
+        if not np.all(ok):
+            k = np.flatnonzero(~ok)[0]
+            raise InputDataError(
+                f"{name} = {_show(values[k])} (replicate {rows[k]}) must be finite and in "
+                f"[{bounds[0]}, {bounds[1]}]"
+            )
+
+    def _grid_inputs(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        t = np.array(time_h, dtype=np.float64)
+        d = np.array(distances_m, dtype=np.float64)
+        if t.shape != (self.n_replicates_,):
+            raise InputDataError(f"time_h has shape {t.shape}; expected ({self.n_replicates_},)")
+        if d.ndim != 1 or d.size == 0:
+            raise InputDataError(f"distances_m has shape {d.shape}; expected (G,) with G >= 1")
+        self._check_inside("time_h", t, self.basis_.time_bounds, np.arange(len(t)))
+        ok = (
+            np.isfinite(d)
+            & (d >= self.basis_.distance_bounds[0])
+            & (d <= self.basis_.distance_bounds[1])
+        )
+        if not ok.all():
+            k = np.flatnonzero(~ok)[0]
+            raise InputDataError(
+                f"distances_m[{k}] = {_show(d[k])} must be finite and in "
+                f"[{self.basis_.distance_bounds[0]}, {self.basis_.distance_bounds[1]}]"
+            )
+        return t, d
+
+
+class HilbertGP(_BasisSurrogate):
     """``B x P`` reduced-rank additive GPs in weight space (Solin & Särkkä 2020), batched.
 
     Per model, features ``phi(t, d) = [phi^t(t), phi^d(d)]`` (see the module docstring) and prior
@@ -735,14 +835,6 @@ class HilbertGP(Surrogate):
     #: Number of grids whose variance caches are kept up to date.
     max_cached_grids = 4
 
-    def __init__(
-        self,
-        hyperparameters: GPHyperparameters = PAPER_HYPERPARAMETERS,
-        basis: BasisConfig | None = None,
-    ) -> None:
-        self.initial_hyperparameters = hyperparameters
-        self.basis = basis
-
     # -- lifecycle -----------------------------------------------------------------------
 
     def start(
@@ -753,47 +845,16 @@ class HilbertGP(Surrogate):
         distance_bounds_m: tuple[float, float],
     ) -> None:
         """Create empty models (the prior) for ``n_replicates x n_positions``."""
-        if n_replicates < 1 or n_positions < 1:
-            raise ConfigError(
-                f"n_replicates = {n_replicates}, n_positions = {n_positions} must be >= 1"
-            )
-        h = self.initial_hyperparameters
-        config = self.basis
-        if config is None:
-            config = basis_for_lengthscales(
-                time_bounds_h,
-                distance_bounds_m,
-                h.time_lengthscale_h,
-                h.time_lengthscale_h,
-                h.distance_lengthscale_m,
-                h.distance_lengthscale_m,
-            )
-        self.basis_ = HilbertBasis(config, time_bounds_h, distance_bounds_m)
-        self.n_replicates_ = n_replicates
-        self.n_positions_ = n_positions
-        k, m = n_replicates * n_positions, self.basis_.n_features
-        self.hp_ = hyperparameter_tensor(h).expand(k, 6).clone()
-        _check_hyperparameters(self.hp_)
+        k = self._start_basis(n_replicates, n_positions, time_bounds_h, distance_bounds_m)
+        m = self.basis_.n_features
         self.gram_ = torch.zeros(k, m, m, dtype=_DTYPE)
         self.phi_y_ = torch.zeros(k, m, dtype=_DTYPE)
         self.phi_one_ = torch.zeros(k, m, dtype=_DTYPE)
         self.yy_ = torch.zeros(k, dtype=_DTYPE)
         self.sum_y_ = torch.zeros(k, dtype=_DTYPE)
-        self.n_ = np.zeros(k, dtype=np.int64)
-        self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []
         self._n_flushed = 0
         self._grids: list[_GridCache] = []
         self._rebuild_posterior(from_prior=True)
-
-    @property
-    def n_features(self) -> int:
-        """``M = m_t + m_d``, the weight dimension (last axis of :meth:`sample_grid`'s ``z``)."""
-        return self.basis_.n_features
-
-    @property
-    def n_observations(self) -> NDArray[np.int64]:
-        """Number of trials seen by each model, ``B x P``."""
-        return self.n_.reshape(self.n_replicates_, self.n_positions_).copy()
 
     # -- learning --------------------------------------------------------------------------
 
@@ -878,17 +939,6 @@ class HilbertGP(Surrogate):
         m_time = self.basis_.m_time
         for grid in self._grids:
             grid.update(idx, w, inv_beta, m_time)
-
-    def _check_inside(
-        self, name: str, values: NDArray[np.float64], bounds: tuple[float, float], rows: NDArray
-    ) -> None:
-        ok = np.isfinite(values) & (values >= bounds[0]) & (values <= bounds[1])
-        if not np.all(ok):
-            k = np.flatnonzero(~ok)[0]
-            raise InputDataError(
-                f"{name} = {_show(values[k])} (replicate {rows[k]}) must be finite and in "
-                f"[{bounds[0]}, {bounds[1]}]"
-            )
 
     def sufficient_statistics(self) -> SufficientStatistics:
         """The sufficient statistics of every model (batch ``B x P``), brought up to date."""
@@ -977,7 +1027,7 @@ class HilbertGP(Surrogate):
         self._set_hyperparameter_tensor(hp.reshape(-1, 6))
 
     def _set_hyperparameter_tensor(self, hp: Tensor) -> None:
-        _check_hyperparameters(hp)
+        self._check_hyperparameters(hp)
         self.hp_ = hp.clone()
         self._rebuild_posterior()
 
@@ -1044,29 +1094,6 @@ class HilbertGP(Surrogate):
         if len(self._grids) > self.max_cached_grids:
             self._grids.pop(0)
         return grid
-
-    def _grid_inputs(
-        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        t = np.array(time_h, dtype=np.float64)
-        d = np.array(distances_m, dtype=np.float64)
-        if t.shape != (self.n_replicates_,):
-            raise InputDataError(f"time_h has shape {t.shape}; expected ({self.n_replicates_},)")
-        if d.ndim != 1 or d.size == 0:
-            raise InputDataError(f"distances_m has shape {d.shape}; expected (G,) with G >= 1")
-        self._check_inside("time_h", t, self.basis_.time_bounds, np.arange(len(t)))
-        ok = (
-            np.isfinite(d)
-            & (d >= self.basis_.distance_bounds[0])
-            & (d <= self.basis_.distance_bounds[1])
-        )
-        if not ok.all():
-            k = np.flatnonzero(~ok)[0]
-            raise InputDataError(
-                f"distances_m[{k}] = {_show(d[k])} must be finite and in "
-                f"[{self.basis_.distance_bounds[0]}, {self.basis_.distance_bounds[1]}]"
-            )
-        return t, d
 
     def _grid_mean(self, phi_t: Tensor, grid: _GridCache) -> Tensor:
         b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
