@@ -464,23 +464,9 @@ class ExactIncrementalGP(Surrogate):
         """
         models = self._models()
         n_rep = len(models)
-        arrays = {
-            "position": np.asarray(position),
-            "time_h": np.asarray(time_h, dtype=np.float64),
-            "distance_m": np.asarray(distance_m, dtype=np.float64),
-            "y": np.asarray(y, dtype=np.float64),
-            "active": np.asarray(active, dtype=bool),
-        }
-        for name, array in arrays.items():
-            if array.shape != (n_rep,):
-                raise InputDataError(
-                    f"observe: {name} has shape {array.shape}, expected ({n_rep},) "
-                    "(one entry per replicate)"
-                )
-        pos, t, d, y_arr, act = arrays.values()
-        rows = np.flatnonzero(act)
-        for b in rows:
-            self._validate_trial(int(b), pos[b].item(), float(t[b]), float(d[b]), float(y_arr[b]))
+        pos, t, d, y_arr, rows = _checked_trials(
+            self, n_rep, position, time_h, distance_m, y, active
+        )
         repaired = []
         for b in rows:
             p = int(pos[b])
@@ -686,3 +672,34 @@ def _warn_jitter(repaired: list[tuple[int, int, float]]) -> None:
         NumericalWarning,
         stacklevel=3,
     )
+
+
+def _checked_trials(
+    surrogate, n_rep: int, position, time_h, distance_m, y, active
+) -> tuple[NDArray, FloatArray, FloatArray, FloatArray, NDArray]:
+    """Shape-check one ``observe`` call and validate its active rows (before any update).
+
+    Returns ``(position, time_h, distance_m, y, active_rows)`` as arrays.
+
+    Raises:
+        InputDataError: An array is not ``(n_rep,)``, or an active trial is invalid
+            (``surrogate._validate_trial`` names it).
+    """
+    arrays = {
+        "position": np.asarray(position),
+        "time_h": np.asarray(time_h, dtype=np.float64),
+        "distance_m": np.asarray(distance_m, dtype=np.float64),
+        "y": np.asarray(y, dtype=np.float64),
+        "active": np.asarray(active, dtype=bool),
+    }
+    for name, array in arrays.items():
+        if array.shape != (n_rep,):
+            raise InputDataError(
+                f"observe: {name} has shape {array.shape}, expected ({n_rep},) "
+                "(one entry per replicate)"
+            )
+    pos, t, d, y_arr, act = arrays.values()
+    rows = np.flatnonzero(act)
+    for b in rows:
+        surrogate._validate_trial(int(b), pos[b].item(), float(t[b]), float(d[b]), float(y_arr[b]))
+    return pos, t, d, y_arr, rows

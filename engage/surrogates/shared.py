@@ -34,6 +34,7 @@ from engage.surrogates.exact import (
     ExactIncrementalGP,
     NumericalWarning,
     _check_hyperparameters,
+    _checked_trials,
     _ExactGP,
     _GridCache,
     _packed_size,
@@ -436,23 +437,9 @@ class SharedPositionGP(Surrogate):
         """
         models = self._models()
         n_rep = len(models)
-        arrays = {
-            "position": np.asarray(position),
-            "time_h": np.asarray(time_h, dtype=np.float64),
-            "distance_m": np.asarray(distance_m, dtype=np.float64),
-            "y": np.asarray(y, dtype=np.float64),
-            "active": np.asarray(active, dtype=bool),
-        }
-        for name, array in arrays.items():
-            if array.shape != (n_rep,):
-                raise InputDataError(
-                    f"observe: {name} has shape {array.shape}, expected ({n_rep},) "
-                    "(one entry per replicate)"
-                )
-        pos, t, d, y_arr, act = arrays.values()
-        rows = np.flatnonzero(act)
-        for b in rows:
-            self._validate_trial(int(b), pos[b].item(), float(t[b]), float(d[b]), float(y_arr[b]))
+        pos, t, d, y_arr, rows = _checked_trials(
+            self, n_rep, position, time_h, distance_m, y, active
+        )
         repaired = []
         for b in rows:
             p = int(pos[b])
