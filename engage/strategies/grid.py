@@ -18,11 +18,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from engage.errors import ConfigError
 from engage.scenario import Scenario
@@ -38,6 +40,8 @@ __all__ = [
     "at_position",
     "best_position",
 ]
+
+_T = TypeVar("_T")
 
 #: Default number of test distances ``G`` in ``x*`` (0.1 m apart over ``D = [0 m, 5 m]``).
 DEFAULT_GRID_POINTS = 51
@@ -192,6 +196,7 @@ class LearningStrategy(Strategy):
             n_replicates, scenario.n_positions, scenario.time_bounds_h, scenario.distance_bounds_m
         )
         self.surrogate_ = surrogate
+        self._step_cache: dict[str, tuple[tuple[NDArray, ...], object]] = {}
 
     @property
     def n_trials(self) -> NDArray[np.int64]:
@@ -207,6 +212,7 @@ class LearningStrategy(Strategy):
         active: NDArray[np.bool_],
     ) -> None:
         """Add each active replicate's outcome (success -> ``y = 1.0``) to its surrogate."""
+        self._step_cache.clear()
         self.surrogate_.observe(
             position, time_h, distance_m, np.asarray(success, dtype=np.float64), active
         )
@@ -218,6 +224,7 @@ class LearningStrategy(Strategy):
         :attr:`hyperparameter_history_` (see :meth:`hyperparameter_trace`).
         """
         if self.learner_ is not None and self.learner_.should_refit(day):
+            self._step_cache.clear()
             self.learner_.refit(self.surrogate_)
             self.hyperparameter_history_.append((day, self.surrogate_.hyperparameters()))
 
@@ -239,13 +246,44 @@ class LearningStrategy(Strategy):
     def grid_posterior(self, time_h: NDArray[np.float64]) -> GridPosterior:
         """Posterior mean and standard deviation on the grid, ``B x P x G``, at times ``time_h``.
 
-        Negative variances from rounding are clipped to 0.
+        Negative variances from rounding are clipped to 0. The last result is kept until the
+        strategy next observes (or refits): Algorithm 1 asks for the posterior at the same times
+        twice per arrival when the position is reconsidered every step (line 4, then line 6 with
+        no observation between), and the second call is then free. A surrogate changed other
+        than through :meth:`observe` / :meth:`end_day` needs :meth:`clear_cache`.
         """
-        mean, var = self.surrogate_.predict_grid(time_h, self.grid_.distances)
-        return GridPosterior(mean, np.sqrt(np.maximum(var, 0.0)))
+
+        def compute() -> GridPosterior:
+            mean, var = self.surrogate_.predict_grid(time_h, self.grid_.distances)
+            return GridPosterior(mean, np.sqrt(np.maximum(var, 0.0)))
+
+        return self.cached("posterior", compute, time_h)
+
+    def cached(self, name: str, compute: Callable[[], _T], *key: ArrayLike) -> _T:
+        """``compute()``, or its last result if the arrays ``key`` are unchanged since then.
+
+        The entry ``name`` is kept until the strategy next observes or refits (the model changes
+        only then), so a decision rule evaluated twice at the same inputs in one step -- Alg. 1's
+        position (line 4) and distance (line 6) at the same time -- costs one evaluation.
+        """
+        arrays = tuple(np.asarray(k) for k in key)
+        hit = self._step_cache.get(name)
+        if hit is not None and all(
+            a.shape == b.shape and np.array_equal(a, b) for a, b in zip(hit[0], arrays, strict=True)
+        ):
+            return hit[1]
+        value = compute()
+        self._step_cache[name] = (tuple(a.copy() for a in arrays), value)
+        return value
+
+    def clear_cache(self) -> None:
+        """Forget cached evaluations (needed only after changing :attr:`surrogate_` directly)."""
+        self._step_cache.clear()
 
     def grid_joint(
         self, time_h: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Posterior mean (``B x P x G``) and joint covariance (``B x P x G x G``) on the grid."""
-        return self.surrogate_.joint_grid(time_h, self.grid_.distances)
+        return self.cached(
+            "joint", lambda: self.surrogate_.joint_grid(time_h, self.grid_.distances), time_h
+        )

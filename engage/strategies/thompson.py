@@ -167,7 +167,13 @@ class ThompsonStrategy(LearningStrategy):
         return ndtri(np.clip(columns, tiny, 1.0 - 2.0**-53)).reshape(-1, n_pos, n_grid)
 
     def sample_grid(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray:
-        """The posterior draw ``f`` on the grid at each replicate's time, ``B x P x G``."""
+        """The posterior draw ``f`` on the grid at each replicate's time, ``B x P x G``.
+
+        The same ``(time_h, u)`` gives the same draw; within a step it is drawn once.
+        """
+        return self.cached("draw", lambda: self._sample_grid(time_h, u), time_h, u)
+
+    def _sample_grid(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray:
         if self._weight_space():
             return self.surrogate_.sample_grid(time_h, self.grid_.distances, self._normals(u))
         mean, cov = self.grid_joint(time_h)

@@ -156,8 +156,12 @@ class UCBStrategy(LearningStrategy):
         """``UCB(p, d)`` on the grid at each replicate's time, ``B x P x G`` (BoTorch's value).
 
         The candidates are ``X`` of shape ``G x B x P x 1 x 2`` (t-batch ``G``, model batch
-        ``B x P``, ``q = 1``), with one ``beta`` per replicate.
+        ``B x P``, ``q = 1``), with one ``beta`` per replicate. Evaluated once per step when the
+        position and the distance are chosen at the same time (:meth:`cached`).
         """
+        return self.cached("ucb", lambda: self._acquisition(time_h), time_h)
+
+    def _acquisition(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
         n_rep, n_pos = self.n_replicates_, self.scenario_.n_positions
         grid = torch.as_tensor(self.grid_.distances, dtype=torch.float64)
         time = torch.as_tensor(np.asarray(time_h, dtype=np.float64))

@@ -1,4 +1,5 @@
 import numpy as np
+import pandas as pd
 import pytest
 
 from engage.errors import ConfigError
@@ -162,3 +163,72 @@ def test_hyperparameter_trace_records_each_refit(paper_world):
     paper = Greedy(learner=LearnerConfig(preset="paper"))
     simulate(paper_world, paper, SimulationConfig(n_days=2, n_replicates=1))
     assert paper.hyperparameter_trace().empty
+
+
+def test_grid_posterior_is_evaluated_once_per_step_until_the_next_observation(
+    paper_world, make_stub
+):
+    stub = _stub(make_stub)
+    strategy = Greedy(stub, n_grid=6)
+    strategy.start(paper_world, 2)
+    time_h = np.array([1.0, 2.0])
+    first = strategy.grid_posterior(time_h)
+    assert strategy.grid_posterior(time_h.copy()) is first, "same times: the cached posterior"
+    assert len(strategy.surrogate_.times_seen) == 1
+    strategy.grid_posterior(np.array([1.0, 2.5]))
+    assert len(strategy.surrogate_.times_seen) == 2, "other times: evaluated again"
+    strategy.grid_posterior(np.array([1.0, 2.5]))
+    strategy.observe(
+        np.array([0, 1]), time_h, np.array([0.5, 1.0]), np.array([True, False]),
+        np.array([True, True]),
+    )  # fmt: skip
+    strategy.grid_posterior(np.array([1.0, 2.5]))
+    assert len(strategy.surrogate_.times_seen) == 3, "an observation invalidates the cache"
+    strategy.clear_cache()
+    strategy.grid_posterior(np.array([1.0, 2.5]))
+    assert len(strategy.surrogate_.times_seen) == 4
+    strategy.grid_joint(time_h)
+    strategy.grid_joint(time_h)
+    assert len(strategy.surrogate_.times_seen) == 5, "the joint posterior is cached under its own name"
+
+
+class _Uncached(Greedy):
+    def cached(self, name, compute, *key):
+        return compute()
+
+
+@pytest.mark.parametrize("name", ["paper-mixed", "ucb", "thompson"])
+def test_the_step_cache_does_not_change_a_simulation(paper_world, name):
+    """Logs with the cache equal logs that recompute every evaluation (fast and exact engines)."""
+    from engage.simulation import SimulationConfig, simulate
+    from engage.strategies import STRATEGIES
+    from engage.surrogates import LearnerConfig
+
+    cls = STRATEGIES[name]
+    uncached = type("Uncached", (cls,), {"cached": _Uncached.cached})
+    config = SimulationConfig(n_days=2, n_replicates=3, seed=4)
+    for engine in ("fast", "exact"):
+        learner = LearnerConfig(preset="paper", engine=engine)
+        a = simulate(paper_world, cls(learner=learner), config)
+        b = simulate(paper_world, uncached(learner=learner), config)
+        b["strategy"] = a["strategy"]
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_refit_invalidates_the_cache(paper_world):
+    from engage.surrogates import LearnerConfig
+
+    strategy = Greedy(learner=LearnerConfig(preset="fitted", engine="fast", min_trials_to_fit=1))
+    strategy.start(paper_world, 1)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        strategy.observe(
+            rng.integers(0, 3, 1), rng.uniform(0, 12, 1), rng.uniform(0, 5, 1),
+            rng.random(1) < 0.5, np.ones(1, bool),
+        )  # fmt: skip
+    t = np.array([6.0])
+    before = strategy.grid_posterior(t)
+    strategy.end_day(1)
+    after = strategy.grid_posterior(t)
+    assert after is not before
+    assert not np.allclose(after.mean, before.mean)
