@@ -15,13 +15,17 @@ Why the default box looks the way it does:
 - **Outputscales** ``s_t, s_d in [1e-3, 2]``. The latent ``f`` models a probability, so its prior
   standard deviation need not exceed about 1.4; the small lower bound lets a fit switch a
   component (almost) off without the log-parameter running away to ``-inf``.
-- **Lengthscales** ``l_t in [1, 10]`` h, ``l_d in [1, 10]`` m. Features narrower than an hour or a
-  metre cannot be resolved from a few dozen approaches a day (fits on this data land at 1.9-3.4 h
-  and 2.9-7.8 m, ``NOTES-performance.md`` Sec. 4); longer than 10 is indistinguishable from
-  constant over a 12 h day or a 5 m distance range. Bounded lengthscales are also what the
-  reduced-rank (HSGP) basis engine needs: its number of basis functions is set by the smallest
-  lengthscale and its boundary factor by the largest. Its ``FITTED_BASIS`` (M = 187) resolves
-  this box to 1e-4; a lower bound of 0.5 would need M = 374 (measured, ``engage.surrogates.hsgp``).
+- **Lengthscales** ``l_t in [1, 4]`` h, ``l_d in [1, 4]`` m. Features narrower than an hour or a
+  metre cannot be resolved from a few dozen approaches a day. Measured on the paper scenario
+  (paper-mixed, fitted preset, 40 replicates x 30 days, 120 models per day): after day 10 the
+  99th percentiles are 3.5 h and 2.4 m, and by day 30 every fit lies in [1, 1.9] h x [1, 2.4] m
+  (medians 1.47 h, 1.53 m); only the first days' fits, on a handful of trials and with
+  outputscales near 0, run to long lengthscales (where a component is almost constant anyway).
+  Bounded lengthscales are also what the reduced-rank (HSGP) basis engine needs: its number of
+  basis functions is set by the smallest lengthscale and its boundary factor by the largest.
+  Its ``FITTED_BASIS`` (M = 91) resolves this box to 1e-4 (5.3e-5 at the worst corner,
+  measured); the earlier box [1, 10] needed M = 187 and cost 4x per trial (issue 7), and a
+  lower bound of 0.5 would need M = 374 (``engage.surrogates.hsgp``).
   Every engine fits in the same box, so fitted results are comparable across engines.
 - **Constant mean** ``c in [-1, 2]``. A prior mean for a probability has no business far outside
   ``[0, 1]``; the box is a little wider so the optimum is not pinned at 0 or 1.
@@ -73,8 +77,8 @@ class HyperparameterBounds:
             not lie above 0.
     """
 
-    time_lengthscale_h: tuple[float, float] = (1.0, 10.0)
-    distance_lengthscale_m: tuple[float, float] = (1.0, 10.0)
+    time_lengthscale_h: tuple[float, float] = (1.0, 4.0)
+    distance_lengthscale_m: tuple[float, float] = (1.0, 4.0)
     time_outputscale: tuple[float, float] = (1e-3, 2.0)
     distance_outputscale: tuple[float, float] = (1e-3, 2.0)
     noise_variance: tuple[float, float] = (0.01, 1.0)

@@ -11,11 +11,10 @@ matches the lengthscales (:func:`basis_for_lengthscales`). Measured largest erro
 
 - :data:`PAPER_BASIS` ``(32, 1.5 | 16, 2.0)``, ``M = 48``, at the paper's hyperparameters: mean
   2.0e-6, std 1.4e-6; at fitted hyperparameters it is wrong (up to 0.4 on the mean).
-- :data:`FITTED_BASIS` ``(99, 5.17 | 88, 11.0)``, ``M = 187``, for lengthscales in
-  :data:`FITTED_BOUNDS` (``[1, 10]`` h and m): at most 5.7e-5 / 6.9e-6 at the corners of the box
-  (outputscales 0.5, noise 0.17); 9e-9 and 3e-14 at two typical fits. Outside the box it degrades
-  fast (7e-2 at ``l = 0.5``), and it also grows with ``s / sigma^2`` (2e-3 at ``s = 2``,
-  ``sigma^2 = 0.01``, ``l = 1``).
+- :data:`FITTED_BASIS` ``(51, 2.67 | 40, 5.0)``, ``M = 91``, for lengthscales in
+  :data:`FITTED_BOUNDS` (``[1, 4]`` h and m): at most 5.3e-5 / 6.4e-6 at the corners of the box
+  (outputscales 0.5, noise 0.17); below 1e-10 at two typical fits. Outside the box it degrades
+  fast, and it also grows with ``s / sigma^2`` (see :func:`basis_for_lengthscales`).
 
 The model. Each 1-D RBF component ``k(x, x') = s exp(-(x - x')^2 / (2 l^2))`` is approximated on
 ``[centre - L, centre + L]`` (``L = c x`` half the domain's range) by the Laplacian's Dirichlet
@@ -202,15 +201,15 @@ def basis_for_lengthscales(
 PAPER_BASIS = BasisConfig(m_time=32, c_time=1.5, m_distance=16, c_distance=2.0)
 
 #: The lengthscale box :data:`FITTED_BASIS` resolves to 1e-4: the project's default
-#: :class:`HyperparameterBounds` (lengthscales in ``[1, 10]`` h and m). A lower bound of 0.5 would
+#: :class:`HyperparameterBounds` (lengthscales in ``[1, 4]`` h and m). A lower bound of 0.5 would
 #: need ``M = 374`` basis functions (about 1 GB of posterior square roots for 300 x 3 models),
 #: which this engine cannot run at useful speed.
 FITTED_BOUNDS = HyperparameterBounds()
 
 #: Basis for hyperparameters fitted within :data:`FITTED_BOUNDS` on the paper's 12 h x 5 m domain:
-#: ``(99, 5.17 | 88, 11.0)``, ``M = 187``. Measured largest error against the exact GP (n = 2000,
-#: whole domain, outputscales 0.5, noise 0.17) at the four lengthscale corners: 5.7e-5 on the
-#: mean, 6.9e-6 on the std; at the fits of ``NOTES-performance.md`` Sec. 4 below 1e-8.
+#: ``(51, 2.67 | 40, 5.0)``, ``M = 91``. Measured largest error against the exact GP (n = 2000,
+#: whole domain, outputscales 0.5, noise 0.17) at the four lengthscale corners: 5.3e-5 on the
+#: mean, 6.4e-6 on the std; at typical fits (1.47 h, 1.53 m and 1.86 h, 2.94 m) below 1e-10.
 FITTED_BASIS = basis_for_lengthscales(
     (0.0, 12.0),
     (0.0, 5.0),

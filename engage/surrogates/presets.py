@@ -48,11 +48,11 @@ ENGINES = ("exact", "fast")
 LIKELIHOODS = ("gaussian", "bernoulli")
 
 #: Start of the ``fitted`` preset before its first fit: lengthscales at the geometric middle of
-#: the bounds (sqrt(1 * 10) ~ 3.16 h and m), mean 0.5 and the variance of a fair coin, 0.25,
+#: the bounds (sqrt(1 * 4) = 2 h and m), mean 0.5 and the variance of a fair coin, 0.25,
 #: split as noise 0.125 and 0.0625 per kernel component.
 FITTED_START = GPHyperparameters(
-    time_lengthscale_h=10.0**0.5,
-    distance_lengthscale_m=10.0**0.5,
+    time_lengthscale_h=2.0,
+    distance_lengthscale_m=2.0,
     time_outputscale=0.0625,
     distance_outputscale=0.0625,
     noise_variance=0.125,

@@ -36,6 +36,8 @@ GRID_DISTANCES = np.linspace(0.0, 5.0, 51)
 #: Marginal-likelihood fits on this kind of data (NOTES-performance.md Sec. 4).
 FIT_A = GPHyperparameters(3.44, 7.84, 0.026, 0.67, 0.176, 0.3)
 FIT_B = GPHyperparameters(1.86, 2.94, 0.012, 0.11, 0.174, 0.3)
+#: The median fit of paper-mixed on the paper scenario after 30 days (40 replicates x 3 positions).
+FIT_C = GPHyperparameters(1.47, 1.53, 0.087, 0.049, 0.176, -0.05)
 
 
 # -- an independent exact GP -----------------------------------------------------------------
@@ -128,14 +130,14 @@ def test_paper_basis_matches_exact_gp_on_whole_domain():
 @pytest.mark.parametrize(
     "hp",
     [
-        FIT_A,
+        FIT_C,
         FIT_B,
         GPHyperparameters(1.0, 1.0, 0.5, 0.5, 0.17, 0.3),
-        GPHyperparameters(1.0, 10.0, 0.5, 0.5, 0.17, 0.3),
-        GPHyperparameters(10.0, 1.0, 0.5, 0.5, 0.17, 0.3),
-        GPHyperparameters(10.0, 10.0, 0.5, 0.5, 0.17, 0.3),
+        GPHyperparameters(1.0, 4.0, 0.5, 0.5, 0.17, 0.3),
+        GPHyperparameters(4.0, 1.0, 0.5, 0.5, 0.17, 0.3),
+        GPHyperparameters(4.0, 4.0, 0.5, 0.5, 0.17, 0.3),
     ],
-    ids=["fit-A", "fit-B", "l=1,1", "l=1,10", "l=10,1", "l=10,10"],
+    ids=["fit-C", "fit-B", "l=1,1", "l=1,4", "l=4,1", "l=4,4"],
 )
 def test_fitted_basis_matches_exact_gp_over_its_lengthscale_box(hp):
     x, y = bernoulli_data(2000, seed=1)
@@ -242,7 +244,7 @@ def test_incremental_updates_equal_rebuild_from_all_data():
 def test_joint_grid_diagonal_equals_predict_grid_variance():
     b, p = 3, 2
     rng = np.random.default_rng(7)
-    gp = HilbertGP(FIT_A, FITTED_BASIS)
+    gp = HilbertGP(FIT_C, FITTED_BASIS)
     gp.start(b, p, T_BOUNDS, D_BOUNDS)
     for step in random_trials(rng, 60, b, p):
         gp.observe(*step)
@@ -322,7 +324,7 @@ def test_runs_are_deterministic_and_training_data_round_trips():
 def test_per_model_hyperparameters_equal_separate_models():
     rng = np.random.default_rng(11)
     steps = list(random_trials(rng, 80, 2, 2))
-    hps = [[FIT_A, FIT_B], [GPHyperparameters(2.0, 2.0, 0.1, 0.1, 0.2, 0.0), FIT_A]]
+    hps = [[FIT_C, FIT_B], [GPHyperparameters(2.0, 2.0, 0.1, 0.1, 0.2, 0.0), FIT_C]]
     gp = HilbertGP(FIT_B, FITTED_BASIS)
     gp.start(2, 2, T_BOUNDS, D_BOUNDS)
     for step in steps:
@@ -354,10 +356,10 @@ def _stats(basis_config, x, y):
     ("hp", "config", "tolerance"),
     [
         (PAPER_HYPERPARAMETERS, PAPER_BASIS, 1e-4),
-        (FIT_A, FITTED_BASIS, 1e-6),
+        (FIT_C, FITTED_BASIS, 1e-6),
         (FIT_B, FITTED_BASIS, 1e-6),
     ],
-    ids=["paper", "fit-A", "fit-B"],
+    ids=["paper", "fit-C", "fit-B"],
 )
 def test_weight_space_mll_matches_exact_gp(hp, config, tolerance):
     x, y = bernoulli_data(1000, seed=12)
@@ -503,8 +505,8 @@ def test_fit_warns_when_the_bounds_exceed_the_basis():
 
 
 def test_basis_for_lengthscales():
-    assert FITTED_BASIS == basis_for_lengthscales(T_BOUNDS, D_BOUNDS, 1.0, 10.0, 1.0, 10.0)
-    assert FITTED_BASIS.n_features == 187
+    assert FITTED_BASIS == basis_for_lengthscales(T_BOUNDS, D_BOUNDS, 1.0, 4.0, 1.0, 4.0)
+    assert FITTED_BASIS.n_features == 91
     # the rule with ~3 lengthscales of margin and cutoff 5.5 reproduces PAPER_BASIS's time part
     loose = basis_for_lengthscales(
         T_BOUNDS, D_BOUNDS, 1, 1, 1, 1, boundary_margin=3.0, spectral_cutoff=5.5
@@ -513,7 +515,7 @@ def test_basis_for_lengthscales():
     (lo_t, hi_t), (lo_d, hi_d) = HilbertBasis(
         FITTED_BASIS, T_BOUNDS, D_BOUNDS
     ).supported_lengthscales()
-    assert lo_t <= 1.0 <= 10.0 <= hi_t and lo_d <= 1.0 <= 10.0 <= hi_d + 1e-12
+    assert lo_t <= 1.0 <= 4.0 <= hi_t + 1e-12 and lo_d <= 1.0 <= 4.0 <= hi_d + 1e-12
     with pytest.raises(ConfigError, match="lengthscale range"):
         basis_for_lengthscales(T_BOUNDS, D_BOUNDS, 2.0, 1.0, 1.0, 1.0)
     with pytest.raises(ConfigError, match="bounds"):

@@ -12,6 +12,7 @@ from engage.surrogates import (
     make_surrogate,
 )
 from engage.surrogates.base import PAPER_HYPERPARAMETERS
+from engage.surrogates.presets import FITTED_START
 from engage.surrogates.reference import exact_mll, fit_exact
 
 
@@ -63,7 +64,8 @@ def test_exact_refit_matches_botorch_and_stays_in_bounds():
     config.refit(gp)
     fitted = gp.hyperparameters()[0][0]
     assert config.bounds.contains(fitted)
-    reference = fit_exact(x, y, bounds=DEFAULT_BOUNDS)
+    # BoTorch from the same start (the likelihood has several local optima at n = 150)
+    reference = fit_exact(x, y, initial=DEFAULT_BOUNDS.clip(FITTED_START), bounds=DEFAULT_BOUNDS)
     assert exact_mll(x, y, fitted) == pytest.approx(exact_mll(x, y, reference), rel=1e-3)
 
 

@@ -201,7 +201,7 @@ def test_fit_failure_raises_model_fitting_error(monkeypatch):
 
 # -- bounds --------------------------------------------------------------------------------
 def test_bounds_defaults_clip_and_contains():
-    assert DEFAULT_BOUNDS.time_lengthscale_h == (1.0, 10.0)
+    assert DEFAULT_BOUNDS.time_lengthscale_h == (1.0, 4.0)
     assert DEFAULT_BOUNDS.noise_variance == (0.01, 1.0)
     assert not DEFAULT_BOUNDS.contains(PAPER_HYPERPARAMETERS)  # total noise 2 is outside
     clipped = DEFAULT_BOUNDS.clip(PAPER_HYPERPARAMETERS)
