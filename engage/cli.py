@@ -116,7 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scheduler", default=None, help="Dask scheduler address, tcp://host:port")
     p.add_argument(
-        "--block-size", type=_positive_int, default=50, help="replicates per unit of work"
+        "--block-size",
+        type=_positive_int,
+        default=None,
+        help="replicates per unit of work (default: 150 on the fast engine, 10 on the exact)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -54,6 +54,8 @@ from engage.simulation import SimulationConfig, simulate
 from engage.surrogates.presets import LearnerConfig
 
 __all__ = [
+    "EXACT_BLOCK_SIZE",
+    "FAST_BLOCK_SIZE",
     "StudyConfig",
     "StudyResult",
     "Unit",
@@ -69,6 +71,12 @@ _TRIALS = "trials"
 #: a study, and the block size only changes how replicates are grouped, never their results.
 _EXTENSIBLE = ("n_replicates", "block_size", "strategies")
 _OVERRIDES = ("preset", "engine", "likelihood")
+#: Default replicates per unit on the fast engine: 300 replicates make two units, one per core of
+#: a 2-core machine; batching 150 replicates costs 1.1x the per-replicate time of 300 and 0.66x
+#: that of 50 (``make bench``), at ~0.4 GB per unit with the fitted basis.
+FAST_BLOCK_SIZE = 150
+#: Default replicates per unit on the exact engine (its factors take ~60 MB per replicate).
+EXACT_BLOCK_SIZE = 10
 
 
 def parse_label(label: str) -> tuple[str, dict[str, str]]:
@@ -115,7 +123,11 @@ class StudyConfig:
         likelihood: The learners' likelihood (``"gaussian"`` | ``"bernoulli"``).
         step_minutes: ``Delta t`` (see :class:`~engage.simulation.SimulationConfig`).
         position_interval_minutes: Minutes between position decisions (``None``: every step).
-        block_size: Replicates simulated together in one unit of work (batched in one process).
+        block_size: Replicates simulated together in one unit of work (batched in one process);
+            ``None`` (default): :meth:`block_size_for` picks per strategy --
+            :data:`FAST_BLOCK_SIZE` on the fast (batched) engine and for the baselines,
+            :data:`EXACT_BLOCK_SIZE` on the exact engine, whose memory grows with the batch and
+            which gains nothing from batching (``NOTES-performance.md`` Sec. 2).
     """
 
     strategies: tuple[str, ...] = ("paper-mixed", "random", "oracle")
@@ -128,7 +140,7 @@ class StudyConfig:
     likelihood: str = "gaussian"
     step_minutes: float = 0.5
     position_interval_minutes: float | None = None
-    block_size: int = 50
+    block_size: int | None = None
 
     def __post_init__(self) -> None:
         from engage.strategies import STRATEGIES
@@ -143,8 +155,12 @@ class StudyConfig:
                 )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"strategies = {list(self.strategies)}: a strategy is repeated")
-        if not (isinstance(self.block_size, int) and self.block_size >= 1):
-            raise ConfigError(f"block_size = {self.block_size!r}: must be an integer >= 1")
+        if self.block_size is not None and not (
+            isinstance(self.block_size, int)
+            and not isinstance(self.block_size, bool)
+            and self.block_size >= 1
+        ):
+            raise ConfigError(f"block_size = {self.block_size!r}: must be an integer >= 1 or None")
         self.simulation_config()  # validates days, replicates, seed and time steps
         for name in self.strategies:
             self.learner_for(name)  # validates preset, engine and likelihood
@@ -169,6 +185,15 @@ class StudyConfig:
             "likelihood": self.likelihood,
         }
         return LearnerConfig(**(settings | overrides))
+
+    def block_size_for(self, label: str) -> int:
+        """Replicates per unit of work for strategy ``label`` (see ``block_size``)."""
+        if self.block_size is not None:
+            return self.block_size
+        learner = self.learner_for(label)
+        if learner is not None and learner.engine == "exact":
+            return EXACT_BLOCK_SIZE
+        return FAST_BLOCK_SIZE
 
     def simulation_config(self) -> SimulationConfig:
         """The per-unit :class:`~engage.simulation.SimulationConfig`."""
@@ -255,15 +280,16 @@ def _done_replicates(folder: Path, strategy: str) -> set[int]:
 
 
 def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Unit]:
-    """The units still to run: every missing replicate, in blocks of ``block_size``.
+    """The units still to run: every missing replicate, in blocks of ``block_size_for(label)``.
 
-    Blocks are aligned to multiples of ``block_size`` so that reruns find the same units.
+    Blocks are aligned to multiples of the block size so that reruns find the same units.
     """
     units = []
     for strategy in config.strategies:
         done = _done_replicates(Path(folder), strategy) if folder is not None else set()
-        for start in range(0, config.n_replicates, config.block_size):
-            stop = min(start + config.block_size, config.n_replicates)
+        size = config.block_size_for(strategy)
+        for start in range(0, config.n_replicates, size):
+            stop = min(start + size, config.n_replicates)
             missing = [r for r in range(start, stop) if r not in done]
             # a partly done block (e.g. after the study was extended) runs only what is missing,
             # as contiguous runs
@@ -426,7 +452,8 @@ def run_study(
     _write_manifest(config, folder, None)
     units = plan_units(config, folder)
     total_units = sum(
-        len(range(0, config.n_replicates, config.block_size)) for _ in config.strategies
+        len(range(0, config.n_replicates, config.block_size_for(label)))
+        for label in config.strategies
     )
     result = StudyResult(folder=folder, units_skipped=max(total_units - len(units), 0))
     start = time.perf_counter()

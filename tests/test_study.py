@@ -9,7 +9,15 @@ import pandas as pd
 import pytest
 
 from engage.errors import ConfigError
-from engage.study import StudyConfig, Unit, load_study, plan_units, run_study
+from engage.study import (
+    EXACT_BLOCK_SIZE,
+    FAST_BLOCK_SIZE,
+    StudyConfig,
+    Unit,
+    load_study,
+    plan_units,
+    run_study,
+)
 
 SMALL = StudyConfig(strategies=("paper-mixed", "random"), n_replicates=6, n_days=3, block_size=2)
 
@@ -160,3 +168,19 @@ def test_variants_and_added_strategies_share_a_folder(tmp_path):
 def test_bad_variant_labels(label, match):
     with pytest.raises(ConfigError, match=match):
         StudyConfig(strategies=(label,))
+
+
+def test_default_block_size_depends_on_the_engine():
+    config = StudyConfig(
+        strategies=("paper-mixed", "ucb:engine=exact", "random"), n_replicates=400, n_days=2
+    )
+    assert config.block_size_for("paper-mixed") == FAST_BLOCK_SIZE == 150
+    assert config.block_size_for("random") == FAST_BLOCK_SIZE
+    assert config.block_size_for("ucb:engine=exact") == EXACT_BLOCK_SIZE == 10
+    units = plan_units(config)
+    sizes = {label: [u.stop - u.start for u in units if u.strategy == label] for label in
+             config.strategies}  # fmt: skip
+    assert sizes["paper-mixed"] == [150, 150, 100]
+    assert sizes["ucb:engine=exact"] == [10] * 40
+    fixed = StudyConfig(strategies=("paper-mixed",), n_replicates=5, block_size=2)
+    assert [u.stop - u.start for u in plan_units(fixed)] == [2, 2, 1]
