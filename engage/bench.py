@@ -16,18 +16,37 @@ paths measured side by side:
 
 Each number is the median over ``repeats`` consecutive steps after a warm-up; ratios are to the
 rebuild measured in the same run. Run with one thread per process (``make bench`` sets it).
+
+Then whole studies (:func:`bench_study`): ``engage study`` for the paper's strategy at 300
+replicates x 60 days with the ``paper`` and the ``fitted`` preset (refitted every day), each in
+its own process tree (one worker per core), timed end to end, with trials per second and the
+peak memory of the whole tree (the sum of every process's resident set, sampled every 0.1 s).
 """
 
 from __future__ import annotations
 
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BenchRow", "bench_update_paths", "format_table", "main"]
+__all__ = [
+    "BenchRow",
+    "StudyBench",
+    "bench_study",
+    "bench_update_paths",
+    "format_study_table",
+    "format_table",
+    "main",
+]
 
 GRID_POINTS = 51
 
@@ -188,8 +207,144 @@ def format_table(rows: Sequence[BenchRow]) -> str:
     return "\n".join(lines)
 
 
-def main(sizes: Sequence[int] = (100, 400, 1600), repeats: int = 5) -> int:
-    """Print the benchmark (``engage bench``)."""
+@dataclass(frozen=True)
+class StudyBench:
+    """One whole study, timed end to end.
+
+    Attributes:
+        strategy: The strategy label.
+        preset: The learner preset (``None``: the strategy's default).
+        n_replicates: Replicates.
+        n_days: Days per replicate.
+        workers: Worker processes.
+        seconds: Wall time of ``engage study``, process start to exit.
+        trials: Approaches simulated.
+        peak_rss_bytes: Peak of the summed resident memory of the study's process tree.
+    """
+
+    strategy: str
+    preset: str | None
+    n_replicates: int
+    n_days: int
+    workers: int
+    seconds: float
+    trials: int
+    peak_rss_bytes: int
+
+    @property
+    def trials_per_second(self) -> float:
+        """Simulated approaches per second of wall time."""
+        return self.trials / self.seconds
+
+
+def _tree_rss(process) -> int:
+    import psutil
+
+    total = 0
+    for proc in [process, *process.children(recursive=True)]:
+        try:
+            total += proc.memory_info().rss
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            pass
+    return total
+
+
+def bench_study(
+    strategy: str = "paper-mixed",
+    preset: str | None = "paper",
+    n_replicates: int = 300,
+    n_days: int = 60,
+    workers: int | None = None,
+    seed: int = 0,
+) -> StudyBench:
+    """Run ``engage study`` in a fresh process into a temporary folder; time it, sample memory.
+
+    Args:
+        strategy: Strategy label.
+        preset: Learner preset, or ``None`` for the strategy's default.
+        n_replicates: Replicates.
+        n_days: Days.
+        workers: Worker processes (default: one per core).
+        seed: Root seed.
+
+    Returns:
+        The :class:`StudyBench`.
+
+    Raises:
+        RuntimeError: The study exited with an error (its stderr is in the message).
+    """
+    import psutil
+    import pyarrow.parquet as pq
+
+    workers = workers or os.cpu_count() or 1
+    with tempfile.TemporaryDirectory(prefix="engage-bench-") as folder:
+        argv = ["study", "--strategy", strategy, "--replicates", str(n_replicates)]
+        argv += ["--days", str(n_days), "--seed", str(seed), "--out", folder]
+        argv += ["--workers", str(workers), "--quiet"]
+        if preset is not None:
+            argv += ["--preset", preset]
+        code = f"import sys; from engage.cli import main; sys.exit(main({argv!r}))"
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+        env["MKL_NUM_THREADS"] = "1"
+        start = time.perf_counter()
+        child = subprocess.Popen(
+            [sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True
+        )
+        peak = [0]
+        done = threading.Event()
+
+        def sample() -> None:
+            process = psutil.Process(child.pid)
+            while not done.is_set():
+                try:
+                    peak[0] = max(peak[0], _tree_rss(process))
+                except psutil.NoSuchProcess:
+                    return
+                done.wait(0.1)
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        _, stderr = child.communicate()
+        seconds = time.perf_counter() - start
+        done.set()
+        sampler.join()
+        if child.returncode != 0:
+            raise RuntimeError(f"engage {' '.join(argv)} failed: {stderr.strip()[-2000:]}")
+        trials = sum(
+            pq.ParquetFile(path).metadata.num_rows
+            for path in Path(folder, "trials").rglob("*.parquet")
+        )
+    return StudyBench(strategy, preset, n_replicates, n_days, workers, seconds, trials, peak[0])
+
+
+def format_study_table(rows: Sequence[StudyBench]) -> str:
+    """A Markdown table of whole-study wall times, trials per second and peak memory."""
+    lines = [
+        "| study | replicates × days | workers | wall s | trials | trials/s | peak memory GB |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        name = f"{r.strategy}, {r.preset or 'default'} preset"
+        lines.append(
+            f"| {name} | {r.n_replicates} × {r.n_days} | {r.workers} | {r.seconds:.1f} | "
+            f"{r.trials} | {r.trials_per_second:.0f} | {r.peak_rss_bytes / 1e9:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+#: The studies ``engage bench`` times by default: the paper's strategy with both presets.
+DEFAULT_STUDIES = (("paper-mixed", "paper"), ("paper-mixed", "fitted"))
+
+
+def main(
+    sizes: Sequence[int] = (100, 400, 1600),
+    repeats: int = 5,
+    studies: Sequence[tuple[str, str | None]] = DEFAULT_STUDIES,
+    n_replicates: int = 300,
+    n_days: int = 60,
+    workers: int | None = None,
+) -> int:
+    """Print the benchmark (``engage bench``): per-trial paths, then whole studies."""
     import torch
 
     torch.set_num_threads(1)
@@ -199,6 +354,16 @@ def main(sizes: Sequence[int] = (100, 400, 1600), repeats: int = 5) -> int:
     print()
     print(format_table(rows))
     print()
+    if studies:
+        print(f"## Whole studies: engage study, {n_replicates} replicates × {n_days} days")
+        print()
+        results = []
+        for strategy, preset in studies:
+            results.append(bench_study(strategy, preset, n_replicates, n_days, workers))
+            print(f"- {strategy} ({preset or 'default'}): {results[-1].seconds:.1f} s", flush=True)
+        print()
+        print(format_study_table(results))
+        print()
     elapsed = time.perf_counter() - start
     print(f"torch threads: {torch.get_num_threads()}; benchmark wall time {elapsed:.1f} s")
     return 0

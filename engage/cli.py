@@ -138,10 +138,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grid-points", type=_positive_int, default=51, help="distances (default 51)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
-    p = sub.add_parser("bench", help="benchmark the GP update paths (make bench)")
+    p = sub.add_parser("bench", help="benchmark GP update paths and whole studies (make bench)")
     p.add_argument("--repeats", type=_positive_int, default=5, help="steps per median")
     p.add_argument(
         "--sizes", type=_positive_int, nargs="+", default=[100, 400, 1600], help="trial counts n"
+    )
+    p.add_argument(
+        "--study",
+        action="append",
+        metavar="STRATEGY[@PRESET]",
+        help="a whole study to time (repeatable; default: paper-mixed@paper, paper-mixed@fitted)",
+    )
+    p.add_argument("--no-studies", action="store_true", help="only the per-trial table")
+    p.add_argument(
+        "--study-replicates", type=_positive_int, default=300, help="replicates (default 300)"
+    )
+    p.add_argument("--study-days", type=_positive_int, default=60, help="days (default 60)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=None, help="study workers (default: one per core)"
     )
     return parser
 
@@ -351,9 +365,30 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from engage.bench import DEFAULT_STUDIES
     from engage.bench import main as bench_main
+    from engage.strategies import STRATEGIES
 
-    return bench_main(args.sizes, args.repeats)
+    studies: list[tuple[str, str | None]] = []
+    for text in args.study or []:
+        strategy, _, preset = text.partition("@")
+        if strategy.split(":")[0] not in STRATEGIES:
+            raise ConfigError(f"--study {text!r}: unknown strategy {strategy!r}")
+        if preset not in ("", "paper", "fitted"):
+            raise ConfigError(f"--study {text!r}: preset must be paper or fitted")
+        studies.append((strategy, preset or None))
+    if args.no_studies:
+        studies = []
+    elif not studies:
+        studies = list(DEFAULT_STUDIES)
+    return bench_main(
+        args.sizes,
+        args.repeats,
+        studies=studies,
+        n_replicates=args.study_replicates,
+        n_days=args.study_days,
+        workers=args.workers,
+    )
 
 
 _COMMANDS = {

@@ -13,3 +13,40 @@ def test_bench_measures_every_path_with_ratios():
     assert all(r.seconds > 0 for r in rows)
     table = format_table(rows)
     assert table.count("\n") == len(paths) + 1 and "×" in table
+
+
+def test_bench_study_times_a_whole_study_with_trials_and_memory():
+    from engage.bench import bench_study, format_study_table
+
+    row = bench_study("paper-mixed", "paper", n_replicates=2, n_days=1, workers=1)
+    assert row.trials > 100 and row.seconds > 0
+    assert row.trials_per_second == row.trials / row.seconds
+    assert 50e6 < row.peak_rss_bytes < 4e9, "a Python process with torch loaded: 50 MB to 4 GB"
+    table = format_study_table([row])
+    assert "paper-mixed, paper preset" in table and "2 × 1" in table
+
+
+def test_bench_study_reports_a_failed_study():
+    import pytest
+
+    from engage.bench import bench_study
+
+    with pytest.raises(RuntimeError, match="unknown strategy"):
+        bench_study("no-such-strategy", None, n_replicates=1, n_days=1, workers=1)
+
+
+def test_cli_bench_prints_both_tables(capsys):
+    from engage.cli import main
+
+    code = main(["bench", "--sizes", "20", "--repeats", "1", "--study", "random",
+                 "--study-replicates", "2", "--study-days", "1", "--workers", "1"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "GPyTorch rebuild" in out and "random, default preset" in out and "trials/s" in out
+
+
+def test_cli_bench_rejects_a_bad_study(capsys):
+    from engage.cli import main
+
+    assert main(["bench", "--no-studies", "--study", "ucb@nonsense"]) == 2
+    assert "preset must be paper or fitted" in capsys.readouterr().err

@@ -592,7 +592,8 @@ def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> Be
       success probability 0.5), :data:`~engage.surrogates.hsgp.PAPER_BASIS`.
     - ``fitted``: :data:`BERNOULLI_FITTED` (lengthscales 2.24, latent prior sd 1, zero mean).
       Despite the name it is *not* refitted (:meth:`BernoulliHilbertGP.fit` is a no-op); the name
-      says its lengthscales are near the Gaussian preset's start and fits (about 1.5-2 h and m). Because the lengthscales never move,
+      says its lengthscales are near the Gaussian preset's start and fits (about 1.5-2 h and m).
+      Because the lengthscales never move,
       the basis is sized for them on the scenario's domain in :meth:`~BernoulliHilbertGP.start`
       (:func:`~engage.surrogates.hsgp.basis_for_lengthscales`; ``M = 29`` on 12 h x 5 m, largest
       error of the prior kernel 3e-6) rather than the Gaussian engine's

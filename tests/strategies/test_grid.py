@@ -189,7 +189,7 @@ def test_grid_posterior_is_evaluated_once_per_step_until_the_next_observation(
     assert len(strategy.surrogate_.times_seen) == 4
     strategy.grid_joint(time_h)
     strategy.grid_joint(time_h)
-    assert len(strategy.surrogate_.times_seen) == 5, "the joint posterior is cached under its own name"
+    assert len(strategy.surrogate_.times_seen) == 5, "the joint posterior is cached on its own"
 
 
 class _Uncached(Greedy):
