@@ -74,9 +74,12 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "Fixed hyperparameters (Table I); Sec. V suggests 'an optimization process on every "
         "learning iteration' as future work.",
         "A 'fitted' preset maximises the marginal likelihood (lengthscales, outputscales, noise, "
-        "constant mean) inside bounds, refitted at the end of each simulated day, warm-started.",
+        "constant mean) inside bounds (lengthscales 1-4 h and m, noise 0.01-1), refitted at the "
+        "end of each simulated day, warm-started.",
         "Table I's noise of 2 on 0/1 outcomes makes learning slow; fitting is the paper's own "
-        "suggestion. The paper preset stays available and is what reproduces the paper.",
+        "suggestion. The paper preset stays available and is what reproduces the paper. The box "
+        "holds every fit after day 30 (measured: 1-1.9 h, 1-2.4 m) and keeps the reduced-rank "
+        "basis small (M = 91) so a 300 x 60 study refits daily in minutes.",
     ),
     Deviation(
         "Distance draws outside D (Eq. 12)",

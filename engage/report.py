@@ -42,9 +42,12 @@ __all__ = [
 ]
 
 _RUNS_DIR = "runs"
-#: Notebooks that must run one after the other (04 extends the study folder 03 writes); all
-#: other notebooks are independent and may run side by side (``--jobs``).
-SEQUENTIAL_GROUPS: tuple[tuple[str, ...], ...] = (("03-study", "04-strategies"),)
+#: Notebooks that must run one after the other (04 and 05 extend the study folder 03 writes, and
+#: 05 reuses 03's paper-preset robots); all other notebooks are independent and may run side by
+#: side (``--jobs``).
+SEQUENTIAL_GROUPS: tuple[tuple[str, ...], ...] = (
+    ("03-study", "04-strategies", "05-hyperparameters"),
+)
 _PACKAGES = ("engage", "torch", "gpytorch", "botorch", "numpy", "scipy", "pandas", "papermill")
 
 
