@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from torch import Tensor
 
 from engage.errors import ConfigError, InputDataError
+from engage.surrogates import batch_fit
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
 from engage.surrogates.fitting_bounds import HyperparameterBounds
 
@@ -560,30 +561,49 @@ def fit_hyperparameters(
     *,
     min_trials: int = 1,
     max_iterations: int = 200,
+    method: str = "batched",
 ) -> tuple[Tensor, FitSummary]:
     """Maximise :func:`weight_space_mll` per model, within bounds, warm-started from ``initial``.
 
-    One scipy L-BFGS-B run per model over ``(log l_t, log l_d, log s_t, log s_d, log sigma^2,
-    c)`` with box bounds, on the objective ``-log p / n`` and its closed-form gradient (see
-    :func:`_mll_value_and_grad`; it agrees with torch autograd of :func:`weight_space_mll`). Each
-    model is optimised on its own: one L-BFGS-B on the summed objective of many models converges
-    poorly per model (``NOTES-performance.md`` Sec. 4). Models with fewer than ``min_trials``
-    trials keep ``initial``; so does a model whose fit raises, returns non-finite values, or ends
-    below its starting likelihood (reported in the summary, never raised).
+    Over ``(log l_t, log l_d, log s_t, log s_d, log sigma^2, c)`` with box bounds, on the
+    objective ``-log p / n`` and its closed-form gradient (see :func:`_mll_value_and_grad`; it
+    agrees with torch autograd of :func:`weight_space_mll`). Each model is optimised on its own:
+    one optimiser run on the summed objective of many models converges poorly per model
+    (``NOTES-performance.md`` Sec. 4). Two methods:
 
-    Cost (1 thread, n-independent): about 0.08 ms per evaluation at ``M = 48`` and 0.6 ms at
-    ``M = 187``; 40-45 evaluations from a cold start, 15-18 warm-started after a day's data.
+    - ``"batched"`` (default): :func:`engage.surrogates.batch_fit.fit_batched`, a projected
+      Newton method (exact ``6 x 6`` Hessian) run on all fitted models at once in batched torch,
+      with per-model steps, line searches and convergence tests and scipy L-BFGS-B's default
+      tolerances. It reaches scipy's optimum (final ``log p`` equal within 1e-6, relative) for
+      all warm refits measured and 97% of cold fits; the rest are other local optima, as often
+      better as worse.
+    - ``"scipy"``: one scipy L-BFGS-B run per model (the reference).
+
+    Models with fewer than ``min_trials`` trials keep ``initial``; so does a model whose fit
+    raises or cannot be evaluated (e.g. not positive definite at the start), returns non-finite
+    values, or ends below its starting likelihood (reported in the summary, never raised).
+
+    Cost (1 thread, n-independent), 300 x 3 models at ``M = 91`` (:data:`FITTED_BASIS`), ~1300
+    trials each, 2-core VM: ``"batched"`` 0.9 s cold (from the ``fitted`` preset's start, 6.3
+    evaluations per model) and 0.39 s warm (after 80 more trials per replicate, 2.6
+    evaluations); ``"scipy"`` 7.3 s cold (30 evaluations) and 4.3 s warm (18).
 
     Args:
         stats: Statistics with batch shape ``...``.
         initial: Starting hyperparameters ``... x 6`` (clipped into the bounds).
         bounds: Box bounds; default :data:`FITTED_BOUNDS`.
         min_trials: Fit only models with at least this many trials (at least 1).
-        max_iterations: L-BFGS-B iteration limit per model.
+        max_iterations: Iteration limit per model.
+        method: ``"batched"`` or ``"scipy"``.
 
     Returns:
         ``(hyperparameters ... x 6, summary)``; the summary is over the flattened batch.
+
+    Raises:
+        ConfigError: for an unknown ``method`` or invalid bounds.
     """
+    if method not in ("batched", "scipy"):
+        raise ConfigError(f"unknown fit method {method!r}; valid methods: batched, scipy")
     start_time = time.perf_counter()
     bounds = FITTED_BOUNDS if bounds is None else bounds
     low, high = _bounds_array(bounds)
@@ -611,7 +631,45 @@ def fit_hyperparameters(
     n_evaluations = np.zeros(count, dtype=np.int64)
     messages: list[tuple[int, str]] = []
     box = list(zip(low, high, strict=True))
-    for k in np.flatnonzero(fitted):
+    index = np.flatnonzero(fitted)
+    if method == "batched" and len(index) > 0:
+        subset = flat
+        if len(index) < count:
+            rows = torch.from_numpy(index)
+            subset = SufficientStatistics(
+                flat.basis,
+                *(getattr(flat, f)[rows] for f in ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")),
+            )
+        fit = batch_fit.fit_batched(
+            subset,
+            torch.from_numpy(theta0[index]),
+            torch.from_numpy(low),
+            torch.from_numpy(high),
+            max_iterations=max_iterations,
+        )
+        start_values, final_values = fit.mll_initial.numpy(), fit.mll_final.numpy()
+        thetas = fit.theta.numpy().copy()
+        mll_initial[index] = np.where(np.isfinite(start_values), start_values, np.nan)
+        n_evaluations[index] = fit.n_evaluations.numpy()
+        reasons = dict(fit.messages)
+        for j in np.flatnonzero(~fit.failed.numpy()):
+            start_value, final_value = start_values[j], final_values[j]
+            if not (np.all(np.isfinite(thetas[j])) and math.isfinite(final_value)):
+                reasons[j] = f"FloatingPointError: non-finite result {thetas[j]}, log p = "
+                reasons[j] += str(final_value)
+            elif final_value < start_value - 1e-8 * max(1.0, abs(start_value)):
+                reasons[j] = f"FloatingPointError: log p fell from {start_value} to {final_value}"
+        bad = np.zeros(len(index), dtype=bool)
+        bad[list(reasons)] = True
+        failed[index] = bad
+        messages = [(int(index[j]), reasons[j]) for j in sorted(reasons)]
+        good = index[~bad]
+        mll_final[index[bad]] = mll_initial[index[bad]]
+        mll_final[good] = final_values[~bad]
+        converged[good] = fit.converged.numpy()[~bad]
+        thetas[:, :5] = np.exp(thetas[:, :5])
+        result[good] = np.clip(thetas[~bad], natural_low, natural_high)
+    for k in index if method == "scipy" else ():
         args = (gram[k], phi_y[k], phi_one[k], yy[k], sum_y[k], n[k], omega, m_time, eye)
         scale = 1.0 / n[k]
 
@@ -1034,9 +1092,10 @@ class HilbertGP(_BasisSurrogate):
         """Refit every model that has data by weight-space marginal likelihood, then rebuild.
 
         Warm-started from the current hyperparameters (:func:`fit_hyperparameters`). A model
-        whose fit fails keeps its hyperparameters; a warning names how many and which. Cost for
-        300 x 3 models at n = 1600 (1 thread): 5.5 s cold / 2 s warm with ``M = 48``; about 30 s
-        cold / 13 s warm with :data:`FITTED_BASIS` (plus 2.6 s to rebuild the posteriors).
+        whose fit fails keeps its hyperparameters; a warning names how many and which. All models
+        are fitted at once (the batched Newton method of :func:`fit_hyperparameters`). Cost for
+        300 x 3 models with :data:`FITTED_BASIS` (~1300 trials each, 1 thread): 1.2 s cold and
+        0.66 s warm after a day's data, the posterior rebuild included.
 
         Args:
             bounds: Box bounds; default :data:`FITTED_BOUNDS`. Warns if they reach lengthscales

@@ -468,13 +468,13 @@ def test_fit_hyperparameters_clips_the_start_into_the_bounds():
     assert float(hp[4]) < 1.0  # the paper's noise 2 was clipped to 1 and then fitted down
 
 
-def test_failed_fit_keeps_the_hyperparameters_and_warns(monkeypatch):
+def test_scipy_reference_fit_reports_a_failed_model_and_keeps_its_start(monkeypatch):
+    """The per-model scipy path (``method="scipy"``) keeps a failing model's start (reported)."""
     rng = np.random.default_rng(17)
     gp = HilbertGP(FIT_B, PAPER_BASIS)
     gp.start(2, 1, T_BOUNDS, D_BOUNDS)
     for step in random_trials(rng, 30, 2, 1):
         gp.observe(*step)
-    before = gp.hyperparameters()
     real = hsgp._mll_value_and_grad
 
     def flaky(theta, gram, *args):
@@ -486,12 +486,12 @@ def test_failed_fit_keeps_the_hyperparameters_and_warns(monkeypatch):
     bounds = HyperparameterBounds(
         time_lengthscale_h=(1.0, 1.2), distance_lengthscale_m=(0.995, 1.0)
     )
-    with pytest.warns(RuntimeWarning, match=r"failed for 1 model\(s\).*\[\(1, 0\)\]"):
-        summary = gp.fit(bounds)
+    stats = gp.sufficient_statistics().flatten()
+    hp, summary = hsgp.fit_hyperparameters(stats, gp.hp_, bounds, method="scipy")
     assert summary.failed.tolist() == [False, True]
     assert "simulated breakdown" in summary.messages[0][1]
-    assert gp.hyperparameters()[1] == before[1]
-    assert gp.hyperparameters()[0] != before[0]
+    assert torch.equal(hp[1], gp.hp_[1])
+    assert not torch.equal(hp[0], gp.hp_[0])
 
 
 def test_fit_warns_when_the_bounds_exceed_the_basis():

@@ -1,0 +1,428 @@
+"""Tests of the batched marginal-likelihood fit (engage.surrogates.batch_fit) against scipy."""
+
+from __future__ import annotations
+
+import inspect
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from engage.errors import ConfigError
+from engage.surrogates import batch_fit, hsgp
+from engage.surrogates.base import GPHyperparameters
+from engage.surrogates.fitting_bounds import HyperparameterBounds
+from engage.surrogates.hsgp import (
+    FITTED_BASIS,
+    FITTED_BOUNDS,
+    PAPER_BASIS,
+    HilbertBasis,
+    HilbertGP,
+    SufficientStatistics,
+    fit_hyperparameters,
+    hyperparameter_tensor,
+    weight_space_mll,
+)
+from engage.surrogates.presets import FITTED_START
+
+FIELDS = ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")
+
+# The data helpers and fits of test_hsgp.py.
+T_BOUNDS = (0.0, 12.0)
+D_BOUNDS = (0.0, 5.0)
+FIT_B = GPHyperparameters(1.86, 2.94, 0.012, 0.11, 0.174, 0.3)
+FIT_C = GPHyperparameters(1.47, 1.53, 0.087, 0.049, 0.176, -0.05)
+
+
+def bernoulli_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform inputs, 0/1 outcomes from a smooth logistic surface."""
+    rng = np.random.default_rng(seed)
+    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
+    p = 1.0 / (1.0 + np.exp(-(1.5 * np.sin(t / 2.0) - 0.4 * (d - 2.0) ** 2 + 0.5)))
+    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
+
+
+def random_trials(rng, n_steps: int, b: int, p: int):
+    for _ in range(n_steps):
+        yield (
+            rng.integers(0, p, b),
+            rng.uniform(*T_BOUNDS, b),
+            rng.uniform(*D_BOUNDS, b),
+            (rng.uniform(size=b) < 0.4).astype(float),
+            rng.uniform(size=b) < 0.8,
+        )
+
+
+def stack(singles: list[SufficientStatistics]) -> SufficientStatistics:
+    return SufficientStatistics(
+        singles[0].basis, *(torch.stack([getattr(s, f) for s in singles]) for f in FIELDS)
+    )
+
+
+def flat_data(n: int, seed: int, p: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """Outcomes that do not depend on the inputs: the outputscales fit to their lower bound."""
+    rng = np.random.default_rng(seed)
+    x = np.stack([rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)], axis=1)
+    return x, (rng.uniform(size=n) < p).astype(float)
+
+
+def wiggly_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A surface with features narrower than the smallest allowed lengthscale (1 h)."""
+    rng = np.random.default_rng(seed)
+    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
+    p = 1.0 / (1.0 + np.exp(-3.0 * np.sin(2.5 * t) - 0.5 * (d - 2.0)))
+    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
+
+
+def statistics(basis: HilbertBasis, data: list[tuple[np.ndarray, np.ndarray]]):
+    singles = [
+        SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y)) for x, y in data
+    ]
+    return singles, stack(singles)
+
+
+def args_of(stats: SufficientStatistics) -> tuple:
+    return (*(getattr(stats, f) for f in FIELDS), stats.basis.omega, stats.basis.m_time)
+
+
+def closed_form(theta: np.ndarray, s: SufficientStatistics) -> tuple[float, np.ndarray]:
+    eye = torch.eye(s.basis.n_features, dtype=torch.float64)
+    return hsgp._mll_value_and_grad(
+        theta,
+        s.gram.numpy(),
+        s.phi_y.numpy(),
+        s.phi_one.numpy(),
+        float(s.yy),
+        float(s.sum_y),
+        float(s.n),
+        s.basis.omega.numpy(),
+        s.basis.m_time,
+        eye,
+    )
+
+
+def autograd_mll(s: SufficientStatistics, theta: torch.Tensor):
+    def mll(t: torch.Tensor) -> torch.Tensor:
+        return weight_space_mll(s, torch.cat([t[:5].exp(), t[5:]]))
+
+    return mll
+
+
+#: Eight models: sizes 30 ... 1500, log-hyperparameters across (and at the corners of) the box.
+SIZES = [30, 75, 150, 300, 500, 800, 1100, 1500]
+THETAS = torch.tensor(
+    [
+        [0.0, 0.0, -0.7, -0.7, -1.8, 0.5],
+        [1.386, 1.386, -6.9, -6.9, 0.0, -1.0],
+        [0.7, 1.1, -3.0, -1.5, -1.7, 0.3],
+        [0.2, 0.5, -2.0, -2.5, -1.6, 0.1],
+        [1.0, 0.3, 0.69, -6.0, -4.6, 2.0],
+        [0.4, 0.4, -2.8, -2.8, -2.1, 0.5],
+        [0.05, 1.3, -1.0, 0.5, -1.75, 0.45],
+        [1.2, 0.1, -4.0, -3.0, -1.0, 0.0],
+    ],
+    dtype=torch.float64,
+)
+
+
+@pytest.fixture(scope="module")
+def eight_models():
+    basis = HilbertBasis(FITTED_BASIS, T_BOUNDS, D_BOUNDS)
+    return statistics(basis, [bernoulli_data(n, seed=40 + k) for k, n in enumerate(SIZES)])
+
+
+# -- the batched objective -------------------------------------------------------------------
+
+
+def test_value_and_gradient_equal_the_closed_form_and_autograd(eight_models):
+    singles, stats = eight_models
+    value, grad, ok = batch_fit.mll_value_and_grad_batched(THETAS, *args_of(stats))
+    assert ok.all()
+    for k, s in enumerate(singles):
+        ref_value, ref_grad = closed_form(THETAS[k].numpy(), s)
+        assert abs(float(value[k]) - ref_value) <= 1e-10 * abs(ref_value)
+        scale = np.abs(ref_grad).max()
+        np.testing.assert_allclose(grad[k].numpy(), ref_grad, rtol=1e-10, atol=1e-10 * scale)
+        theta = THETAS[k].clone().requires_grad_(True)
+        auto = autograd_mll(s, theta)(theta)
+        (auto_grad,) = torch.autograd.grad(auto, theta)
+        assert abs(float(value[k]) - float(auto)) <= 1e-10 * abs(float(auto))
+        np.testing.assert_allclose(grad[k].numpy(), auto_grad.numpy(), rtol=1e-9, atol=1e-9 * scale)
+
+
+def test_subsets_chunks_and_the_hessian_variant_agree(eight_models):
+    _, stats = eight_models
+    value, grad, _ = batch_fit.mll_value_and_grad_batched(THETAS, *args_of(stats))
+    index = torch.tensor([6, 1, 3])
+    v_sub, g_sub, ok_sub = batch_fit.mll_value_and_grad_batched(
+        THETAS[index], *args_of(stats), index=index, chunk_size=2
+    )
+    assert ok_sub.all()
+    np.testing.assert_allclose(v_sub.numpy(), value[index].numpy(), rtol=1e-13)
+    np.testing.assert_allclose(g_sub.numpy(), grad[index].numpy(), rtol=1e-11, atol=1e-9)
+    v_h, g_h, _, ok_h = batch_fit.mll_value_grad_and_hessian_batched(
+        THETAS, *args_of(stats), chunk_size=3
+    )
+    assert ok_h.all()
+    np.testing.assert_allclose(v_h.numpy(), value.numpy(), rtol=1e-10)
+    scale = grad.abs().amax(-1, keepdim=True).numpy()
+    assert np.all(np.abs(g_h.numpy() - grad.numpy()) <= 1e-10 * scale)
+    # the statistics are left as they were (the matrix factorised is a copy)
+    _, again = statistics(
+        stats.basis, [bernoulli_data(n, seed=40 + k) for k, n in enumerate(SIZES)]
+    )
+    assert torch.equal(again.gram, stats.gram)
+
+
+def test_hessian_equals_autograd(eight_models):
+    singles, stats = eight_models
+    _, _, hess, ok = batch_fit.mll_value_grad_and_hessian_batched(THETAS, *args_of(stats))
+    assert ok.all()
+    for k in (0, 2, 4, 7):
+        auto = torch.autograd.functional.hessian(autograd_mll(singles[k], THETAS[k]), THETAS[k])
+        scale = float(auto.abs().max())
+        np.testing.assert_allclose(hess[k].numpy(), auto.numpy(), rtol=1e-8, atol=1e-9 * scale)
+
+
+def test_a_model_that_is_not_positive_definite_is_flagged_and_isolated(eight_models):
+    singles, stats = eight_models
+    broken = SufficientStatistics(
+        stats.basis,
+        -1e6 * torch.eye(stats.basis.n_features, dtype=torch.float64),
+        *(getattr(singles[2], f) for f in FIELDS[1:]),
+    )
+    mixed = stack([singles[0], broken, singles[3]])
+    theta = THETAS[[0, 2, 3]]
+    value, grad, ok = batch_fit.mll_value_and_grad_batched(theta, *args_of(mixed))
+    assert ok.tolist() == [True, False, True]
+    assert value[1] == -np.inf and torch.isnan(grad[1]).all()
+    ref, ref_grad, _ = batch_fit.mll_value_and_grad_batched(
+        THETAS[[0, 3]], *args_of(stack([singles[0], singles[3]]))
+    )
+    torch.testing.assert_close(value[[0, 2]], ref, rtol=1e-13, atol=0.0)
+    torch.testing.assert_close(grad[[0, 2]], ref_grad, rtol=1e-12, atol=1e-9)
+    v_h, _, _, ok_h = batch_fit.mll_value_grad_and_hessian_batched(theta, *args_of(mixed))
+    assert ok_h.tolist() == [True, False, True] and v_h[1] == -np.inf
+    # and a fit: the broken model fails at its start, the others are fitted
+    low, high = (torch.from_numpy(b) for b in hsgp._bounds_array(FITTED_BOUNDS))
+    result = batch_fit.fit_batched(mixed, theta, low, high)
+    assert result.failed.tolist() == [False, True, False]
+    assert result.messages[0][0] == 1
+    assert torch.equal(result.theta[1], torch.minimum(torch.maximum(theta[1], low), high))
+    assert torch.all(result.mll_final[[0, 2]] > result.mll_initial[[0, 2]])
+
+
+# -- the fit against scipy -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def twenty_models():
+    """20 models, n = 30 ... 1500, some optima on a bound, with warm and cold starts."""
+    basis = HilbertBasis(FITTED_BASIS, T_BOUNDS, D_BOUNDS)
+    sizes = [
+        30,
+        45,
+        60,
+        90,
+        120,
+        160,
+        200,
+        260,
+        320,
+        400,
+        480,
+        560,
+        650,
+        750,
+        850,
+        950,
+        1050,
+        1200,
+        1350,
+        1500,
+    ]
+    data = []
+    for k, n in enumerate(sizes):
+        if k % 5 == 1:
+            data.append(flat_data(n, seed=60 + k))  # outputscales -> 1e-3
+        elif k % 5 == 3:
+            data.append(wiggly_data(n, seed=60 + k))  # time lengthscale -> 1 h
+        else:
+            data.append(bernoulli_data(n, seed=60 + k))
+    _, stats = statistics(basis, data)
+    starts = [FITTED_START, FIT_B, FIT_C, GPHyperparameters(1.0, 4.0, 0.5, 0.001, 0.5, 0.0)]
+    initial = hyperparameter_tensor([starts[k % 4] for k in range(len(sizes))])
+    scipy_hp, scipy_summary = fit_hyperparameters(stats, initial, method="scipy")
+    return stats, initial, scipy_hp, scipy_summary
+
+
+def assert_inside(hp: torch.Tensor, bounds: HyperparameterBounds) -> None:
+    for k, (name, (low, high)) in enumerate(bounds.items()):
+        assert torch.all(hp[:, k] >= low) and torch.all(hp[:, k] <= high), name
+
+
+def test_batched_fit_reaches_the_scipy_optimum(twenty_models):
+    stats, initial, scipy_hp, reference = twenty_models
+    hp, summary = fit_hyperparameters(stats, initial)
+    assert summary.fitted.all() and not summary.failed.any() and summary.converged.all()
+    assert_inside(hp, FITTED_BOUNDS)
+    final, ref = summary.mll_final, reference.mll_final
+    rel = (final - ref) / np.abs(ref)
+    assert np.all(rel >= -1e-3), rel
+    # Newton and L-BFGS-B take different paths: on flat likelihoods (an outputscale at 1e-3
+    # makes its lengthscale irrelevant) and multimodal ones they can stop at different local
+    # optima, either way (here 15 of 20 equal within 1e-6, 3 better, 2 worse by ~2e-4)
+    assert np.mean(np.abs(rel) <= 1e-6) >= 0.7, rel
+    assert np.mean(rel >= -1e-6) >= 0.85, rel
+    assert np.all(final >= summary.mll_initial)
+    # the summary's log p is the one at the returned (natural-unit) hyperparameters
+    np.testing.assert_allclose(final, weight_space_mll(stats, hp).numpy(), rtol=1e-10)
+    # the optima on a bound are found: outputscales at 1e-3 (as scipy's), the time lengthscale
+    # at 1 h (scipy ends one of them with the time component switched off instead, far lower)
+    at_bound = (hp[1::5, 2:4] - 1e-3).abs() < 1e-15
+    assert at_bound[:, 0].all() and at_bound[:, 1].sum() == 3
+    torch.testing.assert_close(hp[1::5, 2:4], scipy_hp[1::5, 2:4], rtol=1e-3, atol=0.0)
+    assert torch.all(hp[3::5, 0] == 1.0)
+    # warm start at the optimum: few evaluations, nothing moves
+    again, warm = fit_hyperparameters(stats, hp)
+    assert np.all(warm.n_evaluations <= 4) and np.all(warm.n_evaluations < summary.n_evaluations)
+    np.testing.assert_allclose(warm.mll_final, final, rtol=1e-9)
+    assert torch.allclose(again, hp, rtol=1e-3, atol=1e-5)
+
+
+def test_bfgs_variant_reaches_the_scipy_optimum(twenty_models):
+    stats, initial, _, reference = twenty_models
+    low, high = (torch.from_numpy(b) for b in hsgp._bounds_array(FITTED_BOUNDS))
+    theta0 = initial.clone()
+    theta0[:, :5] = theta0[:, :5].log()
+    result = batch_fit.fit_batched(stats, theta0, low, high, hessian="bfgs")
+    assert result.converged.all() and not result.failed.any()
+    assert torch.all(result.theta >= low) and torch.all(result.theta <= high)
+    rel = (result.mll_final.numpy() - reference.mll_final) / np.abs(reference.mll_final)
+    assert np.all(rel >= -1e-5), rel
+    assert np.mean(np.abs(rel) <= 1e-6) >= 0.9, rel
+    with pytest.raises(ValueError, match="hessian"):
+        batch_fit.fit_batched(stats, theta0, low, high, hessian="sr1")
+
+
+def test_fit_clips_the_start_and_respects_narrow_bounds():
+    x, y = bernoulli_data(400, seed=16)
+    basis = HilbertBasis(PAPER_BASIS, T_BOUNDS, D_BOUNDS)
+    stats = SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y))
+    bounds = HyperparameterBounds(time_lengthscale_h=(0.9, 1.2), distance_lengthscale_m=(0.99, 1.0))
+    start = hyperparameter_tensor(GPHyperparameters(1.0, 1.0, 0.5, 0.5, 2.0, 0.0))
+    hp, summary = fit_hyperparameters(stats, start, bounds)
+    ref_hp, ref = fit_hyperparameters(stats, start, bounds, method="scipy")
+    assert hp.shape == (6,) and not summary.failed.any()
+    assert_inside(hp[None], bounds)
+    assert summary.mll_final[0] >= ref.mll_final[0] - 1e-6 * abs(ref.mll_final[0])
+    assert float(hp[4]) < 1.0  # the noise 2 was clipped to 1 and then fitted down
+
+
+# -- min_trials and failures -----------------------------------------------------------------
+
+
+def small_gp(seed: int = 17) -> HilbertGP:
+    rng = np.random.default_rng(seed)
+    gp = HilbertGP(FIT_B, PAPER_BASIS)
+    gp.start(3, 1, T_BOUNDS, D_BOUNDS)
+    for pos, t, d, y, act in random_trials(rng, 40, 3, 1):
+        act[2] &= rng.uniform() < 0.1  # replicate 2 gets only a few trials
+        gp.observe(pos, t, d, y, act)
+    return gp
+
+
+BOUNDS_PAPER_BASIS = HyperparameterBounds(
+    time_lengthscale_h=(1.0, 1.2), distance_lengthscale_m=(0.995, 1.0)
+)
+
+
+def test_min_trials_models_keep_their_hyperparameters():
+    gp = small_gp()
+    counts = gp.n_observations.reshape(-1)
+    assert counts[2] < 10 <= counts[:2].min()
+    before = gp.hyperparameters()
+    summary = gp.fit(BOUNDS_PAPER_BASIS, min_trials=10)
+    assert summary.fitted.tolist() == [True, True, False]
+    assert not summary.failed.any() and summary.n_evaluations[2] == 0
+    assert np.isnan(summary.mll_initial[2]) and np.isnan(summary.mll_final[2])
+    assert gp.hyperparameters()[2] == before[2]
+    assert gp.hyperparameters()[0] != before[0] and gp.hyperparameters()[1] != before[1]
+
+
+def test_a_model_whose_objective_fails_keeps_its_hyperparameters_and_warns(monkeypatch):
+    gp = small_gp()
+    before = gp.hyperparameters()
+    real = batch_fit.mll_value_grad_and_hessian_batched
+
+    def flaky(theta, gram, *args, index=None, **kwargs):
+        value, grad, hess, ok = real(theta, gram, *args, index=index, **kwargs)
+        rows = torch.arange(len(theta)) if index is None else index
+        broken = gram[rows, 0, 0] == gp.gram_[1, 0, 0].item()  # model (1, 0) fails
+        return value.masked_fill(broken, -np.inf), grad, hess, ok & ~broken
+
+    monkeypatch.setattr(batch_fit, "mll_value_grad_and_hessian_batched", flaky)
+    with pytest.warns(RuntimeWarning, match=r"failed for 1 model\(s\).*\[\(1, 0\)\]"):
+        summary = gp.fit(BOUNDS_PAPER_BASIS)
+    assert summary.failed.tolist() == [False, True, False]
+    assert summary.messages[0][0] == 1 and "positive definite" in summary.messages[0][1]
+    assert np.isnan(summary.mll_initial[1]) and not summary.converged[1]
+    assert gp.hyperparameters()[1] == before[1]
+    assert gp.hyperparameters()[0] != before[0] and gp.hyperparameters()[2] != before[2]
+
+
+def test_non_finite_or_worse_results_are_failures(monkeypatch):
+    gp = small_gp()
+    before = gp.hyperparameters()
+    real = batch_fit.fit_batched
+
+    def spoiled(*args, **kwargs):
+        result = real(*args, **kwargs)
+        theta, final = result.theta.clone(), result.mll_final.clone()
+        theta[0, 2] = np.nan  # model 0: non-finite result
+        final[2] = result.mll_initial[2] - 1.0  # model 2: below its start
+        return batch_fit.BatchFitResult(
+            theta=theta,
+            mll_initial=result.mll_initial,
+            mll_final=final,
+            converged=result.converged,
+            failed=result.failed,
+            n_evaluations=result.n_evaluations,
+            n_iterations=result.n_iterations,
+        )
+
+    monkeypatch.setattr(batch_fit, "fit_batched", spoiled)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        summary = gp.fit(BOUNDS_PAPER_BASIS)
+    assert any("failed for 2 model(s)" in str(w.message) for w in caught)
+    assert summary.failed.tolist() == [True, False, True]
+    assert [k for k, _ in summary.messages] == [0, 2]
+    assert "non-finite" in summary.messages[0][1] and "fell" in summary.messages[1][1]
+    np.testing.assert_array_equal(summary.mll_final[[0, 2]], summary.mll_initial[[0, 2]])
+    assert gp.hyperparameters()[0] == before[0] and gp.hyperparameters()[2] == before[2]
+    assert gp.hyperparameters()[1] != before[1]
+
+
+# -- the default ------------------------------------------------------------------------------
+
+
+def test_the_default_method_is_batched(monkeypatch):
+    assert inspect.signature(fit_hyperparameters).parameters["method"].default == "batched"
+    calls = []
+    real = batch_fit.fit_batched
+
+    def recording(stats, *args, **kwargs):
+        calls.append(int(stats.n.shape[0]))
+        return real(stats, *args, **kwargs)
+
+    monkeypatch.setattr(batch_fit, "fit_batched", recording)
+    gp = small_gp()
+    gp.fit(BOUNDS_PAPER_BASIS, min_trials=10)  # HilbertGP.fit: one batched call, fitted models
+    assert calls == [2]
+    stats = gp.sufficient_statistics().flatten()
+    fit_hyperparameters(stats, gp.hp_, BOUNDS_PAPER_BASIS, method="scipy")
+    assert calls == [2]
+    with pytest.raises(ConfigError, match="unknown fit method"):
+        fit_hyperparameters(stats, gp.hp_, BOUNDS_PAPER_BASIS, method="newton")
