@@ -20,7 +20,8 @@ rebuild measured in the same run. Run with one thread per process (``make bench`
 Then whole studies (:func:`bench_study`): ``engage study`` for the paper's strategy at 300
 replicates x 60 days with the ``paper`` and the ``fitted`` preset (refitted every day), each in
 its own process tree (one worker per core), timed end to end, with trials per second and the
-peak memory of the whole tree (the sum of every process's resident set, sampled every 0.1 s).
+peak memory of the whole tree (the sum of every process's proportional set size, sampled every
+0.25 s).
 """
 
 from __future__ import annotations
@@ -219,7 +220,7 @@ class StudyBench:
         workers: Worker processes.
         seconds: Wall time of ``engage study``, process start to exit.
         trials: Approaches simulated.
-        peak_rss_bytes: Peak of the summed resident memory of the study's process tree.
+        peak_memory_bytes: Peak physical memory of the study's process tree (summed PSS).
     """
 
     strategy: str
@@ -229,7 +230,7 @@ class StudyBench:
     workers: int
     seconds: float
     trials: int
-    peak_rss_bytes: int
+    peak_memory_bytes: int
 
     @property
     def trials_per_second(self) -> float:
@@ -237,14 +238,21 @@ class StudyBench:
         return self.trials / self.seconds
 
 
-def _tree_rss(process) -> int:
+def _tree_memory(process) -> int:
+    """Physical memory of a process tree: the sum of proportional set sizes (PSS).
+
+    PSS splits each shared page (torch's libraries, mapped by every worker) among the processes
+    sharing it, so the sum is what the tree occupies; a sum of resident sets counts them once per
+    process. Falls back to RSS where PSS is not available.
+    """
     import psutil
 
     total = 0
     for proc in [process, *process.children(recursive=True)]:
         try:
-            total += proc.memory_info().rss
-        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            info = proc.memory_full_info()
+            total += getattr(info, "pss", info.rss)
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
             pass
     return total
 
@@ -297,10 +305,10 @@ def bench_study(
             process = psutil.Process(child.pid)
             while not done.is_set():
                 try:
-                    peak[0] = max(peak[0], _tree_rss(process))
+                    peak[0] = max(peak[0], _tree_memory(process))
                 except psutil.NoSuchProcess:
                     return
-                done.wait(0.1)
+                done.wait(0.25)
 
         sampler = threading.Thread(target=sample, daemon=True)
         sampler.start()
@@ -327,7 +335,7 @@ def format_study_table(rows: Sequence[StudyBench]) -> str:
         name = f"{r.strategy}, {r.preset or 'default'} preset"
         lines.append(
             f"| {name} | {r.n_replicates} × {r.n_days} | {r.workers} | {r.seconds:.1f} | "
-            f"{r.trials} | {r.trials_per_second:.0f} | {r.peak_rss_bytes / 1e9:.2f} |"
+            f"{r.trials} | {r.trials_per_second:.0f} | {r.peak_memory_bytes / 1e9:.2f} |"
         )
     return "\n".join(lines)
 

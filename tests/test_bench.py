@@ -21,7 +21,7 @@ def test_bench_study_times_a_whole_study_with_trials_and_memory():
     row = bench_study("paper-mixed", "paper", n_replicates=2, n_days=1, workers=1)
     assert row.trials > 100 and row.seconds > 0
     assert row.trials_per_second == row.trials / row.seconds
-    assert 50e6 < row.peak_rss_bytes < 4e9, "a Python process with torch loaded: 50 MB to 4 GB"
+    assert 50e6 < row.peak_memory_bytes < 4e9, "a Python process with torch loaded: 50 MB to 4 GB"
     table = format_study_table([row])
     assert "paper-mixed, paper preset" in table and "2 × 1" in table
 
