@@ -12,7 +12,8 @@ paths measured side by side:
   appended, grid prediction by the additive-kernel trick;
 - **fast (HSGP)** -- :class:`~engage.surrogates.hsgp.HilbertGP` with
   :data:`~engage.surrogates.hsgp.PAPER_BASIS`, one replicate; and per replicate when 300
-  replicates advance together (the way studies run it).
+  replicates advance together (the way studies run it), with the paper basis and with
+  :data:`~engage.surrogates.hsgp.FITTED_BASIS` (the ``fitted`` preset's).
 
 Each number is the median over ``repeats`` consecutive steps after a warm-up; ratios are to the
 rebuild measured in the same run. Run with one thread per process (``make bench`` sets it).
@@ -83,7 +84,7 @@ def bench_update_paths(
 ) -> list[BenchRow]:
     """Measure every path at every ``n``; see the module docstring."""
     from engage.surrogates.base import PAPER_HYPERPARAMETERS as HP
-    from engage.surrogates.hsgp import PAPER_BASIS, HilbertGP
+    from engage.surrogates.hsgp import FITTED_BASIS, PAPER_BASIS, HilbertGP
 
     rng = np.random.default_rng(seed)
     grid = np.linspace(0.0, 5.0, GRID_POINTS)
@@ -92,22 +93,24 @@ def bench_update_paths(
         x, y = _data(n + repeats + 2, rng)
         rows += _bench_size(n, x, y, grid, repeats)
 
-    # the fast engine's cost does not depend on n: measure it once, batched over 300 replicates
+    # the fast engine's cost does not depend on n: measure it once, batched over 300 replicates,
+    # with the paper preset's basis and the fitted preset's (sized for the whole fitting box)
     batch = 300
-    hsgp = HilbertGP(HP, basis=PAPER_BASIS)
-    hsgp.start(batch, 3, (0.0, 12.0), (0.0, 5.0))
     active = np.ones(batch, dtype=bool)
+    for name, basis in (("paper basis", PAPER_BASIS), ("fitted basis", FITTED_BASIS)):
+        hsgp = HilbertGP(HP, basis=basis)
+        hsgp.start(batch, 3, (0.0, 12.0), (0.0, 5.0))
 
-    def batched(i: int) -> None:
-        pos = rng.integers(0, 3, batch)
-        t = rng.uniform(0, 12, batch)
-        y_new = rng.integers(0, 2, batch).astype(float)
-        hsgp.observe(pos, t, rng.uniform(0, 5, batch), y_new, active)
-        hsgp.predict_grid(t, grid)
+        def batched(i: int, hsgp: HilbertGP = hsgp) -> None:
+            pos = rng.integers(0, 3, batch)
+            t = rng.uniform(0, 12, batch)
+            y_new = rng.integers(0, 2, batch).astype(float)
+            hsgp.observe(pos, t, rng.uniform(0, 5, batch), y_new, active)
+            hsgp.predict_grid(t, grid)
 
-    per_step = _median_time(batched, max(repeats, 20), warmup=3)
-    label = f"fast HSGP, per replicate of {batch} (3 positions each)"
-    rows += [BenchRow(label, n, per_step / batch) for n in sizes]
+        per_step = _median_time(batched, max(repeats, 20), warmup=3)
+        label = f"fast HSGP, {name} M = {basis.n_features}, per replicate of {batch}"
+        rows += [BenchRow(label, n, per_step / batch) for n in sizes]
     return rows
 
 

@@ -9,6 +9,8 @@ def test_bench_measures_every_path_with_ratios():
         "BoTorch condition_on_observations",
         "exact incremental (engage)",
         "fast HSGP, 1 replicate (engage)",
+        "fast HSGP, paper basis M = 48, per replicate of 300",
+        "fast HSGP, fitted basis M = 91, per replicate of 300",
     } <= paths
     assert all(r.seconds > 0 for r in rows)
     table = format_table(rows)
