@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from weight_space_data import D_BOUNDS, FIT_B, FIT_C, T_BOUNDS, bernoulli_data, random_trials
 
 from engage.errors import ConfigError
 from engage.surrogates import batch_fit, hsgp
@@ -27,31 +28,6 @@ from engage.surrogates.hsgp import (
 from engage.surrogates.presets import FITTED_START
 
 FIELDS = ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")
-
-# The data helpers and fits of test_hsgp.py.
-T_BOUNDS = (0.0, 12.0)
-D_BOUNDS = (0.0, 5.0)
-FIT_B = GPHyperparameters(1.86, 2.94, 0.012, 0.11, 0.174, 0.3)
-FIT_C = GPHyperparameters(1.47, 1.53, 0.087, 0.049, 0.176, -0.05)
-
-
-def bernoulli_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform inputs, 0/1 outcomes from a smooth logistic surface."""
-    rng = np.random.default_rng(seed)
-    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
-    p = 1.0 / (1.0 + np.exp(-(1.5 * np.sin(t / 2.0) - 0.4 * (d - 2.0) ** 2 + 0.5)))
-    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
-
-
-def random_trials(rng, n_steps: int, b: int, p: int):
-    for _ in range(n_steps):
-        yield (
-            rng.integers(0, p, b),
-            rng.uniform(*T_BOUNDS, b),
-            rng.uniform(*D_BOUNDS, b),
-            (rng.uniform(size=b) < 0.4).astype(float),
-            rng.uniform(size=b) < 0.8,
-        )
 
 
 def stack(singles: list[SufficientStatistics]) -> SufficientStatistics:

@@ -8,6 +8,15 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from weight_space_data import (
+    D_BOUNDS,
+    FIT_A,
+    FIT_B,
+    FIT_C,
+    T_BOUNDS,
+    bernoulli_data,
+    random_trials,
+)
 
 from engage.errors import ConfigError, InputDataError
 from engage.surrogates import hsgp
@@ -27,17 +36,9 @@ from engage.surrogates.hsgp import (
     weight_space_mll,
 )
 
-T_BOUNDS = (0.0, 12.0)
-D_BOUNDS = (0.0, 5.0)
 #: Times of the accuracy grid, boundaries included.
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
 GRID_DISTANCES = np.linspace(0.0, 5.0, 51)
-
-#: Marginal-likelihood fits on this kind of data (NOTES-performance.md Sec. 4).
-FIT_A = GPHyperparameters(3.44, 7.84, 0.026, 0.67, 0.176, 0.3)
-FIT_B = GPHyperparameters(1.86, 2.94, 0.012, 0.11, 0.174, 0.3)
-#: The median fit of paper-mixed on the paper scenario after 30 days (40 replicates x 3 positions).
-FIT_C = GPHyperparameters(1.47, 1.53, 0.087, 0.049, 0.176, -0.05)
 
 
 # -- an independent exact GP -----------------------------------------------------------------
@@ -71,14 +72,6 @@ def exact_log_marginal(x, y, hp):
     return -0.5 * r @ r - np.log(np.diag(chol)).sum() - 0.5 * len(y) * math.log(2 * math.pi)
 
 
-def bernoulli_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform inputs, 0/1 outcomes from a smooth logistic surface."""
-    rng = np.random.default_rng(seed)
-    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
-    p = 1.0 / (1.0 + np.exp(-(1.5 * np.sin(t / 2.0) - 0.4 * (d - 2.0) ** 2 + 0.5)))
-    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
-
-
 def feed_same_data(gp: HilbertGP, x: np.ndarray, y: np.ndarray, position: int = 0) -> None:
     """Give every replicate the same trials, one ``observe`` per trial, at ``position``."""
     b = gp.n_replicates_
@@ -98,20 +91,6 @@ def grid_errors(gp: HilbertGP, x, y, hp, position: int = 0) -> tuple[float, floa
         float(np.abs(mean[:, position] - m0).max()),
         float(np.abs(np.sqrt(var[:, position]) - s0).max()),
     )
-
-
-def random_trials(rng, n_steps: int, b: int, p: int):
-    for _ in range(n_steps):
-        yield (
-            rng.integers(0, p, b),
-            rng.uniform(*T_BOUNDS, b),
-            rng.uniform(*D_BOUNDS, b),
-            (rng.uniform(size=b) < 0.4).astype(float),
-            rng.uniform(size=b) < 0.8,
-        )
-
-
-# -- accuracy against the exact GP ----------------------------------------------------------
 
 
 def test_paper_basis_matches_exact_gp_on_whole_domain():

@@ -1,0 +1,36 @@
+"""Data and fits shared by the weight-space engine's tests (test_hsgp, test_batch_fit)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engage.surrogates.base import GPHyperparameters
+
+T_BOUNDS = (0.0, 12.0)
+D_BOUNDS = (0.0, 5.0)
+
+#: Marginal-likelihood fits on this kind of data (NOTES-performance.md Sec. 4).
+FIT_A = GPHyperparameters(3.44, 7.84, 0.026, 0.67, 0.176, 0.3)
+FIT_B = GPHyperparameters(1.86, 2.94, 0.012, 0.11, 0.174, 0.3)
+#: The median fit of paper-mixed on the paper scenario after 30 days (40 replicates x 3 positions).
+FIT_C = GPHyperparameters(1.47, 1.53, 0.087, 0.049, 0.176, -0.05)
+
+
+def bernoulli_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform inputs, 0/1 outcomes from a smooth logistic surface."""
+    rng = np.random.default_rng(seed)
+    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
+    p = 1.0 / (1.0 + np.exp(-(1.5 * np.sin(t / 2.0) - 0.4 * (d - 2.0) ** 2 + 0.5)))
+    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
+
+
+def random_trials(rng, n_steps: int, b: int, p: int):
+    """``n_steps`` batched observe() arguments for ``b`` replicates x ``p`` positions."""
+    for _ in range(n_steps):
+        yield (
+            rng.integers(0, p, b),
+            rng.uniform(*T_BOUNDS, b),
+            rng.uniform(*D_BOUNDS, b),
+            (rng.uniform(size=b) < 0.4).astype(float),
+            rng.uniform(size=b) < 0.8,
+        )
