@@ -63,6 +63,7 @@ from engage.surrogates.hsgp import (
     PAPER_BASIS,
     BasisConfig,
     _BasisSurrogate,
+    _GridCache,
     hyperparameter_tensor,
 )
 
@@ -138,27 +139,6 @@ def _check_hyperparameters(hp: Tensor) -> None:
         )
 
 
-class _GridVariance:
-    """``v_g = Phi^d_g Sigma_dd Phi^d_g^T`` (``K x G``) on one distance grid, kept up to date.
-
-    The ADF step ``Sigma -= beta w w^T`` (``w = Sigma phi``) makes it ``v -= beta (Phi^d w_d)^2``,
-    ``O(G m_d)`` per trial.
-    """
-
-    def __init__(self, distances: NDArray[np.float64], phi_d: Tensor) -> None:
-        self.distances = distances
-        self.phi_d = phi_d
-        self.v = torch.empty(0, dtype=_DTYPE)
-
-    def rebuild(self, root: Tensor, m_time: int) -> None:
-        rows = torch.matmul(self.phi_d, root[:, m_time:, :])
-        self.v = (rows * rows).sum(-1)
-
-    def update(self, idx: Tensor, w: Tensor, beta: Tensor, m_time: int) -> None:
-        proj = w[:, m_time:] @ self.phi_d.T
-        self.v.index_add_(0, idx, proj * proj * (-beta).unsqueeze(-1))
-
-
 class BernoulliHilbertGP(_BasisSurrogate):
     """``B x P`` probit GP classifiers in the reduced-rank Hilbert basis, updated online by ADF.
 
@@ -207,9 +187,6 @@ class BernoulliHilbertGP(_BasisSurrogate):
         (True, True, 0.5)
     """
 
-    #: Number of distance grids whose variance caches are kept up to date.
-    max_cached_grids = 4
-
     def __init__(
         self,
         hyperparameters: GPHyperparameters = BERNOULLI_PAPER,
@@ -234,7 +211,7 @@ class BernoulliHilbertGP(_BasisSurrogate):
     ) -> None:
         """Create empty models (the prior) for ``n_replicates x n_positions``."""
         self._start_basis(n_replicates, n_positions, time_bounds_h, distance_bounds_m)
-        self._grids: list[_GridVariance] = []
+        self._grids: list[_GridCache] = []
         self._reset_to_prior()
 
     def _reset_to_prior(self) -> None:
@@ -357,7 +334,7 @@ class BernoulliHilbertGP(_BasisSurrogate):
             for grid in self._grids:
                 grid.update(idx, w, beta, self.basis_.m_time)
 
-    def _consolidated_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    def _trial_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         if len(self._log) > 1:
             self._log = [tuple(np.concatenate([p[i] for p in self._log]) for i in range(4))]
         return self._log[0]
@@ -370,7 +347,7 @@ class BernoulliHilbertGP(_BasisSurrogate):
         """
         self._reset_to_prior()
         if self._log:
-            flat, t, d, yv = self._consolidated_log()
+            flat, t, d, yv = self._trial_log()
             order = np.argsort(flat, kind="stable")
             _, starts, counts = np.unique(flat[order], return_index=True, return_counts=True)
             rank = np.arange(len(flat)) - np.repeat(starts, counts)  # index within its model
@@ -427,51 +404,6 @@ class BernoulliHilbertGP(_BasisSurrogate):
 
     # -- prediction ----------------------------------------------------------------------------
 
-    def _grid(self, distances: NDArray[np.float64]) -> _GridVariance:
-        for grid in self._grids:
-            if grid.distances.shape == distances.shape and np.array_equal(
-                grid.distances, distances
-            ):
-                return grid
-        grid = _GridVariance(
-            distances.copy(), self.basis_.distance_features(torch.from_numpy(distances))
-        )
-        grid.rebuild(self.root_, self.basis_.m_time)
-        self._grids.append(grid)
-        if len(self._grids) > self.max_cached_grids:
-            self._grids.pop(0)
-        return grid
-
-    def _grid_mean(self, phi_t: Tensor, grid: _GridVariance) -> Tensor:
-        b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
-        mean = self.mean_.reshape(b, p, -1)
-        c = self.hp_[:, 5].reshape(b, p, 1)
-        time_part = (mean[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
-        return c + time_part + mean[..., m_t:] @ grid.phi_d.T
-
-    def _predict_grid(self, time_h: NDArray, distances_m: NDArray) -> tuple[Tensor, Tensor]:
-        t, d = self._grid_inputs(time_h, distances_m)
-        grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        mean = self._grid_mean(phi_t, grid)
-        root = self.root_.view(b, p, m, m)
-        u = torch.matmul(phi_t.view(b, 1, 1, m_t), root[..., :m_t, :])  # (R_t^T phi^t)^T
-        rd_u = torch.matmul(root[..., m_t:, :], u.transpose(-1, -2)).squeeze(-1)
-        var = (u * u).sum(-1) + 2.0 * rd_u @ grid.phi_d.T + grid.v.view(b, p, -1)
-        return mean, var.clamp_min_(0.0)
-
-    def predict_grid(
-        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Latent mean and variance of ``f`` at ``(time_h[b], distances_m[g])``, ``B x P x G``.
-
-        With ``u = R_t^T phi^t(t_b)``: ``var_g = |u|^2 + 2 (R_d u) . Phi^d_g + v_g``, the last term
-        from the grid's cache, ``O(M^2 + G m_d)`` per model.
-        """
-        mean, var = self._predict_grid(time_h, distances_m)
-        return mean.numpy(), var.numpy()
-
     def predict_probability(
         self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
     ) -> NDArray[np.float64]:
@@ -479,110 +411,8 @@ class BernoulliHilbertGP(_BasisSurrogate):
 
         The probit likelihood integrated against the latent ``N(m, v)`` of :meth:`predict_grid`.
         """
-        mean, var = self._predict_grid(time_h, distances_m)
+        mean, var = self._grid_moments(time_h, distances_m)
         return torch.special.ndtr(mean / torch.sqrt(1.0 + var)).numpy()
-
-    def joint_grid(
-        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Latent mean ``B x P x G``, joint covariance ``Phi_g Sigma Phi_g^T`` (``B x P x G x G``).
-
-        Computed as ``(Phi_g R)(Phi_g R)^T``, positive semi-definite to rounding.
-        """
-        t, d = self._grid_inputs(time_h, distances_m)
-        grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        root = self.root_.reshape(b, p, m, m)
-        time_rows = torch.matmul(phi_t.reshape(b, 1, 1, m_t), root[..., :m_t, :])
-        rows = time_rows + torch.matmul(grid.phi_d, root[..., m_t:, :])
-        cov = rows @ rows.transpose(-1, -2)
-        return self._grid_mean(phi_t, grid).numpy(), cov.numpy()
-
-    def sample_grid(
-        self,
-        time_h: NDArray[np.float64],
-        distances_m: NDArray[np.float64],
-        z: NDArray[np.float64] | Tensor,
-    ) -> NDArray[np.float64]:
-        """Joint draws of the latent ``f`` on the grid, in weight space: ``c + Phi_g (mu + R z)``.
-
-        Args:
-            time_h: ``B`` times.
-            distances_m: ``G`` distances.
-            z: Standard normals ``... x B x P x M`` (any leading sample axes), supplied by the
-                caller so the draw is reproducible from its generator.
-
-        Returns:
-            ``... x B x P x G`` draws.
-        """
-        t, d = self._grid_inputs(time_h, distances_m)
-        grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
-        z_t = torch.as_tensor(z, dtype=_DTYPE)
-        if z_t.shape[-3:] != (b, p, m):
-            raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
-        root = self.root_.reshape(b, p, m, m)
-        weights = self.mean_.reshape(b, p, m) + (root @ z_t.unsqueeze(-1)).squeeze(-1)
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        c = self.hp_[:, 5].reshape(b, p, 1)
-        time_part = (weights[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
-        return (c + time_part + weights[..., m_t:] @ grid.phi_d.T).numpy()
-
-    def _point_mean_rows(self, x: NDArray[np.float64]) -> tuple[Tensor, Tensor]:
-        x = np.array(x, dtype=np.float64)  # a copy: torch cannot wrap read-only (broadcast) views
-        b, p, m = self.n_replicates_, self.n_positions_, self.n_features
-        if x.ndim != 4 or x.shape[:2] != (b, p) or x.shape[-1] != 2:
-            raise InputDataError(f"x has shape {x.shape}; expected ({b}, {p}, n, 2)")
-        for col, name, (lo, hi) in (
-            (0, "time_h", self.basis_.time_bounds),
-            (1, "distance_m", self.basis_.distance_bounds),
-        ):
-            values = x[..., col]
-            ok = np.isfinite(values) & (values >= lo) & (values <= hi)
-            if not ok.all():
-                bad = np.argwhere(~ok)[0]
-                raise InputDataError(
-                    f"x[{', '.join(map(str, bad))}, {col}] = {values[tuple(bad)]} ({name}, "
-                    f"replicate {bad[0]}) must be finite and in [{lo}, {hi}]"
-                )
-        xt = torch.from_numpy(x)
-        phi = self.basis_.features(xt[..., 0], xt[..., 1])
-        mean = self.hp_[:, 5].reshape(b, p, 1) + (phi @ self.mean_.reshape(b, p, m, 1)).squeeze(-1)
-        return mean, phi @ self.root_.reshape(b, p, m, m)
-
-    def predict_points(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Latent mean and variance at ``x`` (``B x P x n x 2``): ``B x P x n`` each."""
-        mean, rows = self._point_mean_rows(x)
-        return mean.numpy(), (rows * rows).sum(-1).numpy()
-
-    def joint_points(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Joint latent posterior at ``x`` (``B x P x q x 2``).
-
-        Returns:
-            Mean ``B x P x q`` and covariance ``B x P x q x q``.
-        """
-        mean, rows = self._point_mean_rows(x)
-        return mean.numpy(), (rows @ rows.transpose(-1, -2)).numpy()
-
-    def training_data(
-        self, replicate: int, position: int
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The trials of model ``(replicate, position)``, in order: ``x`` ``n x 2``, ``y`` ``n``."""
-        if not (0 <= replicate < self.n_replicates_ and 0 <= position < self.n_positions_):
-            raise InputDataError(
-                f"(replicate, position) = ({replicate}, {position}) must lie in "
-                f"[0, {self.n_replicates_ - 1}] x [0, {self.n_positions_ - 1}]"
-            )
-        if not self._log:
-            return np.zeros((0, 2)), np.zeros(0)
-        flat, t, d, yv = self._consolidated_log()
-        sel = flat == replicate * self.n_positions_ + position
-        return np.stack([t[sel], d[sel]], axis=1), yv[sel].copy()
 
 
 def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> BernoulliHilbertGP:

@@ -724,8 +724,9 @@ def fit_hyperparameters(
 class _GridCache:
     """The distance-only part of the grid variance, kept up to date by every observation.
 
-    ``v_g = Phi^d_g Sigma_dd Phi^d_g'`` (``K x G``) for the ``G x m_d`` grid features ``Phi^d``; the
-    rank-1 step ``Sigma -= w w' / beta`` makes it ``v -= (Phi^d w_d)^2 / beta``, ``O(G m_d)``.
+    ``v_g = Phi^d_g Sigma_dd Phi^d_g'`` (``K x G``) for the ``G x m_d`` grid features ``Phi^d``; a
+    rank-1 step ``Sigma -= kappa w w'`` (Kalman: ``kappa = 1 / beta``; ADF: ``kappa = beta``) makes
+    it ``v -= kappa (Phi^d w_d)^2``, ``O(G m_d)``.
     """
 
     def __init__(self, distances: NDArray[np.float64], phi_d: Tensor) -> None:
@@ -737,18 +738,26 @@ class _GridCache:
         rows = torch.matmul(self.phi_d, root[:, m_time:, :])
         self.v = (rows * rows).sum(-1)
 
-    def update(self, idx: Tensor, w: Tensor, inv_beta: Tensor, m_time: int) -> None:
+    def update(self, idx: Tensor, w: Tensor, kappa: Tensor, m_time: int) -> None:
+        """Apply ``Sigma -= kappa w w'`` of models ``idx`` to their cached variances."""
         wd_grid = w[:, m_time:] @ self.phi_d.T
-        self.v.index_add_(0, idx, wd_grid * wd_grid * (-inv_beta).unsqueeze(-1))
+        self.v.index_add_(0, idx, wd_grid * wd_grid * (-kappa).unsqueeze(-1))
 
 
 class _BasisSurrogate(Surrogate):
-    """What both weight-space engines share: the basis, the batch layout and input checks.
+    """What both weight-space engines share: basis, batch layout, input checks, predictions.
 
     :class:`HilbertGP` (Gaussian likelihood) and
     :class:`~engage.surrogates.bernoulli.BernoulliHilbertGP` (probit, ADF) keep ``B x P``
-    models flattened to ``K = B P`` rows on one :class:`HilbertBasis`.
+    models flattened to ``K = B P`` rows on one :class:`HilbertBasis`, each with a Gaussian
+    posterior over the weights kept as ``mean_`` (``mu``, ``K x M``) and a square root
+    ``root_`` (``R``, ``K x M x M``, ``Sigma = R R^T``), a constant ``c = hp_[:, 5]`` and the
+    distance-grid caches ``_grids``; a subclass learns (``start``, ``observe``) and keeps these
+    up to date, and every prediction of the latent ``f = c + phi^T w`` is made here.
     """
+
+    #: Number of distance grids whose variance caches are kept up to date.
+    max_cached_grids = 4
 
     def __init__(
         self,
@@ -841,6 +850,166 @@ class _BasisSurrogate(Surrogate):
             )
         return t, d
 
+    # -- prediction ----------------------------------------------------------------------------
+
+    def _grid(self, distances: NDArray[np.float64]) -> _GridCache:
+        for grid in self._grids:
+            if grid.distances.shape == distances.shape and np.array_equal(
+                grid.distances, distances
+            ):
+                return grid
+        grid = _GridCache(
+            distances.copy(), self.basis_.distance_features(torch.from_numpy(distances))
+        )
+        grid.rebuild(self.root_, self.basis_.m_time)
+        self._grids.append(grid)
+        if len(self._grids) > self.max_cached_grids:
+            self._grids.pop(0)
+        return grid
+
+    def _grid_mean(self, phi_t: Tensor, grid: _GridCache) -> Tensor:
+        b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
+        mean = self.mean_.reshape(b, p, -1)
+        c = self.hp_[:, 5].reshape(b, p, 1)
+        time_part = (mean[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
+        return c + time_part + mean[..., m_t:] @ grid.phi_d.T
+
+    def _grid_moments(self, time_h: NDArray, distances_m: NDArray) -> tuple[Tensor, Tensor]:
+        t, d = self._grid_inputs(time_h, distances_m)
+        grid = self._grid(d)
+        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        mean = self._grid_mean(phi_t, grid)
+        root = self.root_.view(b, p, m, m)
+        u = torch.matmul(phi_t.view(b, 1, 1, m_t), root[..., :m_t, :])  # (R_t^T phi^t)^T
+        rd_u = torch.matmul(root[..., m_t:, :], u.transpose(-1, -2)).squeeze(-1)
+        var = (u * u).sum(-1) + 2.0 * rd_u @ grid.phi_d.T + grid.v.view(b, p, -1)
+        return mean, var.clamp_min_(0.0)
+
+    def predict_grid(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Posterior mean and latent variance at ``(time_h[b], distances_m[g])``, ``B x P x G``.
+
+        With ``u = R_t^T phi^t(t_b)`` (``R_t``, ``R_d``: the time and distance rows of ``R``),
+        ``var_g = |u|^2 + 2 (R_d u) . Phi^d_g + Phi^d_g Sigma_dd Phi^d_g'``, the last term from the
+        grid's cache: ``O(M^2 + G m_d)`` per model instead of ``O(G M^2)``.
+        """
+        mean, var = self._grid_moments(time_h, distances_m)
+        return mean.numpy(), var.numpy()
+
+    def _grid_root(self, t: NDArray[np.float64], grid: _GridCache) -> tuple[Tensor, Tensor]:
+        """``phi^t(t_b)`` (``B x m_t``) and ``Phi_g R`` (``B x P x G x M``)."""
+        b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        root = self.root_.reshape(b, p, self.n_features, self.n_features)
+        time_rows = torch.matmul(phi_t.reshape(b, 1, 1, m_t), root[..., :m_t, :])
+        dist_rows = torch.matmul(grid.phi_d, root[..., m_t:, :])
+        return phi_t, time_rows + dist_rows
+
+    def joint_grid(
+        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Mean ``B x P x G`` and joint covariance ``Phi_g Sigma Phi_g^T`` (``B x P x G x G``)."""
+        t, d = self._grid_inputs(time_h, distances_m)
+        grid = self._grid(d)
+        phi_t, rows = self._grid_root(t, grid)
+        cov = rows @ rows.transpose(-1, -2)
+        return self._grid_mean(phi_t, grid).numpy(), cov.numpy()
+
+    def sample_grid(
+        self,
+        time_h: NDArray[np.float64],
+        distances_m: NDArray[np.float64],
+        z: NDArray[np.float64] | Tensor,
+    ) -> NDArray[np.float64]:
+        """Joint posterior draws on the grid, in weight space: ``f = c + Phi_g (mu + R z)``.
+
+        Args:
+            time_h: ``B`` times.
+            distances_m: ``G`` distances.
+            z: standard normals ``... x B x P x M`` (any leading sample axes), supplied by the
+                caller so the draw is reproducible from its generator.
+
+        Returns:
+            ``... x B x P x G`` draws of the latent ``f``.
+        """
+        t, d = self._grid_inputs(time_h, distances_m)
+        grid = self._grid(d)
+        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
+        z_t = torch.as_tensor(z, dtype=_DTYPE)
+        if z_t.shape[-3:] != (b, p, m):
+            raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
+        root = self.root_.reshape(b, p, m, m)
+        weights = self.mean_.reshape(b, p, m) + (root @ z_t.unsqueeze(-1)).squeeze(-1)
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        c = self.hp_[:, 5].reshape(b, p, 1)
+        time_part = (weights[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
+        return (c + time_part + weights[..., m_t:] @ grid.phi_d.T).numpy()
+
+    def _point_features(self, x: NDArray[np.float64]) -> Tensor:
+        x = np.array(x, dtype=np.float64)
+        b, p = self.n_replicates_, self.n_positions_
+        if x.ndim != 4 or x.shape[:2] != (b, p) or x.shape[-1] != 2:
+            raise InputDataError(f"x has shape {x.shape}; expected ({b}, {p}, n, 2)")
+        for col, name, bounds in (
+            (0, "time_h", self.basis_.time_bounds),
+            (1, "distance_m", self.basis_.distance_bounds),
+        ):
+            v = x[..., col]
+            ok = np.isfinite(v) & (v >= bounds[0]) & (v <= bounds[1])
+            if not ok.all():
+                bad = np.argwhere(~ok)[0]
+                raise InputDataError(
+                    f"x[{', '.join(map(str, bad))}, {col}] = {_show(v[tuple(bad)])} ({name}, "
+                    f"replicate {bad[0]}) must be finite and in [{bounds[0]}, {bounds[1]}]"
+                )
+        xt = torch.from_numpy(x)
+        return self.basis_.features(xt[..., 0], xt[..., 1])
+
+    def _point_mean_rows(self, x: NDArray[np.float64]) -> tuple[Tensor, Tensor]:
+        phi = self._point_features(x)
+        b, p, m = self.n_replicates_, self.n_positions_, self.n_features
+        mean = self.hp_[:, 5].reshape(b, p, 1) + (phi @ self.mean_.reshape(b, p, m, 1)).squeeze(-1)
+        rows = phi @ self.root_.reshape(b, p, m, m)
+        return mean, rows
+
+    def predict_points(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Marginal mean and latent variance at ``x`` (``B x P x n x 2``): ``B x P x n`` each."""
+        mean, rows = self._point_mean_rows(x)
+        return mean.numpy(), (rows * rows).sum(-1).numpy()
+
+    def joint_points(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Joint posterior at ``x`` (``B x P x q x 2``): mean ``B x P x q``, cov ``B x P x q x q``.
+
+        ``cov = (Phi R)(Phi R)^T`` per model.
+        """
+        mean, rows = self._point_mean_rows(x)
+        return mean.numpy(), (rows @ rows.transpose(-1, -2)).numpy()
+
+    def _trial_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Every trial so far as ``(model index, time, distance, y)`` arrays, in order."""
+        raise NotImplementedError
+
+    def training_data(
+        self, replicate: int, position: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The trials of model ``(replicate, position)``, in order: ``x`` ``n x 2``, ``y`` ``n``."""
+        if not (0 <= replicate < self.n_replicates_ and 0 <= position < self.n_positions_):
+            raise InputDataError(
+                f"(replicate, position) = ({replicate}, {position}) must lie in "
+                f"[0, {self.n_replicates_ - 1}] x [0, {self.n_positions_ - 1}]"
+            )
+        if not self._log:
+            return np.zeros((0, 2)), np.zeros(0)
+        flat, t, d, yv = self._trial_log()
+        sel = flat == replicate * self.n_positions_ + position
+        return np.stack([t[sel], d[sel]], axis=1), yv[sel].copy()
+
 
 class HilbertGP(_BasisSurrogate):
     """``B x P`` reduced-rank additive GPs in weight space (Solin & Särkkä 2020), batched.
@@ -888,9 +1057,6 @@ class HilbertGP(_BasisSurrogate):
         >>> bool(mean[0, 0, 20] > 0.0), bool(abs(mean[0, 1, 20]) < 1e-12)
         (True, True)
     """
-
-    #: Number of grids whose variance caches are kept up to date.
-    max_cached_grids = 4
 
     # -- lifecycle -----------------------------------------------------------------------
 
@@ -1136,158 +1302,9 @@ class HilbertGP(_BasisSurrogate):
         self._set_hyperparameter_tensor(hp)
         return summary
 
-    # -- prediction ----------------------------------------------------------------------------
-
-    def _grid(self, distances: NDArray[np.float64]) -> _GridCache:
-        for grid in self._grids:
-            if grid.distances.shape == distances.shape and np.array_equal(
-                grid.distances, distances
-            ):
-                return grid
-        grid = _GridCache(
-            distances.copy(), self.basis_.distance_features(torch.from_numpy(distances))
-        )
-        grid.rebuild(self.root_, self.basis_.m_time)
-        self._grids.append(grid)
-        if len(self._grids) > self.max_cached_grids:
-            self._grids.pop(0)
-        return grid
-
-    def _grid_mean(self, phi_t: Tensor, grid: _GridCache) -> Tensor:
-        b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
-        mean = self.mean_.reshape(b, p, -1)
-        c = self.hp_[:, 5].reshape(b, p, 1)
-        time_part = (mean[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
-        return c + time_part + mean[..., m_t:] @ grid.phi_d.T
-
-    def predict_grid(
-        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Posterior mean and latent variance at ``(time_h[b], distances_m[g])``, ``B x P x G``.
-
-        With ``u = R_t^T phi^t(t_b)`` (``R_t``, ``R_d``: the time and distance rows of ``R``),
-        ``var_g = |u|^2 + 2 (R_d u) . Phi^d_g + Phi^d_g Sigma_dd Phi^d_g'``, the last term from the
-        grid's cache: ``O(M^2 + G m_d)`` per model instead of ``O(G M^2)``.
-        """
-        t, d = self._grid_inputs(time_h, distances_m)
-        grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        mean = self._grid_mean(phi_t, grid)
-        root = self.root_.view(b, p, m, m)
-        u = torch.matmul(phi_t.view(b, 1, 1, m_t), root[..., :m_t, :])  # (R_t^T phi^t)^T
-        rd_u = torch.matmul(root[..., m_t:, :], u.transpose(-1, -2)).squeeze(-1)
-        var = (u * u).sum(-1) + 2.0 * rd_u @ grid.phi_d.T + grid.v.view(b, p, -1)
-        return mean.numpy(), var.clamp_min_(0.0).numpy()
-
-    def _grid_root(self, t: NDArray[np.float64], grid: _GridCache) -> tuple[Tensor, Tensor]:
-        """``phi^t(t_b)`` (``B x m_t``) and ``Phi_g R`` (``B x P x G x M``)."""
-        b, p, m_t = self.n_replicates_, self.n_positions_, self.basis_.m_time
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        root = self.root_.reshape(b, p, self.n_features, self.n_features)
-        time_rows = torch.matmul(phi_t.reshape(b, 1, 1, m_t), root[..., :m_t, :])
-        dist_rows = torch.matmul(grid.phi_d, root[..., m_t:, :])
-        return phi_t, time_rows + dist_rows
-
-    def joint_grid(
-        self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Mean ``B x P x G`` and joint covariance ``Phi_g Sigma Phi_g^T`` (``B x P x G x G``)."""
-        t, d = self._grid_inputs(time_h, distances_m)
-        grid = self._grid(d)
-        phi_t, rows = self._grid_root(t, grid)
-        cov = rows @ rows.transpose(-1, -2)
-        return self._grid_mean(phi_t, grid).numpy(), cov.numpy()
-
-    def sample_grid(
-        self,
-        time_h: NDArray[np.float64],
-        distances_m: NDArray[np.float64],
-        z: NDArray[np.float64] | Tensor,
-    ) -> NDArray[np.float64]:
-        """Joint posterior draws on the grid, in weight space: ``f = c + Phi_g (mu + R z)``.
-
-        Args:
-            time_h: ``B`` times.
-            distances_m: ``G`` distances.
-            z: standard normals ``... x B x P x M`` (any leading sample axes), supplied by the
-                caller so the draw is reproducible from its generator.
-
-        Returns:
-            ``... x B x P x G`` draws of the latent ``f``.
-        """
-        t, d = self._grid_inputs(time_h, distances_m)
-        grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates_, self.n_positions_, self.n_features, self.basis_.m_time
-        z_t = torch.as_tensor(z, dtype=_DTYPE)
-        if z_t.shape[-3:] != (b, p, m):
-            raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
-        root = self.root_.reshape(b, p, m, m)
-        weights = self.mean_.reshape(b, p, m) + (root @ z_t.unsqueeze(-1)).squeeze(-1)
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        c = self.hp_[:, 5].reshape(b, p, 1)
-        time_part = (weights[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
-        return (c + time_part + weights[..., m_t:] @ grid.phi_d.T).numpy()
-
-    def _point_features(self, x: NDArray[np.float64]) -> Tensor:
-        x = np.array(x, dtype=np.float64)
-        b, p = self.n_replicates_, self.n_positions_
-        if x.ndim != 4 or x.shape[:2] != (b, p) or x.shape[-1] != 2:
-            raise InputDataError(f"x has shape {x.shape}; expected ({b}, {p}, n, 2)")
-        for col, name, bounds in (
-            (0, "time_h", self.basis_.time_bounds),
-            (1, "distance_m", self.basis_.distance_bounds),
-        ):
-            v = x[..., col]
-            ok = np.isfinite(v) & (v >= bounds[0]) & (v <= bounds[1])
-            if not ok.all():
-                bad = np.argwhere(~ok)[0]
-                raise InputDataError(
-                    f"x[{', '.join(map(str, bad))}, {col}] = {_show(v[tuple(bad)])} ({name}, "
-                    f"replicate {bad[0]}) must be finite and in [{bounds[0]}, {bounds[1]}]"
-                )
-        xt = torch.from_numpy(x)
-        return self.basis_.features(xt[..., 0], xt[..., 1])
-
-    def _point_mean_rows(self, x: NDArray[np.float64]) -> tuple[Tensor, Tensor]:
-        phi = self._point_features(x)
-        b, p, m = self.n_replicates_, self.n_positions_, self.n_features
-        mean = self.hp_[:, 5].reshape(b, p, 1) + (phi @ self.mean_.reshape(b, p, m, 1)).squeeze(-1)
-        rows = phi @ self.root_.reshape(b, p, m, m)
-        return mean, rows
-
-    def predict_points(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Marginal mean and latent variance at ``x`` (``B x P x n x 2``): ``B x P x n`` each."""
-        mean, rows = self._point_mean_rows(x)
-        return mean.numpy(), (rows * rows).sum(-1).numpy()
-
-    def joint_points(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Joint posterior at ``x`` (``B x P x q x 2``): mean ``B x P x q``, cov ``B x P x q x q``.
-
-        ``cov = (Phi R)(Phi R)^T`` per model.
-        """
-        mean, rows = self._point_mean_rows(x)
-        return mean.numpy(), (rows @ rows.transpose(-1, -2)).numpy()
-
-    def training_data(
-        self, replicate: int, position: int
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The trials of model ``(replicate, position)``, in order: ``x`` ``n x 2``, ``y`` ``n``."""
-        if not (0 <= replicate < self.n_replicates_ and 0 <= position < self.n_positions_):
-            raise InputDataError(
-                f"(replicate, position) = ({replicate}, {position}) must lie in "
-                f"[0, {self.n_replicates_ - 1}] x [0, {self.n_positions_ - 1}]"
-            )
+    def _trial_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         self._flush()
-        if not self._log:
-            return np.zeros((0, 2)), np.zeros(0)
-        flat, t, d, yv = self._log[0] if len(self._log) == 1 else self._consolidate()
-        sel = flat == replicate * self.n_positions_ + position
-        return np.stack([t[sel], d[sel]], axis=1), yv[sel].copy()
+        return self._log[0] if len(self._log) == 1 else self._consolidate()
 
     def _consolidate(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         merged = tuple(np.concatenate([p[i] for p in self._log]) for i in range(4))
