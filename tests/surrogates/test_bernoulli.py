@@ -44,15 +44,6 @@ TIMES = np.linspace(*T_BOUNDS, 13)
 HP = replace(BERNOULLI_PAPER, mean_constant=0.2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """One torch thread (two fighting thread pools on 2 cores make GPyTorch fits ~10x slower)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def latent_truth(t, d):
     """A smooth latent surface: best at ``d = 1.5`` m, better in the afternoon."""
     return 1.5 * np.exp(-((d - 1.5) ** 2) / (2 * 0.8**2)) - 0.6 + 0.5 * np.sin(t / 2.0)

@@ -9,6 +9,7 @@ import gpytorch
 import numpy as np
 import pytest
 import torch
+from dense_gp import FITTED, numpy_kernel, numpy_posterior
 
 from engage.errors import ConfigError, InputDataError, ModelFittingError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
@@ -22,41 +23,6 @@ from engage.surrogates.reference import (
     reference_model,
     reference_predict,
 )
-
-FITTED = GPHyperparameters(
-    time_lengthscale_h=3.44,
-    distance_lengthscale_m=7.84,
-    time_outputscale=0.026,
-    distance_outputscale=0.67,
-    noise_variance=0.176,
-    mean_constant=0.4,
-)
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """One torch thread: torch's OpenMP threads and OpenBLAS's (busy-waiting after numpy calls)
-    fight over 2 cores and made this module's fits ~10x slower (NOTES-performance, trap 1)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-def numpy_kernel(hp: GPHyperparameters, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    dt = a[:, None, 0] - b[None, :, 0]
-    dd = a[:, None, 1] - b[None, :, 1]
-    return hp.time_outputscale * np.exp(
-        -(dt**2) / (2 * hp.time_lengthscale_h**2)
-    ) + hp.distance_outputscale * np.exp(-(dd**2) / (2 * hp.distance_lengthscale_m**2))
-
-
-def numpy_posterior(hp, x, y, x_test):
-    ky = numpy_kernel(hp, x, x) + hp.noise_variance * np.eye(len(x))
-    ks = numpy_kernel(hp, x_test, x)
-    mean = hp.mean_constant + ks @ np.linalg.solve(ky, y - hp.mean_constant)
-    cov = numpy_kernel(hp, x_test, x_test) - ks @ np.linalg.solve(ky, ks.T)
-    return mean, cov
 
 
 def numpy_mll(hp, x, y):

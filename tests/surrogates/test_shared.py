@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 from botorch.acquisition.analytic import UpperConfidenceBound
+from dense_gp import DISTANCE_BOUNDS, FITTED, GRID, TIME_BOUNDS
 from gpytorch.kernels import IndexKernel, RBFKernel, ScaleKernel
 
 from engage.errors import ConfigError, InputDataError
@@ -17,20 +18,6 @@ from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning
 from engage.surrogates.reference import exact_settings
 from engage.surrogates.shared import SharedPositionGP
-
-TIME_BOUNDS = (0.0, 12.0)
-DISTANCE_BOUNDS = (0.0, 5.0)
-GRID = np.linspace(0.0, 5.0, 51)
-
-#: A typical marginal-likelihood fit (as in test_exact): a worse-conditioned K than Table I.
-FITTED = GPHyperparameters(
-    time_lengthscale_h=3.44,
-    distance_lengthscale_m=7.84,
-    time_outputscale=0.026,
-    distance_outputscale=0.67,
-    noise_variance=0.176,
-    mean_constant=0.4,
-)
 
 
 # -- independent answers -------------------------------------------------------------------
