@@ -56,7 +56,7 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-from engage.errors import ConfigError, InputDataError
+from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.fitting_bounds import HyperparameterBounds
 from engage.surrogates.hsgp import (
@@ -247,41 +247,10 @@ class BernoulliHilbertGP(_BasisSurrogate):
         Raises:
             InputDataError: An active replicate's position, time, distance or outcome is invalid.
         """
-        b_count, p_count = self.n_replicates_, self.n_positions_
-        arrays = {}
-        for name, value in (
-            ("position", position),
-            ("time_h", time_h),
-            ("distance_m", distance_m),
-            ("y", y),
-            ("active", active),
-        ):
-            arr = np.asarray(value)
-            if arr.shape != (b_count,):
-                raise InputDataError(f"{name} has shape {arr.shape}; expected ({b_count},)")
-            arrays[name] = arr
-        rows = np.flatnonzero(arrays["active"].astype(bool))
-        if rows.size == 0:
+        trials = self._record_trials(position, time_h, distance_m, y, active)
+        if trials is None:
             return
-        pos = arrays["position"][rows]
-        t = arrays["time_h"][rows].astype(np.float64)
-        d = arrays["distance_m"][rows].astype(np.float64)
-        yv = arrays["y"][rows].astype(np.float64)
-        ok = np.isfinite(pos) & (pos >= 0) & (pos < p_count) & (pos == np.floor(pos))
-        if not np.all(ok):
-            bad = rows[np.flatnonzero(~ok)[0]]
-            raise InputDataError(
-                f"position = {arrays['position'][bad]} (replicate {bad}) must be an integer "
-                f"in [0, {p_count - 1}]"
-            )
-        self._check_inside("time_h", t, self.basis_.time_bounds, rows)
-        self._check_inside("distance_m", d, self.basis_.distance_bounds, rows)
-        if not np.all((yv == 0.0) | (yv == 1.0)):
-            bad = rows[np.flatnonzero(~((yv == 0.0) | (yv == 1.0)))[0]]
-            raise InputDataError(f"y = {arrays['y'][bad]} (replicate {bad}) must be 0 or 1")
-        flat = rows * p_count + pos.astype(np.int64)
-        self._log.append((flat, t, d, yv))
-        self.n_[flat] += 1
+        flat, t, d, yv = trials
         self._adf_step(flat, t, d, yv, update_grids=True)
 
     def _adf_step(

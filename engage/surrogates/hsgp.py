@@ -827,6 +827,60 @@ class _BasisSurrogate(Surrogate):
                 f"[{bounds[0]}, {bounds[1]}]"
             )
 
+    def _record_trials(
+        self,
+        position: NDArray,
+        time_h: NDArray,
+        distance_m: NDArray,
+        y: NDArray,
+        active: NDArray,
+    ) -> tuple[NDArray[np.int64], NDArray, NDArray, NDArray] | None:
+        """Check the active replicates' trials, log and count them; ``None`` if none is active.
+
+        Returns:
+            ``(flat model index b P + p, time, distance, y)`` of the active replicates.
+
+        Raises:
+            InputDataError: A shape, or an active replicate's position, time, distance or
+                outcome, is invalid (nothing is logged then).
+        """
+        b_count, p_count = self.n_replicates_, self.n_positions_
+        arrays = {}
+        for name, value in (
+            ("position", position),
+            ("time_h", time_h),
+            ("distance_m", distance_m),
+            ("y", y),
+            ("active", active),
+        ):
+            arr = np.asarray(value)
+            if arr.shape != (b_count,):
+                raise InputDataError(f"{name} has shape {arr.shape}; expected ({b_count},)")
+            arrays[name] = arr
+        rows = np.flatnonzero(arrays["active"].astype(bool))
+        if rows.size == 0:
+            return None
+        pos = arrays["position"][rows]
+        t = arrays["time_h"][rows].astype(np.float64)
+        d = arrays["distance_m"][rows].astype(np.float64)
+        yv = arrays["y"][rows].astype(np.float64)
+        ok = np.isfinite(pos) & (pos >= 0) & (pos < p_count) & (pos == np.floor(pos))
+        if not np.all(ok):
+            bad = rows[np.flatnonzero(~ok)[0]]
+            raise InputDataError(
+                f"position = {_show(arrays['position'][bad])} (replicate {bad}) must be an integer "
+                f"in [0, {p_count - 1}]"
+            )
+        self._check_inside("time_h", t, self.basis_.time_bounds, rows)
+        self._check_inside("distance_m", d, self.basis_.distance_bounds, rows)
+        if not np.all((yv == 0.0) | (yv == 1.0)):
+            bad = rows[np.flatnonzero(~((yv == 0.0) | (yv == 1.0)))[0]]
+            raise InputDataError(f"y = {_show(arrays['y'][bad])} (replicate {bad}) must be 0 or 1")
+        flat = rows * p_count + pos.astype(np.int64)
+        self._log.append((flat, t, d, yv))
+        self.n_[flat] += 1
+        return flat, t, d, yv
+
     def _grid_inputs(
         self, time_h: NDArray[np.float64], distances_m: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -1097,44 +1151,10 @@ class HilbertGP(_BasisSurrogate):
         Raises:
             InputDataError: An active replicate's position, time, distance or outcome is invalid.
         """
-        b_count, p_count = self.n_replicates_, self.n_positions_
-        active = np.asarray(active, dtype=bool)
-        arrays = {}
-        for name, value in (
-            ("position", position),
-            ("time_h", time_h),
-            ("distance_m", distance_m),
-            ("y", y),
-        ):
-            arr = np.asarray(value)
-            if arr.shape != (b_count,):
-                raise InputDataError(f"{name} has shape {arr.shape}; expected ({b_count},)")
-            arrays[name] = arr
-        if active.shape != (b_count,):
-            raise InputDataError(f"active has shape {active.shape}; expected ({b_count},)")
-        rows = np.flatnonzero(active)
-        if rows.size == 0:
+        trials = self._record_trials(position, time_h, distance_m, y, active)
+        if trials is None:
             return
-        pos = arrays["position"][rows]
-        t = arrays["time_h"][rows].astype(np.float64)
-        d = arrays["distance_m"][rows].astype(np.float64)
-        yv = arrays["y"][rows].astype(np.float64)
-        if not np.all((pos >= 0) & (pos < p_count) & (pos == np.floor(pos))):
-            bad = rows[np.flatnonzero(~((pos >= 0) & (pos < p_count) & (pos == np.floor(pos))))[0]]
-            raise InputDataError(
-                f"position = {_show(arrays['position'][bad])} (replicate {bad}) must be an integer "
-                f"in [0, {p_count - 1}]"
-            )
-        pos = pos.astype(np.int64)
-        self._check_inside("time_h", t, self.basis_.time_bounds, rows)
-        self._check_inside("distance_m", d, self.basis_.distance_bounds, rows)
-        if not np.all((yv == 0.0) | (yv == 1.0)):
-            bad = rows[np.flatnonzero(~((yv == 0.0) | (yv == 1.0)))[0]]
-            raise InputDataError(f"y = {_show(arrays['y'][bad])} (replicate {bad}) must be 0 or 1")
-        flat = rows * p_count + pos
-        self._log.append((flat, t, d, yv))
-        self.n_[flat] += 1
-
+        flat, t, d, yv = trials
         idx = torch.from_numpy(flat)
         phi = self.basis_.features(torch.from_numpy(t), torch.from_numpy(d))
         y_t = torch.from_numpy(yv)
