@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import OrderedDict
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -180,11 +181,33 @@ class _ExactGP:
         ``L_nn = sqrt(k(x, x) + sigma^2 - l^T l)``; then ``v_n = (y - c - l^T v) / L_nn`` and each
         grid cache gains the row ``(k_d(d, grid) - l^T W) / L_nn``. Cost O(n^2 + n G).
         """
+        hp = self.hp
+        k = self.k_time(t) + self.k_distance(d) if self.n > 0 else None
+        return self._append_row(
+            t,
+            d,
+            y,
+            k,
+            lambda grid: _rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, grid),
+        )
+
+    def _append_row(
+        self,
+        t: float,
+        d: float,
+        y: float,
+        k: FloatArray | None,
+        grid_prior_row: Callable[[FloatArray], FloatArray],
+    ) -> float | None:
+        """The core of :meth:`append`, shared with the position-shared GP.
+
+        Given the new trial's kernel column ``k`` (``None`` when ``n = 0``) and the prior row of a
+        grid cache (``grid -> row``); the jitter rule is applied here.
+        """
         n, hp = self.n, self.hp
         if n == self.capacity:
             self._grow()
         if n > 0:
-            k = self.k_time(t) + self.k_distance(d)
             lvec = self.solve(k, overwrite=True)
             pivot_sq = self.diagonal - float(lvec @ lvec)
         else:
@@ -203,7 +226,7 @@ class _ExactGP:
         self.inputs[n] = (t, d)
         self.outcomes[n] = y
         for cache in self.grids.values():
-            row = _rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, cache.grid)
+            row = grid_prior_row(cache.grid)
             if n > 0:
                 row -= lvec @ cache.w[:n]
             row /= pivot
@@ -220,17 +243,35 @@ class _ExactGP:
         if it fails or has a pivot below :data:`PIVOT_TOLERANCE`, the factor is rebuilt row by
         row with the same per-row jitter rule as :meth:`append`.
         """
+        x, y = self.inputs[: self.n].copy(), self.outcomes[: self.n].copy()
+        return self._refactorise(
+            hp,
+            lambda: self.k_cross(x),
+            lambda: [
+                self.append(float(t), float(d), float(o)) for (t, d), o in zip(x, y, strict=True)
+            ],
+        )
+
+    def _refactorise(
+        self,
+        hp: GPHyperparameters,
+        gram: Callable[[], FloatArray],
+        replay: Callable[[], list[float | None]],
+    ) -> list[float]:
+        """The core of :meth:`refactorise`, shared with the position-shared GP.
+
+        Given the training kernel matrix (``gram()``, evaluated under the new ``hp``) and a replay
+        that re-appends every stored trial from ``n = 0``.
+        """
         self.hp = hp
         self.grids.clear()
         n = self.n
         if n == 0:
             return []
-        x = self.inputs[:n].copy()
-        r = self.outcomes[:n] - hp.mean_constant
-        gram = self.k_cross(x)
-        gram[np.diag_indices(n)] += hp.noise_variance
+        matrix = gram()
+        matrix[np.diag_indices(n)] += hp.noise_variance
         try:
-            lower = cholesky(gram, lower=True, overwrite_a=True, check_finite=False)
+            lower = cholesky(matrix, lower=True, overwrite_a=True, check_finite=False)
             ok = bool(np.all(np.diagonal(lower) ** 2 > PIVOT_TOLERANCE * self.diagonal))
         except np.linalg.LinAlgError:
             ok = False
@@ -239,27 +280,34 @@ class _ExactGP:
             if info != 0:  # pragma: no cover - only on invalid arguments
                 raise RuntimeError(f"LAPACK dtrttp failed with info = {info}")
             self.packed[: packed.size] = packed
+            r = self.outcomes[:n] - hp.mean_constant
             self.v[:n] = solve_triangular(lower, r, lower=True, check_finite=False)
             return []
-        y = self.outcomes[:n].copy()
         self.n = 0
-        repaired = [
-            self.append(float(t), float(d), float(o)) for (t, d), o in zip(x, y, strict=True)
-        ]
-        return [p for p in repaired if p is not None]
+        return [p for p in replay() if p is not None]
 
     # -- grid predictions ------------------------------------------------------------------
     def grid_cache(self, grid: FloatArray) -> _GridCache:
         """The cache for ``grid``, built in O(n^2 G) if it is not held (least recently used out)."""
+        return self._grid_cache(grid, grid.size, lambda: self.k_distance(grid))
+
+    def _grid_cache(
+        self, grid: FloatArray, width: int, prior: Callable[[], FloatArray]
+    ) -> _GridCache:
+        """The core of :meth:`grid_cache`, shared with the position-shared GP.
+
+        Given the cache's width and its prior block ``prior()`` (``n x width``), whose ``L^-1``
+        the cache holds.
+        """
         key = grid.tobytes()
         cache = self.grids.get(key)
         if cache is not None:
             self.grids.move_to_end(key)
             return cache
-        n, g = self.n, grid.size
-        w = np.empty((self.capacity, g))
+        n = self.n
+        w = np.empty((self.capacity, width))
         if n > 0:
-            w[:n] = self.solve_many(self.k_distance(grid))
+            w[:n] = self.solve_many(prior())
         valid = w[:n]
         cache = _GridCache(
             grid.copy(), w, np.einsum("ij,ij->j", valid, valid), valid.T @ self.v[:n]

@@ -23,8 +23,6 @@ import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cholesky, solve_triangular
-from scipy.linalg.lapack import dtrttp
 
 from engage.errors import ConfigError, InputDataError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
@@ -37,7 +35,6 @@ from engage.surrogates.exact import (
     _checked_trials,
     _ExactGP,
     _GridCache,
-    _packed_size,
     _rbf,
 )
 
@@ -103,41 +100,17 @@ class _SharedGP(_ExactGP):
         the row ``(c(position, q) k_d(d, g) - l^T M_q) / L_nn`` in each block ``q``.
         Cost O(n^2 + n P G).
         """
-        n, hp = self.n, self.hp
-        if n == self.capacity:
-            self._grow()
-        if n > 0:
-            k = self.k_cross(np.array([[t, d]]), [position])[:, 0]
-            lvec = self.solve(k, overwrite=True)
-            pivot_sq = self.diagonal - float(lvec @ lvec)
-        else:
-            lvec = np.empty(0)
-            pivot_sq = self.diagonal
-        repaired = None
-        if not pivot_sq > PIVOT_TOLERANCE * self.diagonal:
-            repaired = pivot_sq
-            pivot_sq = max(pivot_sq, 0.0) + JITTER * self.diagonal
-        pivot = math.sqrt(pivot_sq)
-        start = _packed_size(n)
-        self.packed[start : start + n] = lvec
-        self.packed[start + n] = pivot
-        v_new = (y - hp.mean_constant - float(lvec @ self.v[:n])) / pivot
-        self.v[n] = v_new
-        self.inputs[n] = (t, d)
-        self.outcomes[n] = y
-        self.positions[n] = position
+        hp = self.hp
+        k = self.k_cross(np.array([[t, d]]), [position])[:, 0] if self.n > 0 else None
         scale = np.full(self.n_positions, self.correlation)
         scale[position] = 1.0
-        for cache in self.grids.values():
-            kd = _rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, cache.grid)
-            row = np.multiply.outer(scale, kd).ravel()
-            if n > 0:
-                row -= lvec @ cache.w[:n]
-            row /= pivot
-            cache.w[n] = row
-            cache.col_sq += row * row
-            cache.wv += row * v_new
-        self.n = n + 1
+
+        def prior_row(grid: FloatArray) -> FloatArray:
+            kd = _rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, grid)
+            return np.multiply.outer(scale, kd).ravel()
+
+        repaired = self._append_row(t, d, y, k, prior_row)
+        self.positions[self.n - 1] = position
         return repaired
 
     def refactorise(self, hp: GPHyperparameters) -> list[float]:
@@ -147,57 +120,28 @@ class _SharedGP(_ExactGP):
         Cholesky, or, if it fails or has a pivot below :data:`PIVOT_TOLERANCE`, a row-by-row
         rebuild with the jitter rule of :meth:`append`. Returns the pivots that needed jitter.
         """
-        self.hp = hp
-        self.grids.clear()
         n = self.n
-        if n == 0:
-            return []
         x, y, positions = (a[:n].copy() for a in (self.inputs, self.outcomes, self.positions))
-        gram = self.k_cross(x, positions)
-        gram[np.diag_indices(n)] += hp.noise_variance
-        try:
-            lower = cholesky(gram, lower=True, overwrite_a=True, check_finite=False)
-            ok = bool(np.all(np.diagonal(lower) ** 2 > PIVOT_TOLERANCE * self.diagonal))
-        except np.linalg.LinAlgError:
-            ok = False
-        if ok:
-            packed, info = dtrttp(lower.T, uplo="U")
-            if info != 0:  # pragma: no cover - only on invalid arguments
-                raise RuntimeError(f"LAPACK dtrttp failed with info = {info}")
-            self.packed[: packed.size] = packed
-            self.v[:n] = solve_triangular(
-                lower, y - hp.mean_constant, lower=True, check_finite=False
-            )
-            return []
-        self.n = 0
-        repaired = [
-            self.append(float(t), float(d), float(o), int(p))
-            for (t, d), o, p in zip(x, y, positions, strict=True)
-        ]
-        return [p for p in repaired if p is not None]
+        return self._refactorise(
+            hp,
+            lambda: self.k_cross(x, positions),
+            lambda: [
+                self.append(float(t), float(d), float(o), int(p))
+                for (t, d), o, p in zip(x, y, positions, strict=True)
+            ],
+        )
 
     # -- grid predictions ------------------------------------------------------------------
     def grid_cache(self, grid: FloatArray) -> _GridCache:
         """The cache of ``M`` for ``grid``, built in O(n^2 P G) if not held (LRU out)."""
-        key = grid.tobytes()
-        cache = self.grids.get(key)
-        if cache is not None:
-            self.grids.move_to_end(key)
-            return cache
-        n, width = self.n, self.n_positions * grid.size
-        w = np.empty((self.capacity, width))
-        if n > 0:
+        width = self.n_positions * grid.size
+
+        def prior() -> FloatArray:
             factor = self.position_factor(np.arange(self.n_positions))  # n x P
             cross = factor[:, :, None] * self.k_distance(grid)[:, None, :]
-            w[:n] = self.solve_many(cross.reshape(n, width))
-        valid = w[:n]
-        cache = _GridCache(
-            grid.copy(), w, np.einsum("ij,ij->j", valid, valid), valid.T @ self.v[:n]
-        )
-        self.grids[key] = cache
-        while len(self.grids) > self.max_grids:
-            self.grids.popitem(last=False)
-        return cache
+            return cross.reshape(self.n, width)
+
+        return self._grid_cache(grid, width, prior)
 
     def _time_terms(self, t: float, cache: _GridCache) -> list[tuple[float, float, FloatArray]]:
         """Per position ``p``: ``(a^T v, ||a||^2, M_p^T a)``, ``a = L^-1 (c_p k_t(T, t))``.
