@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 SMOKE  ?= 0
 JOBS   ?= 2
 # One thread per process: torch (OpenMP/MKL) and NumPy/SciPy (OpenBLAS) pools fight over the cores
-# otherwise (NOTES-performance: a 14x slow-down); engage parallelises over replicates instead.
+# otherwise (measured: up to 14x slower, docs/performance.md); engage parallelises over replicates.
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1

@@ -1,7 +1,7 @@
 import os
 
-# One thread per process, before NumPy/torch load their thread pools (NOTES-performance: torch's
-# OpenMP and OpenBLAS fighting over 2 cores made fits ~10x slower).
+# One thread per process, before NumPy/torch load their thread pools (torch's OpenMP and
+# OpenBLAS fighting over 2 cores made fits ~10x slower: docs/performance.md).
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
