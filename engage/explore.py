@@ -2,7 +2,8 @@
 
 :class:`Explorer` simulates one robot (one replicate, fast engine) the first time a strategy and a
 preset are asked for, keeps the strategy as it stood at the end of every day, and draws with
-:meth:`Explorer.show` what that strategy knew and would do at a chosen day and time:
+:meth:`Explorer.show` what that strategy knew and would do at a chosen day and time (the figure
+is :func:`engage.plots.explorer.plot_explorer`'s):
 
 - for every position, the learned posterior mean over time x distance after that day (the
   approaches made so far as dots), with a vertical line at the chosen time of day;
@@ -13,7 +14,7 @@ preset are asked for, keeps the strategy as it stood at the end of every day, an
 :func:`widgets` wraps it in ipywidgets controls (strategy, preset, day, time of day) for
 JupyterLab (:class:`ExplorerWidget`); notebook ``00-explore`` uses it. Runs, snapshots and
 per-day posteriors are cached, so only the first draw of a (strategy, preset) simulates; later
-redraws take a fraction of a second.
+redraws only draw.
 
 Example:
     >>> explorer = Explorer(n_days=1, n_time=7, n_distance=6, n_decisions=5)
@@ -39,7 +40,7 @@ from numpy.typing import NDArray
 
 from engage.errors import ConfigError, EngageError
 from engage.inspection import Z95, decisions_through_day, posterior_grid
-from engage.plots import STRATEGY_COLOURS, strategy_colour
+from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.scenario import Scenario
 from engage.scenario_file import load_scenario
 from engage.simulation import SimulationConfig, simulate
@@ -52,9 +53,6 @@ __all__ = ["LEARNING_STRATEGIES", "Explorer", "ExplorerRun", "ExplorerWidget", "
 LEARNING_STRATEGIES: tuple[str, ...] = tuple(
     name for name, cls in STRATEGIES.items() if issubclass(cls, LearningStrategy)
 )
-
-#: Fixed y-range of the band panels, so the curves move but the axes do not.
-_BAND_YLIM = (-0.5, 1.5)
 
 
 @dataclass(frozen=True)
@@ -284,154 +282,30 @@ class Explorer:
             through the day (random draws) beside the optimal ones. The policy's median choice at
             ``time_h`` (:meth:`decision_at`) is circled.
         """
-        world = self.world
         view = self._view(strategy, preset, day)
         chosen = self.decision_at(strategy, preset, day, time_h)
         learned = self.strategy_at(strategy, preset, day)
         mean_t, var_t = learned.surrogate_.predict_grid(np.array([float(time_h)]), view.distances)
         std_t = np.sqrt(np.maximum(var_t[0], 0.0))
         log = self.run(strategy, preset).log
-        seen = log[log["day"] <= day]
-        best = int(world.optimal_position(np.array([float(time_h)]))[0])
-        best_d = float(world.best_distance(best, float(time_h)))
-        colour = strategy_colour(strategy)
-        optimal = STRATEGY_COLOURS["optimal"]
-        n_pos = world.n_positions
-
-        # A fixed layout: constrained layout would double the cost of every redraw.
-        fig = Figure(figsize=(4.2 * n_pos + 0.6, 10.5))
-        gs = fig.add_gridspec(
-            4,
-            n_pos + 1,
-            width_ratios=[1.0] * n_pos + [0.05],
-            height_ratios=[3.0, 2.4, 1.4, 1.4],
-            left=0.06,
-            right=0.94,
-            bottom=0.05,
-            top=0.91,
-            wspace=0.18,
-            hspace=0.45,
+        drawn = ExplorerView(
+            strategy=strategy,
+            preset=preset,
+            day=day,
+            n_days=self.n_days,
+            time_h=time_h,
+            times=view.times,
+            distances=view.distances,
+            mean=view.mean,
+            n_observations=view.n_observations,
+            band_mean=mean_t[0],
+            band_low=mean_t[0] - Z95 * std_t,
+            band_high=mean_t[0] + Z95 * std_t,
+            seen=log[log["day"] <= day],
+            decisions=view.decisions,
+            chosen=chosen,
         )
-        surfaces = [fig.add_subplot(gs[0, k]) for k in range(n_pos)]
-        bands = [fig.add_subplot(gs[1, k]) for k in range(n_pos)]
-        image = None
-        for k in range(n_pos):
-            ax = surfaces[k]
-            image = ax.pcolormesh(
-                view.times,
-                view.distances,
-                view.mean[k].T,
-                vmin=0,
-                vmax=1,
-                cmap="jet",
-                shading="auto",
-            )
-            here = seen[seen["position"] == k + 1]
-            ax.scatter(here["time_h"], here["distance_m"], s=2, c="white", alpha=0.4, lw=0)
-            ax.axvline(time_h, color="white", lw=1.5)
-            if k + 1 == chosen["position"]:
-                ax.plot(
-                    time_h,
-                    chosen["distance_m"],
-                    "o",
-                    ms=9,
-                    mfc="none",
-                    mec="white",
-                    mew=2,
-                    clip_on=False,
-                )
-            ax.set_title(
-                f"{k + 1}: {world.positions[k].name} ({view.n_observations[k]} trials)", fontsize=10
-            )
-            ax.set_xlabel("Time of day (h)")
-            ax.set_xlim(*world.time_bounds_h)
-            ax.set_ylim(*world.distance_bounds_m)
-
-            ax = bands[k]
-            mean, std = mean_t[0, k], std_t[k]
-            ax.fill_between(
-                view.distances,
-                mean - Z95 * std,
-                mean + Z95 * std,
-                color=colour,
-                alpha=0.18,
-                lw=0,
-                label="95% band",
-            )
-            ax.plot(view.distances, mean, color=colour, lw=1.8, label="learned mean")
-            truth = world.probability(k, float(time_h), view.distances)
-            ax.plot(view.distances, truth, color="grey", ls="--", lw=1.5, label="ground truth")
-            if k + 1 == chosen["position"]:
-                ax.axvline(chosen["distance_m"], color=colour, ls=":", lw=1.5, label="policy")
-            if k == best:
-                p_best = float(world.probability(k, float(time_h), best_d))
-                ax.plot(best_d, p_best, "*", ms=12, color=optimal, label="optimal", clip_on=False)
-            ax.set_ylim(*_BAND_YLIM)
-            ax.set_xlim(*world.distance_bounds_m)
-            ax.set_xlabel("Approach distance (m)")
-            ax.set_title(f"Position {k + 1} at t = {time_h:.2f} h", fontsize=10)
-        surfaces[0].set_ylabel("Approach distance (m)")
-        bands[0].set_ylabel("P(engagement)")
-        handles = {}
-        for ax in bands:
-            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-                handles.setdefault(label, handle)
-        bands[0].legend(handles.values(), handles.keys(), loc="upper right", fontsize=8)
-        fig.colorbar(image, cax=fig.add_subplot(gs[0, n_pos]), label="posterior mean")
-
-        decisions = view.decisions
-        agree = float((decisions["position"] == decisions["optimal_position"]).mean())
-        ax = fig.add_subplot(gs[2, :n_pos])
-        ax.step(
-            decisions["time_h"],
-            decisions["optimal_position"],
-            where="mid",
-            color=optimal,
-            lw=3,
-            alpha=0.6,
-            label="optimal",
-        )
-        ax.plot(decisions["time_h"], decisions["position"], ".", color=colour, ms=4, label="policy")
-        ax.axvline(time_h, color="grey", lw=1)
-        ax.plot(
-            time_h, chosen["position"], "o", ms=10, mfc="none", mec=colour, mew=2, clip_on=False
-        )
-        ax.set_yticks(range(1, n_pos + 1))
-        ax.set_ylim(0.5, n_pos + 0.5)
-        ax.set_xlim(*world.time_bounds_h)
-        ax.set_ylabel("Position")
-        ax.set_title(
-            f"Decisions through the day with the model after day {day} "
-            f"({100 * agree:.0f}% at the optimal position)",
-            fontsize=10,
-        )
-        ax.legend(loc="upper right", fontsize=8, ncol=2)
-
-        ax = fig.add_subplot(gs[3, :n_pos])
-        ax.plot(
-            decisions["time_h"], decisions["optimal_distance_m"], color=optimal, lw=3, alpha=0.6
-        )
-        ax.plot(decisions["time_h"], decisions["distance_m"], ".", color=colour, ms=4)
-        ax.axvline(time_h, color="grey", lw=1)
-        ax.plot(
-            time_h, chosen["distance_m"], "o", ms=10, mfc="none", mec=colour, mew=2, clip_on=False
-        )
-        ax.set_xlim(*world.time_bounds_h)
-        ax.set_ylim(*world.distance_bounds_m)
-        ax.set_xlabel("Time of day (h)")
-        ax.set_ylabel("Distance (m)")
-        ax.set_title("Approach distance at the position chosen", fontsize=10)
-
-        fig.suptitle(
-            f"{strategy} ({preset} preset) after day {day} of {self.n_days}: "
-            f"{len(seen)} approaches so far\n"
-            f"at t = {time_h:.2f} h the policy (median draw) waits at position "
-            f"{chosen['position']} ({chosen['position_branch']}) and approaches from "
-            f"{chosen['distance_m']:.2f} m ({chosen['distance_branch']}); "
-            f"optimal: position {best + 1} from {best_d:.2f} m",
-            fontsize=11,
-        )
-        return fig
+        return plot_explorer(self.world, drawn)
 
     def png(self, strategy: str, preset: str, day: int, time_h: float, dpi: int = 80) -> bytes:
         """:meth:`show` rendered as PNG bytes (the figure is not kept)."""
@@ -450,7 +324,7 @@ class ExplorerWidget(ipywidgets.VBox):
     The figure is an Image widget rather than the output of an ``ipywidgets.interactive``: an
     ``interactive`` writes into an ``Output`` widget, which the headless executors (nbclient,
     under papermill and nbconvert) emulate by sending messages back to the kernel while they wait
-    for its reply -- a race that hung about one run in two here (jupyter/nbclient#312). Updating
+    for its reply -- a race that can hang the execution (jupyter/nbclient#312). Updating
     an Image only sends widget state from the kernel, so the notebook executes headless.
 
     Attributes:

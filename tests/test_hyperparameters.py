@@ -1,4 +1,4 @@
-"""Tests of engage.plots_hyperparameters: paired comparisons and hyperparameter trajectories."""
+"""Tests of engage.hyperparameters: paired comparisons and hyperparameter bands."""
 
 import math
 
@@ -9,21 +9,16 @@ from scipy import stats
 
 from engage.analysis import CONVERGED_DAYS, summarize_study
 from engage.errors import InputDataError
-from engage.plots_hyperparameters import (
+from engage.hyperparameters import (
     HYPERPARAMETER_LABELS,
     OUTCOMES,
     hyperparameter_bands,
     paired_differences,
     paired_regret_by_day,
     per_replicate_outcomes,
-    plot_hyperparameter_trajectories,
-    plot_paired_regret,
 )
 from engage.simulation import SimulationConfig, simulate
 from engage.strategies import make_strategy
-from engage.surrogates import LearnerConfig
-from engage.surrogates.base import PAPER_HYPERPARAMETERS
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS
 
 
 @pytest.fixture(scope="module")
@@ -135,45 +130,3 @@ def test_bands_are_quantiles_across_models():
 def test_bands_refuse_an_empty_trace():
     with pytest.raises(InputDataError, match="fitted preset"):
         hyperparameter_bands(pd.DataFrame())
-
-
-def test_trajectory_figure_marks_the_paper_value_only_inside_the_box():
-    fig = plot_hyperparameter_trajectories(
-        synthetic_trace(), PAPER_HYPERPARAMETERS, DEFAULT_BOUNDS, ["a", "b", "c"]
-    )
-    axes = fig.axes
-    assert len(axes) == len(HYPERPARAMETER_LABELS)
-    for ax, name in zip(axes, HYPERPARAMETER_LABELS, strict=True):
-        assert ax.get_ylabel() == HYPERPARAMETER_LABELS[name]
-        dashed = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
-        texts = " ".join(t.get_text() for t in ax.texts)
-        if name == "noise_variance":  # Table I's total noise 2 lies above the box [0.01, 1]
-            assert not dashed and "outside the fitting box" in texts
-        else:
-            assert len(dashed) == 1
-            assert dashed[0].get_ydata()[0] == getattr(PAPER_HYPERPARAMETERS, name)
-        solid = [line for line in ax.get_lines() if line.get_linestyle() == "-"]
-        assert len(solid) == 3  # one median per position
-    assert axes[0].get_yscale() == "linear" and axes[2].get_yscale() == "log"
-
-
-def test_paired_regret_figure(two_policies, paper_world):
-    difference = paired_regret_by_day(two_policies, paper_world, "random", "oracle")
-    fig = plot_paired_regret(difference, "oracle − random")
-    (ax,) = fig.axes
-    assert "(oracle − random)" in ax.get_ylabel()
-    (line, zero) = ax.get_lines()
-    assert list(line.get_ydata()) == pytest.approx(difference["difference"].tolist())
-    assert zero.get_linestyle() == "--"
-
-
-@pytest.mark.slow
-def test_fitted_trace_from_a_simulation(paper_world):
-    strategy = make_strategy("paper-mixed", learner=LearnerConfig(preset="fitted"))
-    simulate(paper_world, strategy, SimulationConfig(n_days=2, n_replicates=2))
-    trace = strategy.hyperparameter_trace()
-    assert sorted(trace["day"].unique()) == [1, 2]
-    for name, (lower, upper) in DEFAULT_BOUNDS.items():
-        assert trace[name].between(lower, upper).all(), name
-    fig = plot_hyperparameter_trajectories(trace)
-    assert len(fig.axes) == 6

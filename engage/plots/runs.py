@@ -1,169 +1,43 @@
-"""Figures: DataFrames and scenarios in, matplotlib Figures out; :func:`save_figure` writes them.
+"""Figures of runs: learned model, learning curves, decisions, time constant and regret.
 
-Every figure of the report is drawn here so that notebooks stay thin and figures stay
-consistent: one colour per strategy (:data:`STRATEGY_COLOURS`), axis labels with units, legends,
-and 95% bands wherever there are replicates.
+The learned model is Fig. 5, the learning curves Figs 4, 8 and 9, the decisions Figs 6 and 7.
+Each takes what :mod:`engage.analysis` or :mod:`engage.inspection` computes (a DataFrame) and
+returns a Figure: one colour per strategy (:data:`~engage.plots.style.STRATEGY_COLOURS`), axis
+labels with units, legends, and 95% bands wherever there are replicates.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
-    >>> fig = plot_surfaces(load_scenario("paper"))
-    >>> len(fig.axes)  # three positions and a colour bar
-    4
+    >>> import pandas as pd
+    >>> daily = pd.DataFrame({"strategy": "random", "day": [1, 2, 3],
+    ...                       "success_rate": [0.12, 0.13, 0.14]})
+    >>> fig = plot_daily_success(daily, references={"optimal": 0.61})
+    >>> [line.get_label() for line in fig.axes[0].get_lines()]
+    ['random', 'optimal (exact)']
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from engage.paths import figures_dir
-from engage.scenario import Scenario
+from engage.plots.style import (
+    STRATEGY_COLOURS,
+    SURFACE_CMAP,
+    UNCERTAINTY_CMAP,
+    draw_band,
+    strategy_colour,
+)
 
 __all__ = [
-    "STRATEGY_COLOURS",
     "plot_approaches_per_day",
-    "plot_arrivals",
     "plot_cumulative_regret",
     "plot_daily_success",
     "plot_distance_decisions",
     "plot_learned_model",
     "plot_position_decisions",
-    "plot_optimal_policy",
-    "plot_surfaces",
     "plot_time_constant",
-    "save_figure",
-    "strategy_colour",
 ]
-
-#: One colour per strategy, used by every figure (random red and optimal blue, as in Fig. 4).
-STRATEGY_COLOURS: dict[str, str] = {
-    "random": "#d62728",
-    "oracle": "#1f77b4",
-    "optimal": "#1f77b4",
-    "paper-mixed": "#000000",
-    "decaying-mixed": "#2ca02c",
-    "ucb": "#ff7f0e",
-    "thompson": "#9467bd",
-    "paper-mixed-bernoulli": "#8c564b",
-    "paper-mixed:likelihood=bernoulli": "#8c564b",
-    "paper-mixed:preset=paper": "#000000",
-    "paper-mixed:preset=fitted": "#e377c2",
-    "ucb:preset=fitted": "#bcbd22",
-}
-_POSITION_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860")
-
-
-def strategy_colour(name: str) -> str:
-    """The colour of strategy ``name`` (a stable fallback for names not in the table)."""
-    if name in STRATEGY_COLOURS:
-        return STRATEGY_COLOURS[name]
-    palette = plt.get_cmap("tab10").colors
-    return matplotlib.colors.to_hex(palette[sum(map(ord, name)) % len(palette)])
-
-
-def save_figure(fig: Figure, name: str, dpi: int = 150) -> Path:
-    """Write ``fig`` to ``reports/figures/<name>.png`` and return the path."""
-    path = figures_dir() / f"{name}.png"
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    return path
-
-
-def plot_surfaces(scenario: Scenario, n_time: int = 241, n_distance: int = 101) -> Figure:
-    """Fig. 3: the ground-truth success probability of each position over time x distance.
-
-    All panels share one colour scale, [0, 1].
-    """
-    t = np.linspace(*scenario.time_bounds_h, n_time)
-    d = np.linspace(*scenario.distance_bounds_m, n_distance)
-    n = scenario.n_positions
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.6), sharey=True, constrained_layout=True)
-    axes = np.atleast_1d(axes)
-    image = None
-    for k, ax in enumerate(axes):
-        p = scenario.surface(k, t, d)
-        image = ax.pcolormesh(t, d, p.T, vmin=0.0, vmax=1.0, cmap="jet", shading="auto")
-        ax.set_title(f"Position {k + 1}: {scenario.positions[k].name}")
-        ax.set_xlabel("Time of day (h)")
-    axes[0].set_ylabel("Approach distance (m)")
-    fig.colorbar(image, ax=list(axes), label="P(engagement)")
-    return fig
-
-
-def plot_arrivals(scenario: Scenario, daily_counts: pd.Series | np.ndarray | None = None) -> Figure:
-    """Fig. 9 (expected): the arrival rate over the day, and simulated approaches per day.
-
-    Args:
-        scenario: The world.
-        daily_counts: Optional approaches per simulated day (one value per replicate-day); shown
-            as a histogram against the Poisson expectation.
-    """
-    from engage.expected import arrivals_per_day_expected
-
-    ncols = 1 if daily_counts is None else 2
-    fig, axes = plt.subplots(1, ncols, figsize=(5.5 * ncols, 3.6), constrained_layout=True)
-    axes = np.atleast_1d(axes)
-    t = np.linspace(*scenario.time_bounds_h, 481)
-    ax = axes[0]
-    ax.plot(t, scenario.arrivals.rate_per_hour(t), color="black")
-    ax.axhline(scenario.arrivals.min_rate_per_hour, color="grey", ls=":", lw=1, label="min / max")
-    ax.axhline(scenario.arrivals.max_rate_per_hour, color="grey", ls=":", lw=1)
-    ax.set_xlabel("Time of day (h)")
-    ax.set_ylabel("Arrival rate λ(t) (people / h)")
-    ax.set_ylim(0, scenario.arrivals.max_rate_per_hour * 1.15)
-    ax.set_title("Arrival rate")
-    ax.legend(loc="lower right")
-    expected = arrivals_per_day_expected(scenario)
-    if daily_counts is not None:
-        counts = np.asarray(daily_counts)
-        ax = axes[1]
-        bins = np.arange(counts.min() - 0.5, counts.max() + 1.5)
-        ax.hist(counts, bins=bins, density=True, color="#999999", label="simulated days")
-        from scipy.stats import poisson
-
-        k = np.arange(int(counts.min()), int(counts.max()) + 1)
-        ax.plot(k, poisson.pmf(k, expected), color="black", label=f"Poisson({expected:.1f})")
-        ax.axvline(expected, color="black", ls="--", lw=1)
-        ax.set_xlabel("Approaches per day")
-        ax.set_ylabel("Fraction of days")
-        ax.set_title(f"{counts.size} simulated days: mean {counts.mean():.1f}")
-        ax.legend()
-    return fig
-
-
-def plot_optimal_policy(scenario: Scenario, n_time: int = 721) -> Figure:
-    """The optimal decisions by time of day: position (Fig. 6, blue) and distance (Fig. 7, blue)."""
-    t = np.linspace(*scenario.time_bounds_h, n_time)
-    position = scenario.optimal_position(t)
-    distance = scenario.best_distance(position, t)
-    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(7, 7), sharex=True, constrained_layout=True)
-    ax1.step(t, position + 1, where="mid", color=STRATEGY_COLOURS["optimal"])
-    ax1.set_yticks(range(1, scenario.n_positions + 1))
-    ax1.set_ylabel("Position")
-    ax1.set_title("Optimal position (Fig. 6, blue)")
-    ax2.plot(t, distance, color=STRATEGY_COLOURS["optimal"])
-    ax2.set_ylim(*scenario.distance_bounds_m)
-    ax2.set_ylabel("Distance (m)")
-    ax2.set_title("Optimal approach distance (Fig. 7, blue)")
-    best = scenario.best_probability_by_position(t)
-    for k in range(scenario.n_positions):
-        ax3.plot(
-            t,
-            best[k],
-            color=_POSITION_COLOURS[k % 6],
-            label=f"{k + 1}: {scenario.positions[k].name}",
-        )
-    ax3.plot(t, best.max(axis=0), color="black", ls="--", lw=1, label="optimal")
-
-    ax3.set_ylabel("max_d P(engagement)")
-    ax3.set_xlabel("Time of day (h)")
-    ax3.set_ylim(0, 1.2)
-    ax3.legend(ncol=4, fontsize=8, loc="upper center")
-    return fig
 
 
 def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) -> Figure:
@@ -193,13 +67,13 @@ def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) 
         grid = sub.pivot_table(index="distance_m", columns="time_h", values=["p_true", "mean"])
         band = (sub["upper"] - sub["lower"]).to_numpy().reshape(len(t), len(d)).T
         images[0] = axes[0, j].pcolormesh(
-            t, d, grid["p_true"].to_numpy(), vmin=0, vmax=1, cmap="jet", shading="auto"
+            t, d, grid["p_true"].to_numpy(), vmin=0, vmax=1, cmap=SURFACE_CMAP, shading="auto"
         )
         images[1] = axes[1, j].pcolormesh(
-            t, d, grid["mean"].to_numpy(), vmin=0, vmax=1, cmap="jet", shading="auto"
+            t, d, grid["mean"].to_numpy(), vmin=0, vmax=1, cmap=SURFACE_CMAP, shading="auto"
         )
         images[2] = axes[2, j].pcolormesh(
-            t, d, band, vmin=0, vmax=width_max, cmap="viridis", shading="auto"
+            t, d, band, vmin=0, vmax=width_max, cmap=UNCERTAINTY_CMAP, shading="auto"
         )
         n_obs = int(sub["n_observations"].iloc[0])
         axes[0, j].set_title(f"Position {k}: ground truth")
@@ -305,17 +179,14 @@ def plot_approaches_per_day(curves: pd.DataFrame, expected: float | None = None)
     """
     fig, ax = plt.subplots(figsize=(7.5, 3.6), constrained_layout=True)
     first = curves[curves["strategy"] == curves["strategy"].iloc[0]].sort_values("day")
-    ax.plot(first["day"], first["approaches"], color="black", label="mean over replicates")
-    if "approaches_ci_low" in first:
-        ax.fill_between(
-            first["day"],
-            first["approaches_ci_low"],
-            first["approaches_ci_high"],
-            color="grey",
-            alpha=0.3,
-            lw=0,
-            label="95% interval",
-        )
+    banded = "approaches_ci_low" in first
+    draw_band(
+        ax,
+        first["day"],
+        first["approaches"],
+        first["approaches_ci_low"] if banded else None,
+        first["approaches_ci_high"] if banded else None,
+    )
     if expected is not None:
         ax.axhline(expected, color="black", ls="--", lw=1, label=f"expected ({expected:.1f})")
     ax.set_xlabel("Day")

@@ -1,0 +1,91 @@
+"""Figures: DataFrames and scenarios in, matplotlib Figures out; :func:`save_figure` writes them.
+
+Every figure of the report is drawn in this package, so that notebooks stay thin and figures stay
+consistent: one colour per strategy (:data:`STRATEGY_COLOURS`) and per position
+(:data:`POSITION_COLOURS`), one perceptually uniform colour map for success probabilities
+(:data:`SURFACE_CMAP`), axis labels with units, legends, and 95% bands wherever there are
+replicates. The statistics behind them live elsewhere (:mod:`engage.analysis`,
+:mod:`engage.fidelity`, :mod:`engage.hyperparameters`, :mod:`engage.inspection`).
+
+- :mod:`engage.plots.world` -- the world: success surfaces (Fig. 3), arrivals, optimal policy;
+- :mod:`engage.plots.runs` -- runs: learned model (Fig. 5), learning curves, decisions,
+  time constant, regret;
+- :mod:`engage.plots.fidelity` -- exact GP against the constant-cost engine (notebook 06);
+- :mod:`engage.plots.hyperparameters` -- fitted hyperparameters and paired regret (notebook 05);
+- :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explore.Explorer.show`;
+- :mod:`engage.plots.style` -- the shared colours.
+
+Every figure function is re-exported here: ``from engage.plots import plot_surfaces``.
+
+Example:
+    >>> from engage.scenario_file import load_scenario
+    >>> fig = plot_surfaces(load_scenario("paper"))
+    >>> len(fig.axes)  # three positions and a colour bar
+    4
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from engage.paths import figures_dir
+from engage.plots.explorer import ExplorerView, plot_explorer
+from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
+from engage.plots.hyperparameters import plot_hyperparameter_trajectories, plot_paired_regret
+from engage.plots.runs import (
+    plot_approaches_per_day,
+    plot_cumulative_regret,
+    plot_daily_success,
+    plot_distance_decisions,
+    plot_learned_model,
+    plot_position_decisions,
+    plot_time_constant,
+)
+from engage.plots.style import (
+    POSITION_COLOURS,
+    RUN_COLOURS,
+    STRATEGY_COLOURS,
+    SURFACE_CMAP,
+    UNCERTAINTY_CMAP,
+    draw_band,
+    position_colour,
+    strategy_colour,
+)
+from engage.plots.world import plot_arrivals, plot_optimal_policy, plot_surfaces
+
+__all__ = [
+    "POSITION_COLOURS",
+    "RUN_COLOURS",
+    "STRATEGY_COLOURS",
+    "SURFACE_CMAP",
+    "UNCERTAINTY_CMAP",
+    "ExplorerView",
+    "draw_band",
+    "plot_approaches_per_day",
+    "plot_arrivals",
+    "plot_cumulative_regret",
+    "plot_daily_success",
+    "plot_distance_decisions",
+    "plot_explorer",
+    "plot_hyperparameter_trajectories",
+    "plot_learned_model",
+    "plot_learning_curve_comparison",
+    "plot_optimal_policy",
+    "plot_paired_regret",
+    "plot_position_decisions",
+    "plot_posterior_error",
+    "plot_surfaces",
+    "plot_time_constant",
+    "position_colour",
+    "save_figure",
+    "strategy_colour",
+]
+
+
+def save_figure(fig: Figure, name: str, dpi: int = 150) -> Path:
+    """Write ``fig`` to ``reports/figures/<name>.png`` and return the path."""
+    path = figures_dir() / f"{name}.png"
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path
