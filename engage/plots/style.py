@@ -55,11 +55,14 @@ POSITION_COLOURS: tuple[str, ...] = (
 #: The two runs of a paired comparison, ``a`` and ``b`` (:mod:`engage.plots.fidelity`).
 RUN_COLOURS: tuple[str, str] = ("#000000", "#17becf")
 
-#: Colour map of every success-probability surface (ground truth and learned means).
-SURFACE_CMAP = "jet"
+#: Colour map of every success-probability surface (ground truth and learned means). The paper's
+#: Fig. 3 uses a rainbow map; engage uses a perceptually uniform one, whose lightness rises
+#: steadily with the probability, so that no band of the scale stands out that the data do not.
+SURFACE_CMAP = "viridis"
 
-#: Colour map of uncertainty (the 95% band width).
-UNCERTAINTY_CMAP = "viridis"
+#: Colour map of uncertainty (the 95% band width), perceptually uniform and unlike
+#: :data:`SURFACE_CMAP`, so that a width is not read as a probability.
+UNCERTAINTY_CMAP = "magma"
 
 
 def strategy_colour(name: str) -> str:

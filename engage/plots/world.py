@@ -23,7 +23,8 @@ __all__ = ["plot_arrivals", "plot_optimal_policy", "plot_surfaces"]
 def plot_surfaces(scenario: Scenario, n_time: int = 241, n_distance: int = 101) -> Figure:
     """Fig. 3: the ground-truth success probability of each position over time x distance.
 
-    All panels share one colour scale, [0, 1].
+    All panels share one colour scale, [0, 1], in the perceptually uniform
+    :data:`~engage.plots.style.SURFACE_CMAP` (the paper's Fig. 3 uses a rainbow map).
     """
     t = np.linspace(*scenario.time_bounds_h, n_time)
     d = np.linspace(*scenario.distance_bounds_m, n_distance)

@@ -15,7 +15,7 @@ def _close_figures():
     plt.close("all")
 
 
-def test_surfaces_share_one_scale(paper_world):
+def test_surfaces_share_one_perceptually_uniform_scale(paper_world):
     fig = plot_surfaces(paper_world, n_time=25, n_distance=11)
     n = paper_world.n_positions
     assert len(fig.axes) == n + 1
@@ -23,7 +23,7 @@ def test_surfaces_share_one_scale(paper_world):
     assert colorbar.get_ylabel() == "P(engagement)"
     for k, ax in enumerate(panels):
         (mesh,) = ax.collections
-        assert mesh.get_cmap().name == SURFACE_CMAP
+        assert mesh.get_cmap().name == SURFACE_CMAP == "viridis"
         assert mesh.get_clim() == (0.0, 1.0)
         assert mesh.get_array().shape == (11, 25)  # distance x time
         t = np.linspace(*paper_world.time_bounds_h, 25)
