@@ -100,22 +100,18 @@ def run_provenance() -> dict[str, str]:
     return info
 
 
+def _git(*args: str) -> str:
+    """The stripped output of ``git *args`` in the project root (raises if git fails)."""
+    done = subprocess.run(
+        ["git", *args], cwd=project_root(), capture_output=True, text=True, check=True
+    )
+    return done.stdout.strip()
+
+
 def _git_revision() -> str:
     try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=project_root(),
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=project_root(),
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
+        rev = _git("rev-parse", "--short", "HEAD")
+        dirty = _git("status", "--porcelain", "--untracked-files=no")
         return rev + (" (with uncommitted changes)" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"

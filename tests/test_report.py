@@ -20,3 +20,14 @@ def test_index_collects_comparisons_deviations_tables_and_figures(reports_tmp):
     assert "tables/01-some-table.md" in text
     assert "figures/01-some-figure.png" in text
     assert "git revision" in text and "botorch" in text
+
+
+def test_provenance_names_the_revision_or_says_unknown(tmp_path, monkeypatch):
+    import re
+
+    import engage.report as report
+
+    revision = report.run_provenance()["git revision"]
+    assert re.fullmatch(r"[0-9a-f]{4,40}( \(with uncommitted changes\))?", revision)
+    monkeypatch.setattr(report, "project_root", lambda: tmp_path)  # not a git checkout
+    assert report.run_provenance()["git revision"] == "unknown"
