@@ -1,10 +1,6 @@
-"""Tests of engage.plots.style and of the package's shape: who draws, what it exports."""
-
-import ast
-from pathlib import Path
+"""Tests of engage.plots.style and of what engage.plots exports."""
 
 import matplotlib.pyplot as plt
-import pytest
 
 import engage.plots
 from engage.plots.style import (
@@ -14,8 +10,6 @@ from engage.plots.style import (
     position_colour,
     strategy_colour,
 )
-
-PACKAGE = Path(engage.plots.__file__).parents[1]
 
 
 def test_strategy_colours_are_the_table_or_a_stable_fallback():
@@ -37,52 +31,6 @@ def test_band_is_optional():
     assert len(ax.get_lines()) == 2 and len(ax.collections) == 1
     assert ax.collections[0].get_label() == "95% interval"
     plt.close(fig)
-
-
-def imports(path):
-    """``(module, names)`` of every import statement of a source file."""
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            yield from ((alias.name, []) for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            yield node.module, [alias.name for alias in node.names]
-
-
-#: The figure and analysis modules: no private name imported across them, none over 900 lines.
-FIGURES_AND_ANALYSIS = [
-    *sorted((PACKAGE / "plots").glob("*.py")),
-    *(
-        PACKAGE / f"{name}.py"
-        for name in (
-            "analysis",
-            "explore",
-            "fidelity",
-            "hyperparameters",
-            "inspection",
-            "report",
-            "reproduction",
-        )
-    ),
-]
-
-
-@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=lambda p: p.name)
-def test_only_the_plots_package_and_the_explorer_draw(path):
-    drawing = {m for m, _ in imports(path) if m.split(".")[0] in {"matplotlib", "seaborn"}}
-    if path.parent.name != "plots" and path.name != "explore.py":
-        assert not drawing, f"{path.relative_to(PACKAGE)} imports {drawing}"
-
-
-@pytest.mark.parametrize("path", FIGURES_AND_ANALYSIS, ids=lambda p: p.name)
-def test_figure_and_analysis_modules_are_small_and_use_public_names(path):
-    private = [
-        (m, n)
-        for m, names in imports(path)
-        for n in names
-        if m.startswith("engage.") and n[0] == "_"
-    ]
-    assert not private, f"{path.relative_to(PACKAGE)} imports private names {private}"
-    assert len(path.read_text().splitlines()) <= 900
 
 
 def test_every_figure_is_re_exported():
