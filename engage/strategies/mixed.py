@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -211,12 +211,11 @@ class PaperMixedStrategy(LearningStrategy):
         learner: Preset, engine and refit schedule of the surrogate built when ``surrogate`` is
             ``None`` (default: :attr:`default_preset` on the fast engine).
         n_grid: ``G``, the number of test distances ``x*`` (Eqs 10-11).
-        p_mean: ``P^p_mean`` (and ``P^d_mean`` unless ``p_mean_d`` is given).
-        p_ci: ``P^p_ci`` (and ``P^d_ci`` unless ``p_ci_d`` is given).
-        p_mean_d: ``P^d_mean``, if it differs from ``p_mean``.
-        p_ci_d: ``P^d_ci``, if it differs from ``p_ci``.
-        sigma_d2: ``sigma_d^2`` (m^2).
-        z: Upper-bound multiplier of Eqs 8 and 11.
+        policy: The probabilities, ``sigma_d^2`` and ``z`` of Eqs 9 and 12 (default: Table I),
+            e.g. ``MixedPolicy(p_mean=0.7, p_ci=0.85)``.
+
+    Raises:
+        ConfigError: ``policy`` is not a :class:`MixedPolicy`.
 
     Example:
         >>> import numpy as np
@@ -251,32 +250,12 @@ class PaperMixedStrategy(LearningStrategy):
         *,
         learner: LearnerConfig | None = None,
         n_grid: int = DEFAULT_GRID_POINTS,
-        p_mean: float = PAPER_POLICY.p_mean,
-        p_ci: float = PAPER_POLICY.p_ci,
-        p_mean_d: float | None = None,
-        p_ci_d: float | None = None,
-        sigma_d2: float = PAPER_POLICY.sigma_d2,
-        z: float = PAPER_POLICY.z,
+        policy: MixedPolicy = PAPER_POLICY,
     ):
         super().__init__(surrogate, learner=learner, n_grid=n_grid)
-        self.p_mean = p_mean
-        self.p_ci = p_ci
-        self.p_mean_d = p_mean_d
-        self.p_ci_d = p_ci_d
-        self.sigma_d2 = sigma_d2
-        self.z = z
-
-    @property
-    def policy(self) -> MixedPolicy:
-        """The policy's settings as a validated :class:`MixedPolicy`."""
-        return MixedPolicy(
-            self.p_mean, self.p_ci, self.p_mean_d, self.p_ci_d, self.sigma_d2, self.z
-        )
-
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
-        """Validate the settings (raising :class:`ConfigError`) and reset the surrogate."""
-        self.policy_ = self.policy
-        super().start(scenario, n_replicates)
+        if not isinstance(policy, MixedPolicy):
+            raise ConfigError(f"policy = {policy!r}: must be a MixedPolicy (e.g. PAPER_POLICY)")
+        self.policy = policy
 
     # -- the schedule: constant here, overridden by DecayingMixedStrategy ---------------------
     def branch_probabilities(
@@ -289,7 +268,7 @@ class PaperMixedStrategy(LearningStrategy):
 
     def distance_variance(self, n_trials: ArrayLike) -> NDArray[np.float64]:
         """``sigma_d^2`` after ``n_trials`` trials (broadcast to its shape); constant here."""
-        return np.full(np.shape(n_trials), float(self.sigma_d2))
+        return np.full(np.shape(n_trials), float(self.policy.sigma_d2))
 
     # -- the decisions ---------------------------------------------------------------------
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
@@ -297,7 +276,7 @@ class PaperMixedStrategy(LearningStrategy):
         post = self.grid_posterior(time_h)
         n_pos = post.mean.shape[1]
         p_mean_at = best_position(post.mean)  # Eq. 7
-        p_std_at = best_position(post.upper(self.policy_.z))  # Eq. 8
+        p_std_at = best_position(post.upper(self.policy.z))  # Eq. 8
         r, w = u[:, POSITION_COLUMNS.start], u[:, POSITION_COLUMNS.start + 1]
         uniform = np.minimum((w * n_pos).astype(np.int64), n_pos - 1)
         p_mean, p_ci = self.branch_probabilities(self.n_trials, "position")
@@ -320,7 +299,7 @@ class PaperMixedStrategy(LearningStrategy):
         mean = at_position(post.mean, position)  # B x G
         std = at_position(post.std, position)
         d_mean = grid[np.argmax(mean, axis=-1)]  # Eq. 10
-        d_std = grid[np.argmax(mean + self.policy_.z * std, axis=-1)]  # Eq. 11
+        d_std = grid[np.argmax(mean + self.policy.z * std, axis=-1)]  # Eq. 11
         r, w = u[:, DISTANCE_COLUMNS.start], u[:, DISTANCE_COLUMNS.start + 1]
         n = self.n_trials
         p_mean, p_ci = self.branch_probabilities(n, "distance")
@@ -360,18 +339,16 @@ class DecayingMixedStrategy(PaperMixedStrategy):
 
     Args:
         surrogate: As :class:`PaperMixedStrategy`.
-        learner: As :class:`PaperMixedStrategy`.
-        n_grid: As :class:`PaperMixedStrategy`.
-        p_mean: ``P_mean`` at ``n = 0`` (so ``epsilon_0 = 1 - p_mean``).
-        p_ci: ``P_ci`` at ``n = 0``.
-        p_mean_d: As :class:`PaperMixedStrategy`.
-        p_ci_d: As :class:`PaperMixedStrategy`.
-        sigma_d2: ``sigma_d^2`` at ``n = 0`` (m^2).
-        z: As :class:`PaperMixedStrategy`.
         n_half: Trials after which exploration has fallen by ``2^-power`` (default 500, about
             six days of the paper scenario's ~80 approaches a day).
         power: Exponent of the schedule (1: ``epsilon ~ 1/n`` eventually).
         decay_sigma_d: Shrink ``sigma_d^2`` with the same factor.
+        **mixed: ``learner``, ``n_grid`` and ``policy``, as :class:`PaperMixedStrategy`; the
+            policy's ``P_mean``, ``P_ci`` and ``sigma_d^2`` are the values at ``n = 0`` (so
+            ``epsilon_0 = 1 - P_mean``).
+
+    Raises:
+        ConfigError: ``n_half`` or ``power`` is not a positive number, or ``policy`` is invalid.
 
     Example:
         >>> import numpy as np
@@ -391,39 +368,28 @@ class DecayingMixedStrategy(PaperMixedStrategy):
         self,
         surrogate: Surrogate | None = None,
         *,
-        learner: LearnerConfig | None = None,
-        n_grid: int = DEFAULT_GRID_POINTS,
-        p_mean: float = PAPER_POLICY.p_mean,
-        p_ci: float = PAPER_POLICY.p_ci,
-        p_mean_d: float | None = None,
-        p_ci_d: float | None = None,
-        sigma_d2: float = PAPER_POLICY.sigma_d2,
-        z: float = PAPER_POLICY.z,
         n_half: float = 500.0,
         power: float = 1.0,
         decay_sigma_d: bool = False,
+        **mixed: Any,
     ):
-        super().__init__(
-            surrogate,
-            learner=learner,
-            n_grid=n_grid,
-            p_mean=p_mean,
-            p_ci=p_ci,
-            p_mean_d=p_mean_d,
-            p_ci_d=p_ci_d,
-            sigma_d2=sigma_d2,
-            z=z,
-        )
+        super().__init__(surrogate, **mixed)
         self.n_half = n_half
         self.power = power
         self.decay_sigma_d = decay_sigma_d
+        self._check_schedule()
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
-        """Validate the schedule and the policy (raising :class:`ConfigError`), then reset."""
+    def _check_schedule(self) -> None:
         for name in ("n_half", "power"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and math.isfinite(value) and value > 0
+            ):
                 raise ConfigError(f"{name} = {value!r}: must be a positive number")
+
+    def start(self, scenario: Scenario, n_replicates: int) -> None:
+        """Validate the schedule (raising :class:`ConfigError`), then reset."""
+        self._check_schedule()
         super().start(scenario, n_replicates)
 
     def decay_factor(self, n_trials: ArrayLike) -> NDArray[np.float64]:
@@ -443,4 +409,4 @@ class DecayingMixedStrategy(PaperMixedStrategy):
         """``sigma_d^2 f(n)`` with ``decay_sigma_d``, else ``sigma_d^2``."""
         if not self.decay_sigma_d:
             return super().distance_variance(n_trials)
-        return float(self.sigma_d2) * self.decay_factor(n_trials)
+        return float(self.policy.sigma_d2) * self.decay_factor(n_trials)

@@ -85,7 +85,8 @@ def test_table_i_preset():
     assert PAPER_POLICY.probabilities("distance") == PAPER_POLICY.probabilities("position")
     assert PAPER_POLICY.sigma_d2 == table["sigma_d^2"] and PAPER_POLICY.z == 1.96
     s = PaperMixedStrategy()
-    assert (s.p_mean, s.p_ci, s.sigma_d2, s.z) == (0.8, 0.9, 0.25, 1.96)
+    assert s.policy is PAPER_POLICY
+    assert (s.policy.p_mean, s.policy.p_ci, s.policy.sigma_d2, s.policy.z) == (0.8, 0.9, 0.25, 1.96)
 
 
 def test_position_branches_and_choices(paper_world, stub):
@@ -157,7 +158,10 @@ def test_distance_density_is_the_full_mixture(paper_world, stub):
 
 def test_distance_uses_its_own_probabilities(paper_world, stub):
     strategy = _started(
-        PaperMixedStrategy(stub, n_grid=G, p_mean_d=0.5, p_ci_d=0.7, sigma_d2=0.09), paper_world
+        PaperMixedStrategy(
+            stub, n_grid=G, policy=MixedPolicy(p_mean_d=0.5, p_ci_d=0.7, sigma_d2=0.09)
+        ),
+        paper_world,
     )
     u = np.random.default_rng(5).random((N, 4))
     decision = strategy.choose_distance(np.zeros(N, int), np.full(N, 9.0), u)
@@ -210,9 +214,14 @@ def test_truncated_normal_matches_an_exact_reference_including_tails():
         {"z": float("nan")},
     ],
 )
-def test_invalid_settings_are_config_errors(paper_world, stub, kwargs):
-    with pytest.raises(ConfigError):
-        PaperMixedStrategy(stub, n_grid=G, **kwargs).start(paper_world, 1)
+def test_invalid_settings_are_config_errors(kwargs):
+    with pytest.raises(ConfigError, match=next(iter(kwargs))):
+        MixedPolicy(**kwargs)
+
+
+def test_policy_must_be_a_mixed_policy(stub):
+    with pytest.raises(ConfigError, match="policy = 0.8: must be a MixedPolicy"):
+        PaperMixedStrategy(stub, policy=0.8)
 
 
 def test_mixed_policy_validates_on_construction():
@@ -249,7 +258,7 @@ def test_decay_schedule_values():
     np.testing.assert_allclose(p_ci - p_mean, 0.1 * f)  # ci and uniform keep their 1:1 ratio
     np.testing.assert_allclose(1 - p_ci, 0.1 * f)
     assert np.all(np.diff(1 - p_mean) < 0), "exploration falls with n"
-    s2 = DecayingMixedStrategy(n_half=100, power=2.0, p_mean_d=0.6)
+    s2 = DecayingMixedStrategy(n_half=100, power=2.0, policy=MixedPolicy(p_mean_d=0.6))
     p_mean_d, _ = s2.branch_probabilities(np.array([100]), "distance")
     np.testing.assert_allclose(1 - p_mean_d, 0.4 / 4)
 
@@ -297,7 +306,26 @@ def test_decaying_without_sigma_decay_keeps_sigma(paper_world, stub):
     np.testing.assert_allclose(strategy.distance_variance(strategy.n_trials), 0.25)
 
 
-@pytest.mark.parametrize("kwargs", [{"n_half": 0}, {"n_half": -5.0}, {"power": 0.0}])
-def test_decaying_invalid_schedule(paper_world, stub, kwargs):
-    with pytest.raises(ConfigError):
-        DecayingMixedStrategy(stub, n_grid=G, **kwargs).start(paper_world, 1)
+@pytest.mark.parametrize(
+    "kwargs", [{"n_half": 0}, {"n_half": -5.0}, {"power": 0.0}, {"power": True}]
+)
+def test_decaying_invalid_schedule(stub, kwargs):
+    with pytest.raises(ConfigError, match=f"{next(iter(kwargs))} = .*: must be a positive number"):
+        DecayingMixedStrategy(stub, n_grid=G, **kwargs)
+
+
+def test_decaying_schedule_changed_after_construction_fails_at_start(paper_world, stub):
+    strategy = DecayingMixedStrategy(stub, n_grid=G)
+    strategy.n_half = 0
+    with pytest.raises(ConfigError, match="n_half = 0"):
+        strategy.start(paper_world, 1)
+
+
+def test_decaying_forwards_the_policy_and_the_learner(paper_world, stub):
+    policy = MixedPolicy(p_mean=0.5, p_ci=0.75, sigma_d2=0.04)
+    strategy = DecayingMixedStrategy(stub, n_grid=G, policy=policy, n_half=10.0)
+    assert strategy.policy is policy and strategy.n_grid == G and strategy.surrogate is stub
+    np.testing.assert_allclose(strategy.branch_probabilities(np.array([10]), "position"),
+                               ([0.75], [0.875]))  # fmt: skip
+    with pytest.raises(TypeError, match="p_mean"):
+        DecayingMixedStrategy(stub, p_mean=0.5)  # policy fields go through policy= only
