@@ -60,6 +60,17 @@ class Decision:
     probability: NDArray[np.float64]
     branch: NDArray[np.str_]
 
+    @classmethod
+    def constant(cls, value: NDArray, probability: float, branch: str) -> Decision:
+        """Decisions ``value`` that all share one probability (or density) and one branch.
+
+        Example:
+            >>> Decision.constant(np.array([2, 0]), 1.0, "optimal").branch.tolist()
+            ['optimal', 'optimal']
+        """
+        n = len(value)
+        return cls(value, np.full(n, probability, dtype=np.float64), np.full(n, branch))
+
 
 class Strategy(ABC):
     """Base class of every strategy.

@@ -47,6 +47,11 @@ _T = TypeVar("_T")
 DEFAULT_GRID_POINTS = 51
 
 
+def _check_grid_points(n: object) -> None:
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+        raise ConfigError(f"n_grid = {n!r}: must be an integer >= 2 (test distances over D)")
+
+
 @dataclass(frozen=True)
 class DistanceGrid:
     """The test distances ``x*`` (Eqs 10-11): ``n_points`` equally spaced values spanning ``D``.
@@ -64,9 +69,7 @@ class DistanceGrid:
     n_points: int = DEFAULT_GRID_POINTS
 
     def __post_init__(self) -> None:
-        n = self.n_points
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
-            raise ConfigError(f"n_grid = {n!r}: must be an integer >= 2 (test distances over D)")
+        _check_grid_points(self.n_points)
         lo, hi = self.bounds_m
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ConfigError(
@@ -143,7 +146,7 @@ class LearningStrategy(Strategy):
         surrogate_: The surrogate being learned (``B`` replicates x ``P`` positions).
 
     Raises:
-        ConfigError: at :meth:`start`, if ``n_grid`` is invalid.
+        ConfigError: ``n_grid`` is not an integer >= 2.
 
     Example:
         >>> import numpy as np
@@ -169,6 +172,7 @@ class LearningStrategy(Strategy):
         learner: LearnerConfig | None = None,
         n_grid: int = DEFAULT_GRID_POINTS,
     ):
+        _check_grid_points(n_grid)
         self.surrogate = surrogate
         self.learner = learner
         self.n_grid = n_grid

@@ -34,12 +34,10 @@ class OracleStrategy(Strategy):
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """The position whose best achievable probability at ``t`` is highest."""
-        position = self.scenario_.optimal_position(time_h)
-        return Decision(position, np.ones(len(position)), np.full(len(position), "optimal"))
+        return Decision.constant(self.scenario_.optimal_position(time_h), 1.0, "optimal")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """The distance that maximises the true probability at this position and time."""
-        distance = self.scenario_.best_distance(position, time_h)
-        return Decision(distance, np.full(len(distance), np.inf), np.full(len(distance), "optimal"))
+        return Decision.constant(self.scenario_.best_distance(position, time_h), np.inf, "optimal")

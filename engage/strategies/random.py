@@ -34,9 +34,7 @@ class RandomStrategy(Strategy):
         """``p = floor(u * |P|)``, each position with probability ``1/|P|``."""
         n = self.scenario_.n_positions
         position = np.minimum((u[:, POSITION_COLUMNS.start] * n).astype(np.int64), n - 1)
-        return Decision(
-            position, np.full(len(position), 1.0 / n), np.full(len(position), "uniform")
-        )
+        return Decision.constant(position, 1.0 / n, "uniform")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
@@ -45,6 +43,4 @@ class RandomStrategy(Strategy):
         lo, _ = self.scenario_.distance_bounds_m
         width = self.scenario_.distance_range_m
         distance = lo + u[:, DISTANCE_COLUMNS.start] * width
-        return Decision(
-            distance, np.full(len(distance), 1.0 / width), np.full(len(distance), "uniform")
-        )
+        return Decision.constant(distance, 1.0 / width, "uniform")

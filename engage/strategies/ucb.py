@@ -94,6 +94,9 @@ class UCBStrategy(LearningStrategy):
         beta: A fixed ``beta >= 0``, or ``"srinivas"`` for the GP-UCB schedule.
         delta: ``delta`` of the Srinivas schedule, in (0, 1).
 
+    Raises:
+        ConfigError: An invalid ``beta`` or ``delta`` (here, and again at :meth:`start`).
+
     Example:
         >>> import numpy as np
         >>> from engage.scenario_file import load_scenario
@@ -126,9 +129,9 @@ class UCBStrategy(LearningStrategy):
         super().__init__(surrogate, learner=learner, n_grid=n_grid)
         self.beta = beta
         self.delta = delta
+        self._check()
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
-        """Validate ``beta`` and ``delta`` (raising :class:`ConfigError`); reset the surrogate."""
+    def _check(self) -> None:
         if isinstance(self.beta, str):
             if self.beta != "srinivas":
                 raise ConfigError(f"beta = {self.beta!r}: must be a number >= 0 or 'srinivas'")
@@ -141,6 +144,10 @@ class UCBStrategy(LearningStrategy):
             and self.beta >= 0
         ):
             raise ConfigError(f"beta = {self.beta!r}: must be a number >= 0 or 'srinivas'")
+
+    def start(self, scenario: Scenario, n_replicates: int) -> None:
+        """Validate ``beta`` and ``delta`` (raising :class:`ConfigError`); reset the surrogate."""
+        self._check()
         super().start(scenario, n_replicates)
         self.model_ = SurrogateModel(self.surrogate_)
 
@@ -178,15 +185,11 @@ class UCBStrategy(LearningStrategy):
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``argmax_p max_d UCB(p, d)`` at the decision time."""
-        position = best_position(self.acquisition(time_h))
-        n = len(position)
-        return Decision(position, np.ones(n), np.full(n, "ucb"))
+        return Decision.constant(best_position(self.acquisition(time_h)), 1.0, "ucb")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """``argmax_d UCB(p, d)`` at the chosen position and the approach time."""
         ucb = at_position(self.acquisition(time_h), position)  # B x G
-        distance = self.grid_.distances[np.argmax(ucb, axis=-1)]
-        n = len(distance)
-        return Decision(distance, np.full(n, np.inf), np.full(n, "ucb"))
+        return Decision.constant(self.grid_.distances[np.argmax(ucb, axis=-1)], np.inf, "ucb")

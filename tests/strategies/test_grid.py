@@ -232,3 +232,9 @@ def test_refit_invalidates_the_cache(paper_world):
     after = strategy.grid_posterior(t)
     assert after is not before
     assert not np.allclose(after.mean, before.mean)
+
+
+@pytest.mark.parametrize("n_grid", [1, 2.5, True])
+def test_learning_strategy_refuses_a_bad_grid_at_construction(n_grid):
+    with pytest.raises(ConfigError, match=f"n_grid = {n_grid!r}: must be an integer >= 2"):
+        Greedy(n_grid=n_grid)

@@ -121,3 +121,12 @@ def test_simulation_with_the_exact_gp_is_deterministic(paper_world):
     log = runs[0]
     assert (log["position_prob"] == 1.0).all() and np.isinf(log["distance_density"]).all()
     assert np.isin(log["distance_m"], np.linspace(0, 5, 26)).all()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"beta": "gp-ucb"}, "beta = 'gp-ucb'"), ({"beta": "srinivas", "delta": 0.0}, "delta = 0.0")],
+)
+def test_invalid_beta_is_refused_at_construction(stub, kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        UCBStrategy(stub, n_grid=G, **kwargs)
