@@ -19,7 +19,8 @@ Each number is the median over ``repeats`` consecutive steps after a warm-up; ra
 rebuild measured in the same run. Run with one thread per process (``make bench`` sets it).
 
 Then whole studies (:func:`bench_study`): ``engage study`` for the paper's strategy at 300
-replicates x 60 days with the ``paper`` and the ``fitted`` preset (refitted every day), each in
+replicates x 60 days with the ``paper`` and the ``fitted`` preset (refitted every day) -- the
+labels ``paper-mixed:preset=paper`` and ``paper-mixed:preset=fitted`` -- each in
 its own process tree (one worker per core), timed end to end, with trials per second and the
 peak memory of the whole tree (the sum of every process's proportional set size, sampled every
 0.25 s).
@@ -216,8 +217,7 @@ class StudyBench:
     """One whole study, timed end to end.
 
     Attributes:
-        strategy: The strategy label.
-        preset: The learner preset (``None``: the strategy's default).
+        strategy: The strategy label (e.g. ``paper-mixed:preset=fitted``).
         n_replicates: Replicates.
         n_days: Days per replicate.
         workers: Worker processes.
@@ -227,7 +227,6 @@ class StudyBench:
     """
 
     strategy: str
-    preset: str | None
     n_replicates: int
     n_days: int
     workers: int
@@ -261,8 +260,7 @@ def _tree_memory(process) -> int:
 
 
 def bench_study(
-    strategy: str = "paper-mixed",
-    preset: str | None = "paper",
+    strategy: str = "paper-mixed:preset=paper",
     n_replicates: int = 300,
     n_days: int = 60,
     workers: int | None = None,
@@ -271,8 +269,8 @@ def bench_study(
     """Run ``engage study`` in a fresh process into a temporary folder; time it, sample memory.
 
     Args:
-        strategy: Strategy label.
-        preset: Learner preset, or ``None`` for the strategy's default.
+        strategy: Strategy label (:mod:`engage.strategies.registry`), e.g.
+            ``paper-mixed:preset=fitted``.
         n_replicates: Replicates.
         n_days: Days.
         workers: Worker processes (default: one per core).
@@ -292,8 +290,6 @@ def bench_study(
         argv = ["study", "--strategy", strategy, "--replicates", str(n_replicates)]
         argv += ["--days", str(n_days), "--seed", str(seed), "--out", folder]
         argv += ["--workers", str(workers), "--quiet"]
-        if preset is not None:
-            argv += ["--preset", preset]
         code = f"import sys; from engage.cli import main; sys.exit(main({argv!r}))"
         env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
         env["MKL_NUM_THREADS"] = "1"
@@ -325,7 +321,7 @@ def bench_study(
             pq.ParquetFile(path).metadata.num_rows
             for path in Path(folder, "trials").rglob("*.parquet")
         )
-    return StudyBench(strategy, preset, n_replicates, n_days, workers, seconds, trials, peak[0])
+    return StudyBench(strategy, n_replicates, n_days, workers, seconds, trials, peak[0])
 
 
 def format_study_table(rows: Sequence[StudyBench]) -> str:
@@ -335,22 +331,21 @@ def format_study_table(rows: Sequence[StudyBench]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        name = f"{r.strategy}, {r.preset or 'default'} preset"
         lines.append(
-            f"| {name} | {r.n_replicates} × {r.n_days} | {r.workers} | {r.seconds:.1f} | "
+            f"| {r.strategy} | {r.n_replicates} × {r.n_days} | {r.workers} | {r.seconds:.1f} | "
             f"{r.trials} | {r.trials_per_second:.0f} | {r.peak_memory_bytes / 1e9:.2f} |"
         )
     return "\n".join(lines)
 
 
 #: The studies ``engage bench`` times by default: the paper's strategy with both presets.
-DEFAULT_STUDIES = (("paper-mixed", "paper"), ("paper-mixed", "fitted"))
+DEFAULT_STUDIES = ("paper-mixed:preset=paper", "paper-mixed:preset=fitted")
 
 
 def main(
     sizes: Sequence[int] = (100, 400, 1600),
     repeats: int = 5,
-    studies: Sequence[tuple[str, str | None]] = DEFAULT_STUDIES,
+    studies: Sequence[str] = DEFAULT_STUDIES,
     n_replicates: int = 300,
     n_days: int = 60,
     workers: int | None = None,
@@ -369,9 +364,9 @@ def main(
         print(f"## Whole studies: engage study, {n_replicates} replicates × {n_days} days")
         print()
         results = []
-        for strategy, preset in studies:
-            results.append(bench_study(strategy, preset, n_replicates, n_days, workers))
-            print(f"- {strategy} ({preset or 'default'}): {results[-1].seconds:.1f} s", flush=True)
+        for label in studies:
+            results.append(bench_study(label, n_replicates, n_days, workers))
+            print(f"- {label}: {results[-1].seconds:.1f} s", flush=True)
         print()
         print(format_study_table(results))
         print()

@@ -4,9 +4,14 @@ Sub-commands:
 
 - ``engage scenario [--scenario FILE] [--json]`` -- the world and its exact baseline rates;
 - ``engage strategies`` -- the registered strategies, one line each;
-- ``engage simulate --strategy NAME --days N --replicates R --seed S --out FILE.parquet``;
+- ``engage simulate --strategy LABEL --days N --replicates R --seed S --out FILE.parquet``;
 - ``engage predict --log LOG --position P --time H [--preset …] [--engine …] --json`` -- what a
   learner makes of a trial log (simulated or a real robot's) at one position and time.
+
+A strategy (``--strategy`` of ``simulate`` and ``study``, ``--study`` of ``bench``) is a label of
+:mod:`engage.strategies.registry`: a registry name with optional ``key=value`` options,
+``paper-mixed:engine=exact,position_correlation=0.5``. ``--preset/--engine/--likelihood`` are
+defaults that a key in the label overrides.
 
 Every user error (bad scenario file, bad option value) prints one line ``engage: error: ...`` on
 standard error and exits with status 2; nothing is written.
@@ -70,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``engage`` command."""
     from engage.strategies import STRATEGIES
 
+    label_help = f"NAME[:key=value,...], NAME one of: {', '.join(STRATEGIES)}"
     parser = _Parser(prog="engage", description="Learn where to wait and how close to approach.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -82,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("strategies", help="list the registered strategies")
 
     p = sub.add_parser("simulate", help="simulate robots and write the trial log")
-    p.add_argument("--strategy", required=True, help=f"one of: {', '.join(STRATEGIES)}")
+    p.add_argument("--strategy", required=True, help=label_help)
     p.add_argument("--scenario", default="paper", help="built-in name or TOML file")
     p.add_argument("--days", type=_positive_int, default=60, help="simulated days (default 60)")
     p.add_argument("--replicates", type=_positive_int, default=1, help="independent robots")
@@ -99,9 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("study", help="replicates x strategies into a resumable Parquet folder")
-    p.add_argument(
-        "--strategy", action="append", required=True, help="repeat for several strategies"
-    )
+    p.add_argument("--strategy", action="append", required=True, help=f"{label_help} (repeatable)")
     p.add_argument("--replicates", type=_positive_int, default=300, help="robots per strategy")
     p.add_argument("--days", type=_positive_int, default=60, help="days per robot (default 60)")
     p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
@@ -146,8 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--study",
         action="append",
-        metavar="STRATEGY[@PRESET]",
-        help="a whole study to time (repeatable; default: paper-mixed@paper, paper-mixed@fitted)",
+        metavar="LABEL",
+        help="a whole study to time, a strategy label (repeatable; default: "
+        "paper-mixed:preset=paper, paper-mixed:preset=fitted)",
     )
     p.add_argument("--no-studies", action="store_true", help="only the per-trial table")
     p.add_argument(
@@ -168,29 +173,23 @@ def _learner_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--likelihood", default=None, help="gaussian | bernoulli (default gaussian)")
 
 
-def strategy_from_args(name: str, args: argparse.Namespace):
-    """The strategy ``name`` with the learner chosen by ``--preset/--engine/--likelihood``.
+def strategy_from_args(label: str, args: argparse.Namespace):
+    """The strategy of ``label``, with ``--preset/--engine/--likelihood`` as learner defaults.
+
+    A key in the label overrides the option, which overrides the strategy's own default.
 
     Raises:
-        ConfigError: An unknown strategy, preset, engine or likelihood, or learner options
-            given to a baseline that has no learner.
+        ConfigError: An invalid label or learner, or learner options given to a baseline that
+            has no learner.
     """
-    from engage.strategies import STRATEGIES, LearningStrategy, make_strategy
-    from engage.surrogates import LearnerConfig
+    from engage.strategies import parse_label
 
-    options = {
-        key: getattr(args, key)
-        for key in ("preset", "engine", "likelihood")
-        if getattr(args, key, None) is not None
-    }
-    cls = STRATEGIES.get(name)
-    if cls is None or not issubclass(cls, LearningStrategy):
-        if options:
-            flags = ", ".join(f"--{k}" for k in options)
-            raise ConfigError(f"{flags}: strategy {name!r} has no learner (a baseline)")
-        return make_strategy(name)
-    options.setdefault("preset", cls.default_preset)
-    return make_strategy(name, learner=LearnerConfig(**options))
+    strategy = parse_label(label)
+    defaults = {key: getattr(args, key, None) for key in ("preset", "engine", "likelihood")}
+    given = [f"--{key}" for key, value in defaults.items() if value is not None]
+    if given and not strategy.is_learning:
+        raise ConfigError(f"{', '.join(given)}: strategy {label!r} has no learner (a baseline)")
+    return strategy.build(**defaults)
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
@@ -367,16 +366,22 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from engage.bench import DEFAULT_STUDIES
     from engage.bench import main as bench_main
-    from engage.strategies import STRATEGIES
+    from engage.strategies import strategy_from_label
 
-    studies: list[tuple[str, str | None]] = []
-    for text in args.study or []:
-        strategy, _, preset = text.partition("@")
-        if strategy.split(":")[0] not in STRATEGIES:
-            raise ConfigError(f"--study {text!r}: unknown strategy {strategy!r}")
-        if preset not in ("", "paper", "fitted"):
-            raise ConfigError(f"--study {text!r}: preset must be paper or fitted")
-        studies.append((strategy, preset or None))
+    studies: list[str] = []
+    for label in args.study or []:
+        if "@" in label:
+            strategy, _, preset = label.partition("@")
+            label_form = f"{strategy}{',' if ':' in strategy else ':'}preset={preset}"
+            raise ConfigError(
+                f"--study {label!r}: STRATEGY@PRESET is no longer accepted; write the strategy "
+                f"label {label_form!r}"
+            )
+        try:
+            strategy_from_label(label)  # every value checked before anything is timed
+        except ConfigError as err:
+            raise ConfigError(f"--study: {err}") from None
+        studies.append(label)
     if args.no_studies:
         studies = []
     elif not studies:

@@ -43,8 +43,8 @@ from engage.plots import STRATEGY_COLOURS, strategy_colour
 from engage.scenario import Scenario
 from engage.scenario_file import load_scenario
 from engage.simulation import SimulationConfig, simulate
-from engage.strategies import STRATEGIES, LearningStrategy, Strategy, make_strategy
-from engage.surrogates.presets import PRESETS, LearnerConfig
+from engage.strategies import STRATEGIES, LearningStrategy, Strategy, strategy_from_label
+from engage.surrogates.presets import PRESETS
 
 __all__ = ["LEARNING_STRATEGIES", "Explorer", "ExplorerRun", "ExplorerWidget", "widgets"]
 
@@ -204,8 +204,8 @@ class Explorer:
         """
         key = self._key(strategy, preset)
         if key not in self.runs:
-            learner = LearnerConfig(preset=preset, engine=self.engine)
-            recorder = _DailySnapshots(make_strategy(strategy, learner=learner), on_day)
+            learned = strategy_from_label(strategy, preset=preset, engine=self.engine)
+            recorder = _DailySnapshots(learned, on_day)
             config = SimulationConfig(n_days=self.n_days, n_replicates=1, seed=self.seed)
             log = simulate(self.world, recorder, config, progress=self.progress)
             self.runs[key] = ExplorerRun(log, tuple(recorder.snapshots))

@@ -9,11 +9,12 @@ with ``DIR/manifest.json`` describing the whole configuration.
   :func:`engage.simulation.replicate_generators`), so its trials do not depend on the block it ran
   in, the number of workers, the order units finish in, or on how many replicates the study has:
   extending a study from 300 to 400 replicates leaves the first 300 unchanged.
-- **Variants.** A strategy entry is a registry name, optionally with learner overrides:
-  ``"paper-mixed:likelihood=bernoulli"`` or ``"ucb:preset=fitted,engine=exact"`` (keys
-  ``preset``, ``engine``, ``likelihood``). The label is what the trial log's ``strategy`` column
-  holds. Strategies can be added to an existing study folder: each label's results depend only on
-  the study's other fields.
+- **Variants.** A strategy entry is a label of :mod:`engage.strategies.registry`: a registry
+  name, optionally with options, ``"paper-mixed:likelihood=bernoulli"`` or
+  ``"ucb:preset=fitted,engine=exact,beta=srinivas"``; a key in the label overrides the study's
+  ``preset``, ``engine`` and ``likelihood``. The label, as written, is what the trial log's
+  ``strategy`` column holds and names the strategy's folder. Strategies can be added to an
+  existing study folder: each label's results depend only on the study's other fields.
 - **Parallel.** Units run in worker processes with joblib (``workers``), or on a Dask
   distributed cluster (``scheduler="tcp://host:port"``; the workers must see ``DIR``).
 - **Persisted and resumable.** Each unit is written to a temporary file and renamed, so an
@@ -70,35 +71,14 @@ _TRIALS = "trials"
 #: Fields that may differ between runs into the same folder: more replicates or strategies extend
 #: a study, and the block size only changes how replicates are grouped, never their results.
 _EXTENSIBLE = ("n_replicates", "block_size", "strategies")
-_OVERRIDES = ("preset", "engine", "likelihood")
-#: Default replicates per unit on the fast engine: 300 replicates make two units, one per core of
-#: a 2-core machine; batching 150 replicates costs 1.1x the per-replicate time of 300 and 0.66x
-#: that of 50 (``make bench``), at ~0.4 GB per unit with the fitted basis.
+#: Default replicates per unit on the fast engine: the paper's 300 replicates make two units, so
+#: two cores stay busy, while each unit is still large enough for batching along the replicate
+#: axis to pay (the per-replicate cost falls with the batch, and flattens out by about 150; the
+#: memory of a unit grows with it). ``make bench`` measures both.
 FAST_BLOCK_SIZE = 150
-#: Default replicates per unit on the exact engine (its factors take ~60 MB per replicate).
+#: Default replicates per unit on the exact engine: its Cholesky factors grow with the square of
+#: the trials, per replicate, and it gains nothing from batching, so its units stay small.
 EXACT_BLOCK_SIZE = 10
-
-
-def parse_label(label: str) -> tuple[str, dict[str, str]]:
-    """Split ``"name:key=value,key=value"`` into the registry name and learner overrides.
-
-    Example:
-        >>> parse_label("paper-mixed:likelihood=bernoulli")
-        ('paper-mixed', {'likelihood': 'bernoulli'})
-
-    Raises:
-        ConfigError: A malformed entry or an unknown key.
-    """
-    name, _, rest = label.partition(":")
-    overrides: dict[str, str] = {}
-    for item in filter(None, rest.split(",")):
-        key, sep, value = item.partition("=")
-        if not sep or key not in _OVERRIDES or not value:
-            raise ConfigError(
-                f"strategy {label!r}: {item!r} is not key=value with a key in {list(_OVERRIDES)}"
-            )
-        overrides[key] = value
-    return name, overrides
 
 
 def _folder_name(label: str) -> str:
@@ -111,23 +91,25 @@ class StudyConfig:
     """Everything that defines a study's results.
 
     Args:
-        strategies: Strategy labels: registry names, e.g. ``("paper-mixed", "random", "oracle")``,
-            optionally with learner overrides (``"paper-mixed:likelihood=bernoulli"``).
+        strategies: Strategy labels (:mod:`engage.strategies.registry`): registry names, e.g.
+            ``("paper-mixed", "random", "oracle")``, optionally with options
+            (``"paper-mixed:likelihood=bernoulli"``, ``"ucb:beta=srinivas"``).
         n_replicates: Independent robots per strategy (the paper: 300).
         n_days: Days per robot (the paper: 60).
         seed: Root seed.
         scenario: Built-in scenario name or path to a scenario TOML file.
-        preset: The learning strategies' preset (``"paper"`` | ``"fitted"``); ``None``: each
-            strategy's default (``paper-mixed``: paper; the others: fitted).
-        engine: The learners' engine (``"exact"`` | ``"fast"``).
-        likelihood: The learners' likelihood (``"gaussian"`` | ``"bernoulli"``).
+        preset: The learning strategies' preset (``"paper"`` | ``"fitted"``) unless a label sets
+            one; ``None``: each strategy's default (``paper-mixed``: paper; the others: fitted).
+        engine: The learners' engine (``"exact"`` | ``"fast"``) unless a label sets one.
+        likelihood: The learners' likelihood (``"gaussian"`` | ``"bernoulli"``) unless a label
+            sets one.
         step_minutes: ``Delta t`` (see :class:`~engage.simulation.SimulationConfig`).
         position_interval_minutes: Minutes between position decisions (``None``: every step).
         block_size: Replicates simulated together in one unit of work (batched in one process);
             ``None`` (default): :meth:`block_size_for` picks per strategy --
             :data:`FAST_BLOCK_SIZE` on the fast (batched) engine and for the baselines,
             :data:`EXACT_BLOCK_SIZE` on the exact engine, whose memory grows with the batch and
-            which gains nothing from batching (``NOTES-performance.md`` Sec. 2).
+            which gains nothing from batching.
     """
 
     strategies: tuple[str, ...] = ("paper-mixed", "random", "oracle")
@@ -143,18 +125,15 @@ class StudyConfig:
     block_size: int | None = None
 
     def __post_init__(self) -> None:
-        from engage.strategies import STRATEGIES
-
         if not self.strategies:
             raise ConfigError("strategies is empty: give at least one strategy")
-        for label in self.strategies:
-            name, _ = parse_label(label)
-            if name not in STRATEGIES:
-                raise ConfigError(
-                    f"unknown strategy {name!r}; valid strategies: {', '.join(STRATEGIES)}"
-                )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"strategies = {list(self.strategies)}: a strategy is repeated")
+        folders = [_folder_name(label) for label in self.strategies]
+        if len(set(folders)) != len(folders):
+            raise ConfigError(
+                f"strategies = {list(self.strategies)}: two labels share a folder name"
+            )
         if self.block_size is not None and not (
             isinstance(self.block_size, int)
             and not isinstance(self.block_size, bool)
@@ -162,29 +141,31 @@ class StudyConfig:
         ):
             raise ConfigError(f"block_size = {self.block_size!r}: must be an integer >= 1 or None")
         self.simulation_config()  # validates days, replicates, seed and time steps
-        for name in self.strategies:
-            self.learner_for(name)  # validates preset, engine and likelihood
+        for label in self.strategies:
+            self.strategy_for(label)  # validates the label, its learner and its options
+
+    def _learner_defaults(self) -> dict[str, str | None]:
+        return {"preset": self.preset, "engine": self.engine, "likelihood": self.likelihood}
 
     def learner_for(self, label: str) -> LearnerConfig | None:
         """The learner of strategy ``label`` (``None`` for the baselines).
 
         Raises:
-            ConfigError: Invalid learner settings, or overrides given to a baseline.
+            ConfigError: An invalid label or learner settings.
         """
-        from engage.strategies import STRATEGIES, LearningStrategy
+        from engage.strategies import learner_from_label
 
-        name, overrides = parse_label(label)
-        cls = STRATEGIES[name]
-        if not issubclass(cls, LearningStrategy):
-            if overrides:
-                raise ConfigError(f"strategy {label!r}: a baseline has no learner to configure")
-            return None
-        settings = {
-            "preset": self.preset or cls.default_preset,
-            "engine": self.engine,
-            "likelihood": self.likelihood,
-        }
-        return LearnerConfig(**(settings | overrides))
+        return learner_from_label(label, **self._learner_defaults())
+
+    def strategy_for(self, label: str):
+        """A fresh strategy for ``label``, with the study's learner settings as defaults.
+
+        Raises:
+            ConfigError: An invalid label, learner settings or strategy option.
+        """
+        from engage.strategies import strategy_from_label
+
+        return strategy_from_label(label, **self._learner_defaults())
 
     def block_size_for(self, label: str) -> int:
         """Replicates per unit of work for strategy ``label`` (see ``block_size``)."""
@@ -303,19 +284,11 @@ def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Un
     return units
 
 
-def _make_strategy(config: StudyConfig, label: str):
-    from engage.strategies import make_strategy
-
-    name, _ = parse_label(label)
-    learner = config.learner_for(label)
-    return make_strategy(name) if learner is None else make_strategy(name, learner=learner)
-
-
 def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> tuple[Unit, int, int, float]:
     """Simulate one unit and write its trials atomically; returns (unit, trials, successes, s).
 
-    Runs in a worker process: it limits torch to one thread (the study parallelises over
-    processes, NOTES-performance: oversubscribed thread pools were 14x slower).
+    Runs in a worker process: it limits torch to one thread, because the study parallelises over
+    processes and a thread pool per process would oversubscribe the cores.
     """
     import torch
 
@@ -324,7 +297,7 @@ def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> tuple[Unit,
     torch.set_num_threads(1)
     start = time.perf_counter()
     scenario = load_scenario(config.scenario)
-    strategy = _make_strategy(config, unit.strategy)
+    strategy = config.strategy_for(unit.strategy)
     log = simulate(
         scenario,
         strategy,

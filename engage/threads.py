@@ -1,8 +1,9 @@
 """One thread per process, for the duration of a simulation.
 
-Every per-trial operation in engage is a small linear-algebra call; with default settings on a
-few cores, torch's OpenMP pool and NumPy/SciPy's OpenBLAS pool fight over the cores and a
-simulation ran up to 40x slower (NOTES-performance: a fit loop 14x slower). engage parallelises
+Every per-trial operation in engage is a small linear-algebra call. With default settings,
+torch's OpenMP pool and NumPy/SciPy's OpenBLAS pool each start a thread per core: the pools
+oversubscribe the cores, and every small call pays for synchronising threads that have almost
+nothing to do, so a simulation runs many times slower than on one thread. engage parallelises
 over replicates and processes instead, so :func:`single_threaded` limits both pools to one thread
 while engage works and restores the caller's settings afterwards.
 

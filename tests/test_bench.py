@@ -1,3 +1,5 @@
+import pytest
+
 from engage.bench import bench_update_paths, format_table
 
 
@@ -20,12 +22,12 @@ def test_bench_measures_every_path_with_ratios():
 def test_bench_study_times_a_whole_study_with_trials_and_memory():
     from engage.bench import bench_study, format_study_table
 
-    row = bench_study("paper-mixed", "paper", n_replicates=2, n_days=1, workers=1)
+    row = bench_study("paper-mixed:preset=paper", n_replicates=2, n_days=1, workers=1)
     assert row.trials > 100 and row.seconds > 0
     assert row.trials_per_second == row.trials / row.seconds
     assert 50e6 < row.peak_memory_bytes < 4e9, "a Python process with torch loaded: 50 MB to 4 GB"
     table = format_study_table([row])
-    assert "paper-mixed, paper preset" in table and "2 × 1" in table
+    assert "| paper-mixed:preset=paper | 2 × 1 |" in table
 
 
 def test_bench_study_reports_a_failed_study():
@@ -34,7 +36,7 @@ def test_bench_study_reports_a_failed_study():
     from engage.bench import bench_study
 
     with pytest.raises(RuntimeError, match="unknown strategy"):
-        bench_study("no-such-strategy", None, n_replicates=1, n_days=1, workers=1)
+        bench_study("no-such-strategy", n_replicates=1, n_days=1, workers=1)
 
 
 def test_cli_bench_prints_both_tables(capsys):
@@ -44,11 +46,44 @@ def test_cli_bench_prints_both_tables(capsys):
                  "--study-replicates", "2", "--study-days", "1", "--workers", "1"])  # fmt: skip
     out = capsys.readouterr().out
     assert code == 0
-    assert "GPyTorch rebuild" in out and "random, default preset" in out and "trials/s" in out
+    assert "GPyTorch rebuild" in out and "| random | 2 × 1 |" in out and "trials/s" in out
 
 
-def test_cli_bench_rejects_a_bad_study(capsys):
+def test_cli_bench_times_a_label(monkeypatch, capsys):
+    """``--study`` takes the label grammar; the label reaches engage study unchanged."""
+    import engage.bench as bench
     from engage.cli import main
 
-    assert main(["bench", "--no-studies", "--study", "ucb@nonsense"]) == 2
-    assert "preset must be paper or fitted" in capsys.readouterr().err
+    timed = []
+    monkeypatch.setattr(bench, "bench_update_paths", lambda sizes, repeats: [])
+    monkeypatch.setattr(bench, "format_table", lambda rows: "")
+
+    def fake(label, n_replicates, n_days, workers):
+        timed.append(label)
+        return bench.StudyBench(label, n_replicates, n_days, 1, 1.0, 10, 1)
+
+    monkeypatch.setattr(bench, "bench_study", fake)
+    assert main(["bench", "--study", "paper-mixed:preset=fitted,engine=exact"]) == 0
+    assert timed == ["paper-mixed:preset=fitted,engine=exact"]
+    assert main(["bench"]) == 0
+    assert timed[1:] == ["paper-mixed:preset=paper", "paper-mixed:preset=fitted"]
+    assert "| paper-mixed:preset=fitted |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("study", "message"),
+    [
+        ("ucb@fitted", "--study 'ucb@fitted': STRATEGY@PRESET is no longer accepted; write the "
+         "strategy label 'ucb:preset=fitted'"),
+        ("ucb:engine=exact@paper", "write the strategy label 'ucb:engine=exact,preset=paper'"),
+        ("ucb:preset=nonsense", "--study: strategy 'ucb:preset=nonsense': unknown preset "
+         "'nonsense'; valid presets: paper, fitted"),
+        ("nope", "--study: strategy 'nope': unknown strategy 'nope'"),
+    ],
+)  # fmt: skip
+def test_cli_bench_rejects_a_bad_study(capsys, study, message):
+    from engage.cli import main
+
+    assert main(["bench", "--no-studies", "--study", study]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err

@@ -110,3 +110,72 @@ def test_bad_output_suffix(tmp_path):
 def test_console_script_is_installed():
     script = os.path.join(os.path.dirname(sys.executable), "engage")
     assert os.path.exists(script)
+
+
+# -- strategy labels ---------------------------------------------------------------------------
+
+SHARED = "paper-mixed:engine=exact,position_correlation=0.5"
+
+
+def test_simulate_takes_a_label_with_every_learner_key(tmp_path):
+    """The README's shared-model label runs, and its log is that of the shared model."""
+    from engage.scenario_file import load_scenario
+    from engage.simulation import SimulationConfig, simulate
+    from engage.strategies import make_strategy
+    from engage.surrogates import LearnerConfig
+
+    out = tmp_path / "shared.parquet"
+    args = ["--days", "1", "--replicates", "2", "--seed", "4", "--out", str(out), "--quiet"]
+    result = run_cli("simulate", "--strategy", SHARED, *args)
+    assert result.returncode == 0, result.stderr
+    shared = LearnerConfig(preset="paper", engine="exact", position_correlation=0.5)
+    config = SimulationConfig(n_days=1, n_replicates=2, seed=4)
+    world = load_scenario("paper")
+    expected = simulate(world, make_strategy("paper-mixed", learner=shared), config)
+    pd.testing.assert_frame_equal(pd.read_parquet(out), expected)
+    independent = simulate(world, make_strategy("paper-mixed"), config)
+    assert not pd.read_parquet(out).equals(independent)
+
+
+def test_label_keys_override_the_learner_options():
+    import argparse
+
+    from engage.cli import strategy_from_args
+
+    args = argparse.Namespace(preset="fitted", engine="fast", likelihood=None)
+    learner = strategy_from_args("ucb:engine=exact,refit_every_days=2", args).learner
+    assert (learner.preset, learner.engine, learner.refit_every_days) == ("fitted", "exact", 2)
+    none = argparse.Namespace(preset=None, engine=None, likelihood=None)
+    assert strategy_from_args("paper-mixed", none).learner.preset == "paper"
+    assert strategy_from_args("paper-mixed", args).learner.preset == "fitted"
+    assert strategy_from_args("random", none).name == "random"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--strategy", "paper-mixed:colour=red"], "engage: error: strategy "
+         "'paper-mixed:colour=red': unknown key 'colour'; valid keys for 'paper-mixed': preset, "
+         "engine, likelihood, position_correlation"),
+        (["--strategy", "paper-mixed:engine=exact,position_correlation=high"], "engage: error: "
+         "strategy 'paper-mixed:engine=exact,position_correlation=high': position_correlation = "
+         "'high' is not a finite number"),
+        (["--strategy", "ucb:beta=-1"], "engage: error: strategy 'ucb:beta=-1': beta = -1.0: "
+         "must be a number >= 0 or 'srinivas'"),
+        (["--strategy", "ucb:engine=exact", "--likelihood", "bernoulli"], "engage: error: "
+         "strategy 'ucb:engine=exact': engine 'exact' with likelihood 'bernoulli'"),
+        (["--strategy", "random:engine=exact"], "engage: error: strategy 'random:engine=exact': "
+         "unknown key 'engine'; 'random' is a baseline: it has no learner and takes no keys"),
+        (["--strategy", "random", "--engine", "exact"], "engage: error: --engine: strategy "
+         "'random' has no learner (a baseline)"),
+        (["--strategy", "paper-mixed:position_correlation=0.5"], "engage: error: "
+         "position_correlation = 0.5: the shared model runs on the exact engine only"),
+    ],
+)  # fmt: skip
+def test_a_bad_label_exits_2_with_one_line_and_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "log.parquet"
+    result = run_cli("simulate", *args, "--days", "1", "--out", str(out), "--quiet")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message), lines
+    assert list(tmp_path.iterdir()) == []

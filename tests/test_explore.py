@@ -108,6 +108,22 @@ def test_fitted_preset_keeps_each_days_hyperparameters(explorer):
     assert len(fig.axes) == 9
 
 
+def test_run_builds_the_strategy_through_the_registry(explorer, monkeypatch):
+    """The explorer's preset and engine reach the strategy as the registry's defaults."""
+    built = []
+    real = explore.strategy_from_label
+
+    def recording(label, **defaults):
+        built.append((label, defaults))
+        return real(label, **defaults)
+
+    monkeypatch.setattr(explore, "strategy_from_label", recording)
+    run = explorer.run("ucb", "paper")
+    assert built == [("ucb", {"preset": "paper", "engine": explorer.engine})]
+    learner = run.snapshots[0].learner_
+    assert (learner.preset, learner.engine) == ("paper", explorer.engine)
+
+
 def test_bad_choices_are_config_errors(explorer):
     with pytest.raises(ConfigError, match="not a learning strategy"):
         explorer.run("random", "paper")

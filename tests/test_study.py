@@ -1,5 +1,6 @@
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from engage.study import (
     plan_units,
     run_study,
 )
+from engage.surrogates.presets import LearnerConfig
 
 SMALL = StudyConfig(strategies=("paper-mixed", "random"), n_replicates=6, n_days=3, block_size=2)
 
@@ -160,14 +162,64 @@ def test_variants_and_added_strategies_share_a_folder(tmp_path):
 @pytest.mark.parametrize(
     ("label", "match"),
     [
-        ("paper-mixed:colour=red", "key=value"),
-        ("random:preset=paper", "baseline"),
-        ("ucb:engine=warp", "valid engines"),
+        ("paper-mixed:colour=red", "strategy 'paper-mixed:colour=red': unknown key 'colour'"),
+        ("paper-mixed:engine", "'engine' is not key=value"),
+        ("random:preset=paper", "'random' is a baseline"),
+        ("ucb:engine=warp", "strategy 'ucb:engine=warp': unknown engine 'warp'; valid engines"),
+        ("ucb:beta=-1", "strategy 'ucb:beta=-1': beta = -1.0: must be a number >= 0"),
+        ("paper-mixed:p_mean=2", "strategy 'paper-mixed:p_mean=2': p_mean = 2.0: must be a prob"),
     ],
 )
 def test_bad_variant_labels(label, match):
-    with pytest.raises(ConfigError, match=match):
+    with pytest.raises(ConfigError, match=re.escape(match)):
         StudyConfig(strategies=(label,))
+
+
+def test_labels_override_the_study_defaults_which_override_the_strategys():
+    config = StudyConfig(
+        strategies=("paper-mixed", "ucb", "paper-mixed:preset=paper,engine=exact", "random"),
+        preset="fitted",
+        engine="fast",
+        likelihood="gaussian",
+    )
+    assert config.learner_for("paper-mixed") == LearnerConfig(preset="fitted")
+    assert config.learner_for("paper-mixed:preset=paper,engine=exact") == LearnerConfig(
+        preset="paper", engine="exact"
+    )
+    assert config.learner_for("random") is None
+    assert StudyConfig(strategies=("paper-mixed",)).learner_for("paper-mixed").preset == "paper"
+    strategy = config.strategy_for("paper-mixed:preset=paper,engine=exact")
+    assert strategy.learner == LearnerConfig(preset="paper", engine="exact")
+    assert StudyConfig(strategies=("ucb:beta=srinivas",)).strategy_for(
+        "ucb:beta=srinivas"
+    ).beta == ("srinivas")
+
+
+def test_existing_labels_keep_their_folders_and_hash():
+    """Studies on disk are resumed: the folder of each label and the manifest hash must not move."""
+    config = StudyConfig(
+        strategies=(
+            "paper-mixed",
+            "paper-mixed:likelihood=bernoulli",
+            "ucb:preset=paper",
+            "random",
+        ),
+        n_replicates=300,
+        n_days=60,
+    )
+    assert config.hash() == "afeb9a153e6fd1b7"  # the hash of this study before the registry
+    assert StudyConfig(preset="fitted", engine="exact").hash() == "6a64e9f1bbab8b05"
+    assert [Unit(s, 0, 150).filename.split("/")[0] for s in config.strategies] == [
+        "paper-mixed",
+        "paper-mixed__likelihood-bernoulli",
+        "ucb__preset-paper",
+        "random",
+    ]
+
+
+def test_labels_sharing_a_folder_are_refused():
+    with pytest.raises(ConfigError, match="two labels share a folder name"):
+        StudyConfig(strategies=("ucb:n_grid=11", "ucb__n_grid-11"))
 
 
 def test_default_block_size_depends_on_the_engine():
