@@ -202,7 +202,8 @@ def label_keys(name: str) -> tuple[str, ...]:
 class StrategyLabel:
     """A parsed strategy label: the registry name and its options, typed, in canonical order.
 
-    Build one with :func:`parse_label`; ``text`` is the label as written (kept for messages).
+    Build one with :func:`parse_label`; ``text`` is the label as written (kept for messages, not
+    compared: two labels that differ only in key order or in how a number is written are equal).
 
     Args:
         name: The registry name.
@@ -212,7 +213,7 @@ class StrategyLabel:
 
     name: str
     options: tuple[tuple[str, object], ...] = ()
-    text: str = ""
+    text: str = dataclasses.field(default="", compare=False)
 
     def format(self) -> str:
         """The canonical label: ``name`` or ``name:key=value,...`` (keys in canonical order).

@@ -79,7 +79,8 @@ def test_format_is_canonical_and_round_trips(text, canonical):
     parsed = parse_label(text)
     assert parsed.text == text and parsed.format() == canonical
     again = parse_label(canonical)
-    assert again.options == parsed.options and again.format() == canonical
+    assert again == parsed and again.options == parsed.options and again.format() == canonical
+    assert parse_label("ucb:beta=4") != parse_label("ucb:beta=5")
 
 
 # -- every key reaches its setting, with its type --------------------------------------------
