@@ -45,7 +45,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from engage.errors import ConfigError
@@ -271,23 +272,13 @@ class StrategyLabel:
                 kwargs["learner"] = learner
             return make_strategy(self.name, **kwargs)
 
-    def _context(self) -> _LabelContext:
-        return _LabelContext(self.text or self.format())
-
-
-class _LabelContext:
-    """Re-raise a :class:`ConfigError` with the label in front of its message."""
-
-    def __init__(self, label: str):
-        self.label = label
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, kind, error, traceback) -> bool:
-        if isinstance(error, ConfigError):
-            raise ConfigError(f"strategy {self.label!r}: {error}") from None
-        return False
+    @contextmanager
+    def _context(self) -> Iterator[None]:
+        """Re-raise a :class:`ConfigError` with the label in front of its message."""
+        try:
+            yield
+        except ConfigError as err:
+            raise ConfigError(f"strategy {self.text or self.format()!r}: {err}") from None
 
 
 def parse_label(label: str | StrategyLabel) -> StrategyLabel:
