@@ -83,8 +83,8 @@ def bench_update_paths(
     sizes: Sequence[int] = (100, 400, 1600), repeats: int = 5, seed: int = 0
 ) -> list[BenchRow]:
     """Measure every path at every ``n``; see the module docstring."""
-    from engage.surrogates.base import PAPER_HYPERPARAMETERS as HP
-    from engage.surrogates.hsgp import FITTED_BASIS, PAPER_BASIS, HilbertGP
+    from engage.surrogates import FITTED_BASIS, PAPER_BASIS, HilbertGP
+    from engage.surrogates import PAPER_HYPERPARAMETERS as HP
 
     rng = np.random.default_rng(seed)
     grid = np.linspace(0.0, 5.0, GRID_POINTS)
@@ -121,9 +121,8 @@ def _bench_size(
     import torch
     from botorch.models import SingleTaskGP
 
-    from engage.surrogates.base import PAPER_HYPERPARAMETERS as HP
-    from engage.surrogates.exact import ExactIncrementalGP
-    from engage.surrogates.hsgp import PAPER_BASIS, HilbertGP
+    from engage.surrogates import PAPER_BASIS, ExactIncrementalGP, HilbertGP
+    from engage.surrogates import PAPER_HYPERPARAMETERS as HP
     from engage.surrogates.reference import (
         PARAMETER_NAMES,
         exact_settings,

@@ -44,7 +44,7 @@ from engage.scenario import Scenario
 from engage.scenario_file import load_scenario
 from engage.simulation import SimulationConfig, simulate
 from engage.strategies import STRATEGIES, LearningStrategy, Strategy, make_strategy
-from engage.surrogates.presets import PRESETS, LearnerConfig
+from engage.surrogates import PRESETS, LearnerConfig
 
 __all__ = ["LEARNING_STRATEGIES", "Explorer", "ExplorerRun", "ExplorerWidget", "widgets"]
 

@@ -43,8 +43,7 @@ from engage.analysis import mean_interval
 from engage.errors import ConfigError, LogFormatError
 from engage.logs import validate_log
 from engage.scenario import Scenario
-from engage.surrogates.base import Surrogate
-from engage.surrogates.presets import make_surrogate
+from engage.surrogates import Surrogate, make_surrogate
 from engage.threads import single_threaded
 
 __all__ = [

@@ -23,7 +23,7 @@ import pandas as pd
 
 from engage.logs import validate_log
 from engage.scenario import Scenario
-from engage.surrogates.base import Surrogate
+from engage.surrogates import Surrogate
 
 __all__ = ["decisions_through_day", "posterior_grid", "surrogate_from_log"]
 

@@ -46,8 +46,12 @@ from engage.analysis import (
 from engage.errors import InputDataError
 from engage.plots import _POSITION_COLOURS
 from engage.scenario import Scenario
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates import (
+    DEFAULT_BOUNDS,
+    PAPER_HYPERPARAMETERS,
+    GPHyperparameters,
+    HyperparameterBounds,
+)
 
 __all__ = [
     "HYPERPARAMETER_LABELS",

@@ -29,8 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from engage.errors import ConfigError
 from engage.scenario import Scenario
 from engage.strategies.base import Strategy
-from engage.surrogates.base import Surrogate
-from engage.surrogates.presets import LearnerConfig
+from engage.surrogates import LearnerConfig, Surrogate
 
 __all__ = [
     "DEFAULT_GRID_POINTS",

@@ -24,8 +24,8 @@ from engage.strategies.grid import (
     at_position,
     best_position,
 )
-from engage.surrogates.base import Surrogate
-from engage.surrogates.presets import LearnerConfig
+from engage.surrogates import LearnerConfig, Surrogate
+from engage.surrogates.base import WeightSpaceSampler
 
 __all__ = ["SAMPLE_COLUMNS", "ThompsonStrategy", "robust_cholesky"]
 
@@ -86,7 +86,8 @@ class ThompsonStrategy(LearningStrategy):
     the position is ``argmax_p max_g f_p[g]`` and the distance ``x*[argmax_g f_p[g]]`` at the
     chosen position. This is BoTorch's ``MaxPosteriorSampling`` on the candidate set ``P x x*``.
 
-    Surrogates that can draw in weight space (``sample_grid``, e.g. the fast engine's
+    Surrogates that can draw in weight space
+    (:class:`~engage.surrogates.base.WeightSpaceSampler`, e.g. the fast engine's
     ``f = c + Phi_g (mu + R z)`` with ``z`` of size ``M`` per model) are sampled that way: the same
     distribution on the grid (``Phi_g Sigma Phi_g^T`` is its joint covariance), without a ``G x G``
     Cholesky per decision; ``z`` then has ``P M`` entries instead of ``P G``.
@@ -148,9 +149,7 @@ class ThompsonStrategy(LearningStrategy):
         return SAMPLE_COLUMNS_START + scenario.n_positions * self._draw_size()
 
     def _weight_space(self) -> bool:
-        return callable(getattr(self.surrogate_, "sample_grid", None)) and hasattr(
-            self.surrogate_, "n_features"
-        )
+        return isinstance(self.surrogate_, WeightSpaceSampler)
 
     def _draw_size(self) -> int:
         return int(self.surrogate_.n_features) if self._weight_space() else self.grid_.n_points

@@ -15,27 +15,39 @@ Which to use:
   updated by assumed-density filtering: the alternative to regressing 0/1 outcomes.
 - :class:`SurrogateModel` -- either of them as a BoTorch ``Model`` (acquisition functions run
   unchanged).
-- :mod:`engage.surrogates.reference` -- the GPyTorch ``ExactGP`` both engines are tested against,
-  and the BoTorch marginal-likelihood fit.
+- :mod:`engage.surrogates.reference` -- the GPyTorch ``ExactGP`` every engine is tested against.
+- :func:`refit` (:mod:`engage.surrogates.fitting`) -- refit any engine's hyperparameters by
+  marginal likelihood within :class:`HyperparameterBounds` (default :data:`DEFAULT_BOUNDS`).
 
-Pick them by name with :func:`make_surrogate` or :class:`LearnerConfig` (``preset`` x ``engine``).
+Pick them by name with :func:`make_surrogate` or :class:`LearnerConfig` (``preset`` x ``engine``
+x ``likelihood``).
+
+Layout, one concept per module: :mod:`~engage.surrogates.base` (the interface and its checked
+base), :mod:`~engage.surrogates.checks` (the one error contract), :mod:`~engage.surrogates.bounds`,
+:mod:`~engage.surrogates.exact` (Cholesky engines), :mod:`~engage.surrogates.hilbert` (basis
+engines), :mod:`~engage.surrogates.fitting` (every fit), :mod:`~engage.surrogates.presets`.
 """
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
-from engage.surrogates.bernoulli import BernoulliHilbertGP, make_bernoulli_surrogate
 from engage.surrogates.botorch_model import SurrogateModel
-from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
-from engage.surrogates.hsgp import FITTED_BASIS, PAPER_BASIS, BasisConfig, HilbertGP
+from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning, SharedPositionGP
+from engage.surrogates.fitting import refit
+from engage.surrogates.hilbert import (
+    FITTED_BASIS,
+    PAPER_BASIS,
+    BasisConfig,
+    BernoulliHilbertGP,
+    HilbertGP,
+)
 from engage.surrogates.presets import (
     ENGINES,
     FITTED_START,
     PRESETS,
     LearnerConfig,
+    make_bernoulli_surrogate,
     make_surrogate,
-    refit,
 )
-from engage.surrogates.shared import SharedPositionGP
 
 __all__ = [
     "DEFAULT_BOUNDS",

@@ -23,44 +23,42 @@ Every implementation keeps this interface so strategies can use any of them:
 - :meth:`Surrogate.joint_grid` -- the joint covariance over that grid, for Thompson sampling.
 
 Hyperparameters live in :class:`GPHyperparameters`; :data:`PAPER_HYPERPARAMETERS` is Table I.
+
+Which class to build on:
+
+- :class:`Surrogate` -- the interface alone. Implement it directly for a test double or a wrapper
+  that answers the four calls itself (``tests/strategies/conftest.py``'s stub does).
+- :class:`CheckedSurrogate` -- the base of every engine: its public methods check their inputs
+  once, with one error contract (:mod:`engage.surrogates.checks`), and then call the engine's
+  ``_start`` / ``_observe`` / ``_predict_grid`` / ``_joint_grid`` / ``_predict_points`` /
+  ``_joint_points`` / ``_set_hyperparameters`` on checked arrays.
+- :class:`WeightSpaceSampler` -- an optional ability: surrogates that can draw joint posterior
+  samples on a grid from ``M`` standard normals per model (the Hilbert engines); Thompson sampling
+  tests for it with ``isinstance``.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["GPHyperparameters", "PAPER_HYPERPARAMETERS", "Surrogate"]
+from engage.surrogates import checks
+from engage.surrogates.hyperparameters import (
+    HYPERPARAMETER_FIELDS,
+    PAPER_HYPERPARAMETERS,
+    GPHyperparameters,
+)
 
-
-@dataclass(frozen=True)
-class GPHyperparameters:
-    """Hyperparameters of one additive time + distance GP.
-
-    Args:
-        time_lengthscale_h: ``l_t``, RBF lengthscale along time of day (hours).
-        distance_lengthscale_m: ``l_d``, RBF lengthscale along distance (metres).
-        time_outputscale: ``s_t = alpha_1 sigma_f^2``, variance of the time component.
-        distance_outputscale: ``s_d = alpha_2 sigma_f^2``, variance of the distance component.
-        noise_variance: ``sigma^2``, Gaussian observation noise variance.
-        mean_constant: ``c``, the constant prior mean.
-    """
-
-    time_lengthscale_h: float = 1.0
-    distance_lengthscale_m: float = 1.0
-    time_outputscale: float = 0.5
-    distance_outputscale: float = 0.5
-    noise_variance: float = 2.0
-    mean_constant: float = 0.0
-
-
-#: Table I of the paper: sigma_f^2 = 0.5, l = 1, sigma_n^2 = 1, alpha_1 = alpha_2 = 1, zero mean.
-#: Eq. 4 places the noise term sigma_n^2 inside *each* component kernel, so with
-#: alpha_1 = alpha_2 = 1 the sum K = K_t + K_d carries a total noise variance 2 sigma_n^2 = 2.
-PAPER_HYPERPARAMETERS = GPHyperparameters()
+__all__ = [
+    "HYPERPARAMETER_FIELDS",
+    "PAPER_HYPERPARAMETERS",
+    "CheckedSurrogate",
+    "GPHyperparameters",
+    "Surrogate",
+    "WeightSpaceSampler",
+]
 
 
 class Surrogate(ABC):
@@ -160,3 +158,277 @@ class Surrogate(ABC):
     @abstractmethod
     def n_observations(self) -> NDArray[np.int64]:
         """Number of trials seen by each model, ``B x P``."""
+
+
+class CheckedSurrogate(Surrogate):
+    """A :class:`Surrogate` whose public methods check their inputs, then call the engine.
+
+    Every engine derives from it, so every engine accepts and rejects the same inputs and raises
+    the same errors (:class:`~engage.errors.ConfigError` for counts, bounds and
+    hyperparameters, :class:`~engage.errors.InputDataError` for trials and test points; both are
+    ``ValueError`` subclasses, and each message names the field, the value and what is valid).
+    An engine implements the hooks, which receive checked ``float64`` arrays:
+
+    - ``_start(n_replicates, n_positions, time_bounds_h, distance_bounds_m)``;
+    - ``_observe(trials)`` with a :class:`~engage.surrogates.checks.Trials` of the active
+      replicates (never empty);
+    - ``_predict_grid(t, d)``, ``_joint_grid(t, d)``, ``_predict_points(x)``,
+      ``_joint_points(x)``;
+    - ``_set_hyperparameters(hyperparameters)`` (nested lists, each entry valid for the engine).
+
+    Class attributes:
+        hyperparameter_rule: Which fields must be positive or non-negative for this engine.
+        predicts_outside_domain: ``True`` if test points may lie outside the start's bounds (the
+            exact engines: the kernel is defined everywhere); ``False`` if they must lie inside
+            (the Hilbert basis only represents the functions on its box).
+
+    Attributes:
+        initial_hyperparameters: The hyperparameters every model starts from.
+        time_bounds_h_: The time domain given to :meth:`start`.
+        distance_bounds_m_: The distance domain given to :meth:`start`.
+    """
+
+    hyperparameter_rule: checks.HyperparameterRule = checks.POSITIVE_RULE
+    predicts_outside_domain: bool = False
+
+    initial_hyperparameters: GPHyperparameters
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def start(
+        self,
+        n_replicates: int,
+        n_positions: int,
+        time_bounds_h: tuple[float, float],
+        distance_bounds_m: tuple[float, float],
+    ) -> None:
+        """Create empty models (the GP prior) for every replicate and position.
+
+        Raises:
+            ConfigError: A count is not a positive integer, a domain is not a finite
+                ``lower < upper``, or the initial hyperparameters are invalid for the engine.
+        """
+        n_rep = checks.check_count("n_replicates", n_replicates)
+        n_pos = checks.check_count("n_positions", n_positions)
+        time_bounds = checks.check_interval("time_bounds_h", time_bounds_h)
+        distance_bounds = checks.check_interval("distance_bounds_m", distance_bounds_m)
+        checks.check_hyperparameters(
+            self.initial_hyperparameters, "initial_hyperparameters", self.hyperparameter_rule
+        )
+        self._shape = (n_rep, n_pos)
+        self.time_bounds_h_ = time_bounds
+        self.distance_bounds_m_ = distance_bounds
+        self._start(n_rep, n_pos, time_bounds, distance_bounds)
+
+    @property
+    def n_replicates(self) -> int:
+        """``B``, the number of replicates (after :meth:`start`)."""
+        return self._started()[0]
+
+    @property
+    def n_positions(self) -> int:
+        """``P``, the number of positions (after :meth:`start`)."""
+        return self._started()[1]
+
+    def _started(self) -> tuple[int, int]:
+        try:
+            return self._shape
+        except AttributeError:
+            raise RuntimeError(
+                f"{type(self).__name__}: call start() before using the model"
+            ) from None
+
+    # -- learning --------------------------------------------------------------------------
+
+    def observe(
+        self,
+        position: ArrayLike,
+        time_h: ArrayLike,
+        distance_m: ArrayLike,
+        y: ArrayLike,
+        active: ArrayLike,
+    ) -> None:
+        """Add trial ``(time_h[b], distance_m[b]) -> y[b]`` to model ``(b, position[b])``.
+
+        Only replicates with ``active[b]`` are checked and updated. All are checked before any
+        model changes, so a bad value leaves the surrogate as it was.
+
+        Args:
+            position: ``B`` 0-based positions.
+            time_h: ``B`` times (hours), within ``time_bounds_h``.
+            distance_m: ``B`` distances (metres), within ``distance_bounds_m``.
+            y: ``B`` outcomes, each 0 or 1.
+            active: ``B`` booleans.
+
+        Raises:
+            InputDataError: An array is not ``(B,)``, or an active entry is NaN or infinite,
+                outside the domain, a position out of range, or an outcome other than 0/1; the
+                message names it.
+        """
+        n_rep, n_pos = self._started()
+        trials = checks.check_trials(
+            position,
+            time_h,
+            distance_m,
+            y,
+            active,
+            n_rep,
+            n_pos,
+            self.time_bounds_h_,
+            self.distance_bounds_m_,
+        )
+        if trials is not None:
+            self._observe(trials)
+
+    # -- predictions -----------------------------------------------------------------------
+
+    def _prediction_domain(
+        self,
+    ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        if self.predicts_outside_domain:
+            return None, None
+        return self.time_bounds_h_, self.distance_bounds_m_
+
+    def _checked_grid(
+        self, time_h: ArrayLike, distances_m: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(time_h, distances_m)`` as checked ``float64`` arrays ``B`` and ``G``."""
+        return checks.check_grid(
+            time_h, distances_m, self._started()[0], *self._prediction_domain()
+        )
+
+    def _checked_points(self, x: ArrayLike) -> NDArray[np.float64]:
+        """``x`` as a checked ``float64`` array ``B x P x n x 2``."""
+        return checks.check_points(x, self._started(), *self._prediction_domain())
+
+    def predict_grid(
+        self, time_h: ArrayLike, distances_m: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Posterior mean and latent variance at ``(time_h[b], distances_m[g])``, ``B x P x G``.
+
+        Raises:
+            InputDataError: ``time_h`` is not ``(B,)``, ``distances_m`` not ``(G,)``, or a value
+                is not finite (or, for the Hilbert engines, outside the domain).
+        """
+        return self._predict_grid(*self._checked_grid(time_h, distances_m))
+
+    def joint_grid(
+        self, time_h: ArrayLike, distances_m: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Posterior mean (``B x P x G``) and joint covariance (``B x P x G x G``) on the grid.
+
+        Raises:
+            InputDataError: As :meth:`predict_grid`.
+        """
+        return self._joint_grid(*self._checked_grid(time_h, distances_m))
+
+    def predict_points(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Marginal posterior mean and latent variance at ``x`` (``B x P x n x 2``).
+
+        Raises:
+            InputDataError: ``x`` is not ``B x P x n x 2``, or a value is not finite (or, for the
+                Hilbert engines, outside the domain).
+        """
+        return self._predict_points(self._checked_points(x))
+
+    def joint_points(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Joint posterior at ``x`` (``B x P x q x 2``): mean ``B x P x q``, cov ``B x P x q x q``.
+
+        Raises:
+            InputDataError: As :meth:`predict_points`.
+        """
+        return self._joint_points(self._checked_points(x))
+
+    # -- hyperparameters and data ----------------------------------------------------------
+
+    def set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
+        """Replace every model's hyperparameters (``[replicate][position]``), keeping its data.
+
+        Raises:
+            ConfigError: The nesting is not ``B x P``, or an entry is not a valid
+                :class:`GPHyperparameters` for the engine (nothing changes).
+        """
+        checks.check_hyperparameter_grid(hyperparameters, self._started(), self.hyperparameter_rule)
+        self._set_hyperparameters(hyperparameters)
+
+    def training_data(
+        self, replicate: int, position: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The trials of model ``(replicate, position)``, in order: ``x`` ``n x 2``, ``y`` ``n``.
+
+        Raises:
+            InputDataError: ``(replicate, position)`` is out of range.
+        """
+        checks.check_model_index(replicate, position, self._started())
+        return self._training_data(int(replicate), int(position))
+
+    # -- the engine's hooks ----------------------------------------------------------------
+
+    @abstractmethod
+    def _start(
+        self,
+        n_replicates: int,
+        n_positions: int,
+        time_bounds_h: tuple[float, float],
+        distance_bounds_m: tuple[float, float],
+    ) -> None:
+        """Create the engine's empty models (arguments checked)."""
+
+    @abstractmethod
+    def _observe(self, trials: checks.Trials) -> None:
+        """Absorb the checked trials of the active replicates."""
+
+    @abstractmethod
+    def _predict_grid(
+        self, t: NDArray[np.float64], d: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict_grid` on checked inputs."""
+
+    @abstractmethod
+    def _joint_grid(
+        self, t: NDArray[np.float64], d: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`joint_grid` on checked inputs."""
+
+    @abstractmethod
+    def _predict_points(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict_points` on checked inputs."""
+
+    @abstractmethod
+    def _joint_points(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`joint_points` on checked inputs."""
+
+    @abstractmethod
+    def _set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
+        """:meth:`set_hyperparameters` on checked hyperparameters."""
+
+    @abstractmethod
+    def _training_data(
+        self, replicate: int, position: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`training_data` for a checked model index."""
+
+
+class WeightSpaceSampler(ABC):
+    """The ability to draw joint posterior samples on a grid in weight space.
+
+    A surrogate with a finite basis of ``M`` features per model draws
+    ``f = c + Phi_g (mu + R z)`` from ``M`` standard normals per model, instead of factorising
+    the ``G x G`` grid covariance. :class:`~engage.strategies.thompson.ThompsonStrategy` tests
+    for this ability with ``isinstance`` and then supplies ``z``.
+    """
+
+    @property
+    @abstractmethod
+    def n_features(self) -> int:
+        """``M``, the number of standard normals per model of one draw."""
+
+    @abstractmethod
+    def sample_grid(
+        self, time_h: ArrayLike, distances_m: ArrayLike, z: ArrayLike
+    ) -> NDArray[np.float64]:
+        """Joint posterior draws ``... x B x P x G`` of ``f`` from normals ``z``, ``... x B x P x M``."""

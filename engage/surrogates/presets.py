@@ -3,15 +3,21 @@
 - **Preset** ``paper``: Table I exactly (:data:`~engage.surrogates.base.PAPER_HYPERPARAMETERS`),
   never refitted. ``fitted``: the same kernel family with lengthscales, outputscales, noise and a
   constant mean fitted by maximising the marginal likelihood inside
-  :class:`~engage.surrogates.fitting_bounds.HyperparameterBounds`, refitted every
+  :class:`~engage.surrogates.bounds.HyperparameterBounds`, refitted every
   ``refit_every_days`` simulated days and warm-started from the previous fit. Before its first
   fit it starts from an uninformative point (:data:`FITTED_START`: the prior of a fair coin).
-- **Engine** ``exact``: :class:`~engage.surrogates.exact.ExactIncrementalGP` (rank-1 Cholesky
-  appends; fits with BoTorch's ``fit_gpytorch_mll``). ``fast``:
-  :class:`~engage.surrogates.hsgp.HilbertGP`, the constant-cost reduced-rank engine batched over
-  replicates (fits by the weight-space marginal likelihood from sufficient statistics), with the
-  basis sized for the preset's lengthscales (:data:`~engage.surrogates.hsgp.PAPER_BASIS` for
-  ``paper``, :data:`~engage.surrogates.hsgp.FITTED_BASIS` for the fitting bounds).
+- **Engine** ``exact``: :class:`~engage.surrogates.exact.independent.ExactIncrementalGP` (rank-1
+  Cholesky appends; fits with BoTorch's ``fit_gpytorch_mll``). ``fast``:
+  :class:`~engage.surrogates.hilbert.gaussian.HilbertGP`, the constant-cost reduced-rank engine
+  batched over replicates (fits by the weight-space marginal likelihood from sufficient
+  statistics), with the basis sized for the preset's lengthscales
+  (:data:`~engage.surrogates.hilbert.basis.PAPER_BASIS` for ``paper``,
+  :data:`~engage.surrogates.hilbert.basis.FITTED_BASIS` for the fitting bounds).
+- **Likelihood** ``gaussian`` (the paper's regression on 0/1 outcomes) or ``bernoulli``
+  (:class:`~engage.surrogates.hilbert.bernoulli.BernoulliHilbertGP`, fast engine only,
+  hyperparameters fixed).
+
+Refits go through :func:`engage.surrogates.fitting.refit` (re-exported here).
 
 Use :class:`LearnerConfig` to pass the whole choice around (strategies take one), or
 :func:`make_surrogate` for a bare surrogate.
@@ -24,14 +30,23 @@ Example:
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from engage.errors import ConfigError, ModelFittingError
+from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.bounds import HyperparameterBounds
+from engage.surrogates.exact import ExactIncrementalGP, SharedPositionGP
+from engage.surrogates.fitting import refit
+from engage.surrogates.hilbert.basis import FITTED_BASIS, PAPER_BASIS
+from engage.surrogates.hilbert.bernoulli import (
+    BERNOULLI_ENGINES,
+    BERNOULLI_FITTED,
+    BERNOULLI_PAPER,
+    BernoulliHilbertGP,
+)
+from engage.surrogates.hilbert.gaussian import HilbertGP
 
 __all__ = [
     "ENGINES",
@@ -39,6 +54,7 @@ __all__ = [
     "LIKELIHOODS",
     "PRESETS",
     "LearnerConfig",
+    "make_bernoulli_surrogate",
     "make_surrogate",
     "refit",
 ]
@@ -66,22 +82,35 @@ def _check_choice(kind: str, value: str, valid: tuple[str, ...]) -> None:
 
 
 def make_surrogate(
-    preset: str = "fitted", engine: str = "fast", position_correlation: float | None = None
+    preset: str = "fitted",
+    engine: str = "fast",
+    position_correlation: float | None = None,
+    likelihood: str = "gaussian",
 ) -> Surrogate:
-    """A fresh (unstarted) surrogate for ``preset`` on ``engine``.
+    """A fresh (unstarted) surrogate for ``preset`` on ``engine`` with ``likelihood``.
 
     Args:
         preset: ``"paper"`` or ``"fitted"``.
         engine: ``"exact"`` or ``"fast"``.
         position_correlation: ``None`` (default): one independent GP per position, as the paper.
             A number ``rho`` in [0, 1]: one GP per replicate shared across positions
-            (:class:`~engage.surrogates.shared.SharedPositionGP`, exact engine, fixed
+            (:class:`~engage.surrogates.exact.shared.SharedPositionGP`, exact engine, fixed
             hyperparameters), so trials at one position inform the others.
+        likelihood: ``"gaussian"`` or ``"bernoulli"`` (:func:`make_bernoulli_surrogate`).
 
     Raises:
-        ConfigError: An unknown preset or engine (the message lists the valid names), or a
-            shared model asked of the fast engine or of the fitted preset.
+        ConfigError: An unknown preset, engine or likelihood (the message lists the valid
+            names), a shared model asked of the fast engine, or a Bernoulli likelihood asked of
+            another engine than ``fast`` or with a shared model.
     """
+    _check_choice("likelihood", likelihood, LIKELIHOODS)
+    if likelihood == "bernoulli":
+        if position_correlation is not None:
+            raise ConfigError(
+                f"position_correlation = {position_correlation!r} with likelihood 'bernoulli': "
+                "the shared model has a Gaussian likelihood only (valid: None)"
+            )
+        return make_bernoulli_surrogate(preset, engine)
     _check_choice("preset", preset, PRESETS)
     _check_choice("engine", engine, ENGINES)
     hp = PAPER_HYPERPARAMETERS if preset == "paper" else FITTED_START
@@ -91,57 +120,51 @@ def make_surrogate(
                 f"position_correlation = {position_correlation!r}: the shared model runs on the "
                 "exact engine only (valid engine: exact)"
             )
-        from engage.surrogates.shared import SharedPositionGP
-
         return SharedPositionGP(hp, position_correlation=position_correlation)
     if engine == "exact":
-        from engage.surrogates.exact import ExactIncrementalGP
-
         return ExactIncrementalGP(hp)
-    from engage.surrogates.hsgp import FITTED_BASIS, PAPER_BASIS, HilbertGP
-
     return HilbertGP(hp, basis=PAPER_BASIS if preset == "paper" else FITTED_BASIS)
 
 
-def refit(
-    surrogate: Surrogate, bounds: HyperparameterBounds = DEFAULT_BOUNDS, min_trials: int = 10
-) -> None:
-    """Refit the hyperparameters of every model with at least ``min_trials`` trials.
+def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> BernoulliHilbertGP:
+    """A fresh (unstarted) probit learner for ``preset`` on ``engine``.
 
-    The fast engine fits all models at once from its sufficient statistics
-    (:meth:`~engage.surrogates.hsgp.HilbertGP.fit`); the exact engine fits each model with
-    BoTorch's ``fit_gpytorch_mll`` (:func:`~engage.surrogates.reference.fit_exact`),
-    warm-started from its current hyperparameters. A model whose fit fails keeps its previous
-    hyperparameters, with a warning; a refit never raises in the middle of a study.
+    - ``paper``: the paper's kernel (``l_t = l_d = 1``, ``s_t = s_d = 0.5``), zero mean (prior
+      success probability 0.5), :data:`~engage.surrogates.hilbert.basis.PAPER_BASIS`.
+    - ``fitted``: :data:`~engage.surrogates.hilbert.bernoulli.BERNOULLI_FITTED` (lengthscales
+      2.24, latent prior sd 1, zero mean). Despite the name it is *not* refitted (:func:`refit`
+      leaves it); the name says its lengthscales are near the Gaussian preset's start and fits
+      (about 1.5-2 h and m). Because the lengthscales never move, the basis is sized for them on
+      the scenario's domain in :meth:`BernoulliHilbertGP.start`
+      (:func:`~engage.surrogates.hilbert.basis.basis_for_lengthscales`; ``M = 29`` on
+      12 h x 5 m, largest error of the prior kernel 3e-6) rather than the Gaussian engine's
+      :data:`~engage.surrogates.hilbert.basis.FITTED_BASIS`, which resolves the whole fitting box
+      (``M = 91``, about 10 times the memory per model) for no benefit here.
+
+    Args:
+        preset: ``"paper"`` or ``"fitted"``.
+        engine: ``"fast"`` (the Hilbert basis engine), the only engine with a probit likelihood.
+
+    Raises:
+        ConfigError: An unknown preset, or an engine other than ``"fast"``.
+
+    Example:
+        >>> make_bernoulli_surrogate("paper").basis == PAPER_BASIS
+        True
+        >>> make_bernoulli_surrogate("paper", "exact")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        engage.errors.ConfigError: engine 'exact' has no Bernoulli (probit) likelihood; ...: fast
     """
-    fit = getattr(surrogate, "fit", None)
-    if callable(fit):
-        fit(bounds, min_trials=min_trials)
-        return
-    from engage.surrogates.reference import fit_exact
-
-    current = surrogate.hyperparameters()
-    counts = surrogate.n_observations
-    updated = [list(row) for row in current]
-    failures = []
-    for b, row in enumerate(current):
-        for p, hp in enumerate(row):
-            if counts[b, p] < min_trials:
-                continue
-            x, y = surrogate.training_data(b, p)
-            try:
-                updated[b][p] = fit_exact(x, y, initial=bounds.clip(hp), bounds=bounds)
-            except ModelFittingError as err:
-                failures.append(((b, p), str(err)))
-    if failures:
-        warnings.warn(
-            f"hyperparameter fit failed for {len(failures)} model(s) "
-            f"{[where for where, _ in failures][:10]}; "
-            f"they keep their previous hyperparameters. First error: {failures[0][1]}",
-            RuntimeWarning,
-            stacklevel=2,
+    _check_choice("preset", preset, PRESETS)
+    if engine not in BERNOULLI_ENGINES:
+        raise ConfigError(
+            f"engine {engine!r} has no Bernoulli (probit) likelihood; valid engine for "
+            f"likelihood 'bernoulli': {', '.join(BERNOULLI_ENGINES)}"
         )
-    surrogate.set_hyperparameters(updated)
+    if preset == "paper":
+        return BernoulliHilbertGP(BERNOULLI_PAPER, basis=PAPER_BASIS)
+    return BernoulliHilbertGP(BERNOULLI_FITTED)
 
 
 @dataclass(frozen=True)
@@ -153,7 +176,7 @@ class LearnerConfig:
         engine: ``"exact"`` (incremental Cholesky) or ``"fast"`` (reduced-rank, batched).
         likelihood: ``"gaussian"`` (the paper's GP regression on 0/1 outcomes) or
             ``"bernoulli"`` (probit likelihood, assumed-density filtering; fast engine only,
-            hyperparameters fixed: see :mod:`engage.surrogates.bernoulli`).
+            hyperparameters fixed: see :mod:`engage.surrogates.hilbert.bernoulli`).
         refit_every_days: With the ``fitted`` preset, refit after every this many days.
         bounds: Box bounds of the fit.
         min_trials_to_fit: Models with fewer trials keep their hyperparameters.
@@ -194,11 +217,7 @@ class LearnerConfig:
 
     def make_surrogate(self) -> Surrogate:
         """A fresh surrogate for this configuration."""
-        if self.likelihood == "bernoulli":
-            from engage.surrogates.bernoulli import make_bernoulli_surrogate
-
-            return make_bernoulli_surrogate(self.preset, self.engine)
-        return make_surrogate(self.preset, self.engine, self.position_correlation)
+        return make_surrogate(self.preset, self.engine, self.position_correlation, self.likelihood)
 
     def should_refit(self, day: int) -> bool:
         """Whether to refit after day ``day`` (1-based): the Gaussian ``fitted`` preset only."""

@@ -1,15 +1,14 @@
-"""The GPyTorch reference GP and exact marginal-likelihood fitting.
+"""The GPyTorch reference GP: what every engine is checked against.
 
-Use this module to *check* a fast engine against GPyTorch (:func:`reference_predict`,
-:func:`reference_joint`), to evaluate the exact marginal log likelihood (:func:`exact_mll`), and
-to fit hyperparameters by it (:func:`fit_exact`, BoTorch's ``fit_gpytorch_mll``). Do not use it
-inside the per-trial loop: rebuilding a GPyTorch model per trial costs hundreds of times more
-than :class:`engage.surrogates.exact.ExactIncrementalGP` (``NOTES-performance.md`` Sec. 1).
+Use this module to *check* an engine against GPyTorch (:func:`reference_predict`,
+:func:`reference_joint`) and to evaluate the exact marginal log likelihood (:func:`exact_mll`);
+fitting by it is :func:`engage.surrogates.fitting.exact.fit_exact`, on :func:`additive_model`.
+Do not use it inside the per-trial loop: rebuilding a GPyTorch model per trial costs hundreds of
+times more than :class:`engage.surrogates.exact.independent.ExactIncrementalGP`.
 
 Every computation here runs under :func:`exact_settings`, so results never depend on whether
 botorch has been imported (importing botorch changes GPyTorch's global defaults; without it,
-GPyTorch switches from Cholesky to conjugate gradients above 800 points). botorch itself is
-imported only inside :func:`fit_exact`.
+GPyTorch switches from Cholesky to conjugate gradients above 800 points).
 
 Example:
     >>> import numpy as np
@@ -22,8 +21,6 @@ Example:
 
 from __future__ import annotations
 
-import logging
-import math
 import warnings
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
@@ -42,26 +39,24 @@ from gpytorch.utils.warnings import GPInputWarning
 from numpy.typing import ArrayLike, NDArray
 from torch import Tensor
 
-from engage.errors import InputDataError, ModelFittingError
-from engage.surrogates.base import GPHyperparameters
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.errors import InputDataError
+from engage.surrogates.bounds import HyperparameterBounds
+from engage.surrogates.hyperparameters import GPHyperparameters
 
 __all__ = [
     "NOISE_FLOOR",
     "PARAMETER_NAMES",
     "AdditiveGP",
-    "cold_start",
+    "additive_model",
     "exact_mll",
     "exact_settings",
-    "fit_exact",
+    "training_tensors",
     "reference_joint",
     "reference_model",
     "reference_predict",
 ]
 
 FloatArray = NDArray[np.float64]
-
-logger = logging.getLogger(__name__)
 
 #: Lower bound of the noise constraint of an unbounded model. GPyTorch's default (1e-4) would
 #: reject small noise variances; anything above this floor can be set.
@@ -169,7 +164,12 @@ def _box(lower: float, upper: float) -> Interval:
     return constraint
 
 
-def _as_training_data(x: ArrayLike, y: ArrayLike) -> tuple[Tensor, Tensor]:
+def training_tensors(x: ArrayLike, y: ArrayLike) -> tuple[Tensor, Tensor]:
+    """``(x, y)`` as float64 tensors ``n x 2`` and ``n``, checked.
+
+    Raises:
+        InputDataError: A shape is wrong, ``n < 1``, or a value is not finite.
+    """
     x_arr = np.asarray(x, dtype=np.float64)
     y_arr = np.asarray(y, dtype=np.float64)
     if x_arr.ndim != 2 or x_arr.shape[1] != 2 or x_arr.shape[0] < 1:
@@ -193,9 +193,10 @@ def _as_test_points(x_test: ArrayLike) -> Tensor:
     return torch.from_numpy(x_arr.copy())
 
 
-def _model(
+def additive_model(
     x: Tensor, y: Tensor, hp: GPHyperparameters, bounds: HyperparameterBounds | None = None
 ) -> AdditiveGP:
+    """An :class:`AdditiveGP` on tensors ``(x, y)`` with hyperparameters ``hp`` (train mode)."""
     model = AdditiveGP(x, y, bounds=bounds)
     # Tensors, not floats: GPyTorch turns a Python float into a float32 tensor first, which
     # would round every hyperparameter to 7 digits.
@@ -231,8 +232,8 @@ def reference_model(
     Raises:
         InputDataError: if the data are malformed or not finite.
     """
-    train_x, train_y = _as_training_data(x, y)
-    return _model(train_x, train_y, hp, bounds).eval()
+    train_x, train_y = training_tensors(x, y)
+    return additive_model(train_x, train_y, hp, bounds).eval()
 
 
 def reference_predict(
@@ -272,98 +273,8 @@ def exact_mll(x: ArrayLike, y: ArrayLike, hp: GPHyperparameters) -> float:
     ``-0.5 (y - c)^T (K + sigma^2 I)^-1 (y - c) - 0.5 log|K + sigma^2 I| - 0.5 n log(2 pi)``.
     (GPyTorch's ``ExactMarginalLogLikelihood`` divides by ``n``; this does not.)
     """
-    train_x, train_y = _as_training_data(x, y)
-    model = _model(train_x, train_y, hp).train()
+    train_x, train_y = training_tensors(x, y)
+    model = additive_model(train_x, train_y, hp).train()
     mll = ExactMarginalLogLikelihood(model.likelihood, model)
     with torch.no_grad(), exact_settings():
         return float(mll(model(train_x), train_y)) * train_y.numel()
-
-
-def cold_start(y: ArrayLike, bounds: HyperparameterBounds = DEFAULT_BOUNDS) -> GPHyperparameters:
-    """The starting point of a fit without a warm start.
-
-    Lengthscales at the geometric midpoint of their bounds; the mean at the outcome average
-    ``ybar``; noise ``0.5 v`` and each outputscale ``0.25 v`` with ``v = ybar (1 - ybar)``
-    (the Bernoulli variance); all clipped into ``bounds``.
-    """
-    y_arr = np.asarray(y, dtype=np.float64)
-    ybar = float(np.mean(y_arr)) if y_arr.size else 0.5
-    spread = max(ybar * (1.0 - ybar), 0.0)
-    start = GPHyperparameters(
-        time_lengthscale_h=math.sqrt(math.prod(bounds.time_lengthscale_h)),
-        distance_lengthscale_m=math.sqrt(math.prod(bounds.distance_lengthscale_m)),
-        time_outputscale=0.25 * spread,
-        distance_outputscale=0.25 * spread,
-        noise_variance=0.5 * spread,
-        mean_constant=ybar,
-    )
-    return bounds.clip(start)
-
-
-def fit_exact(
-    x: ArrayLike,
-    y: ArrayLike,
-    initial: GPHyperparameters | None = None,
-    bounds: HyperparameterBounds = DEFAULT_BOUNDS,
-) -> GPHyperparameters:
-    """Maximise the exact marginal likelihood over the box ``bounds``.
-
-    BoTorch's ``fit_gpytorch_mll`` (scipy L-BFGS-B) on an ``ExactMarginalLogLikelihood`` of an
-    :class:`AdditiveGP` with ``Interval`` constraints, under :func:`exact_settings`. The bounds
-    are L-BFGS-B's box on the untransformed parameters (BoTorch's ``transform=None`` idiom), so a
-    parameter may rest exactly on a bound, and a warm start on a bound can still move off it.
-
-    The model has no priors, so BoTorch's retries (which resample priors) would restart from the
-    same point: one attempt is made, and optimiser warnings (e.g. an abnormal line-search end
-    near the optimum) are logged at DEBUG level rather than treated as failure (L-BFGS-B never
-    returns a point worse than its start). Other warnings are passed on.
-
-    Args:
-        x: ``n x 2`` inputs ``(time_h, distance_m)``.
-        y: ``n`` outcomes.
-        initial: warm start (clipped into ``bounds``); ``None`` uses :func:`cold_start`.
-        bounds: the box to fit in.
-
-    Returns:
-        The fitted hyperparameters, inside ``bounds``.
-
-    Raises:
-        InputDataError: if the data are malformed or not finite.
-        ModelFittingError: if the optimisation fails or returns non-finite values.
-
-    Note:
-        On a few cores, run one thread per process (``OMP_NUM_THREADS=1
-        OPENBLAS_NUM_THREADS=1``, or ``torch.set_num_threads(1)``): torch's OpenMP threads and
-        OpenBLAS's threads, left spinning by numpy calls, compete for the cores and made fits
-        about 10x slower on a 2-core machine.
-    """
-    from botorch.exceptions.errors import ModelFittingError as BotorchFittingError
-    from botorch.exceptions.warnings import OptimizationWarning
-    from botorch.fit import fit_gpytorch_mll
-
-    train_x, train_y = _as_training_data(x, y)
-    start = bounds.clip(cold_start(y, bounds) if initial is None else initial)
-    model = _model(train_x, train_y, start, bounds)
-    mll = ExactMarginalLogLikelihood(model.likelihood, model)
-
-    def handle(message: warnings.WarningMessage) -> bool:
-        if issubclass(message.category, OptimizationWarning):
-            logger.debug("fit_exact: %s", message.message)
-        else:
-            warnings.warn_explicit(
-                str(message.message), message.category, message.filename, message.lineno
-            )
-        return True
-
-    try:
-        with exact_settings():
-            fit_gpytorch_mll(mll, max_attempts=1, warning_handler=handle)
-    except (BotorchFittingError, RuntimeError, ValueError, ArithmeticError) as err:
-        raise ModelFittingError(
-            f"fit_exact: fitting {train_y.numel()} trials from {start} failed: {err}"
-        ) from err
-    fitted = model.hyperparameters()
-    values = [getattr(fitted, name) for name in PARAMETER_NAMES]
-    if not all(math.isfinite(value) for value in values):
-        raise ModelFittingError(f"fit_exact: the fit returned non-finite values {fitted}")
-    return bounds.clip(fitted)

@@ -5,38 +5,29 @@ same passers-by -- so that trials at one position should also move the posterior
 (issue 3). Per replicate it is *one* exact GP over ``(position, time, distance)`` whose kernel
 multiplies the paper's additive kernel (Eq. 2) by a categorical position kernel, in the spirit of
 BoTorch's ``MixedSingleTaskGP``. With ``position_correlation = 0`` it is the paper's model (one
-independent GP per position, :class:`~engage.surrogates.exact.ExactIncrementalGP`, to rounding);
-with ``1`` the position is ignored. Prefer :class:`~engage.surrogates.exact.ExactIncrementalGP`
-for reproducing the paper: it is cheaper (its ``n`` counts the trials of one position only).
+independent GP per position,
+:class:`~engage.surrogates.exact.independent.ExactIncrementalGP`, to rounding); with ``1`` the
+position is ignored. Prefer :class:`~engage.surrogates.exact.independent.ExactIncrementalGP` for
+reproducing the paper: it is cheaper (its ``n`` counts the trials of one position only).
 
 The engine is the exact engine's, generalised: one Cholesky row per trial and grid caches kept
-row by row (see :mod:`engage.surrogates.exact`); run it one thread per process too.
+row by row (see :mod:`engage.surrogates.exact.core`); run it one thread per process too.
 Hyperparameters are one :class:`~engage.surrogates.base.GPHyperparameters` per replicate, so
-:func:`engage.surrogates.presets.refit` (which fits each position alone) does not apply.
+:func:`engage.surrogates.fitting.refit` (which fits each position alone) does not apply.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from engage.errors import ConfigError, InputDataError
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
-from engage.surrogates.exact import (
-    JITTER,
-    PIVOT_TOLERANCE,
-    ExactIncrementalGP,
-    NumericalWarning,
-    _check_hyperparameters,
-    _checked_trials,
-    _ExactGP,
-    _GridCache,
-    _rbf,
-)
+from engage.errors import ConfigError
+from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
+from engage.surrogates.checks import EXACT_RULE, Trials, check_count
+from engage.surrogates.exact.core import CholeskyGP, ExactGridCache, rbf, warn_jitter
 
 __all__ = ["SharedPositionGP"]
 
@@ -54,10 +45,10 @@ def _check_correlation(value: object) -> float:
     return rho
 
 
-class _SharedGP(_ExactGP):
+class _SharedGP(CholeskyGP):
     """One replicate's exact GP over ``(position, t, d)``, grown one Cholesky row per trial.
 
-    Storage, packed solves and the component kernels are :class:`_ExactGP`'s; every method whose
+    Storage, packed solves and the component kernels are :class:`CholeskyGP`'s; every method whose
     answer depends on the kernel is overridden to multiply by the position factor
     ``c(p, p') = rho + (1 - rho) [p = p']``; those that need the test position take it as an
     extra trailing argument, so a call in the base form fails instead of ignoring positions.
@@ -96,7 +87,7 @@ class _SharedGP(_ExactGP):
     def append(self, t: float, d: float, y: float, position: int) -> float | None:
         """Add one trial at ``position``; return the pivot before jitter if it needed jitter.
 
-        As :meth:`_ExactGP.append` with ``k = c_p (k_t(T, t) + k_d(D, d))``; the grid cache gains
+        As :meth:`CholeskyGP.append` with ``k = c_p (k_t(T, t) + k_d(D, d))``; the grid cache gains
         the row ``(c(position, q) k_d(d, g) - l^T M_q) / L_nn`` in each block ``q``.
         Cost O(n^2 + n P G).
         """
@@ -106,7 +97,7 @@ class _SharedGP(_ExactGP):
         scale[position] = 1.0
 
         def prior_row(grid: FloatArray) -> FloatArray:
-            kd = _rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, grid)
+            kd = rbf(hp.distance_outputscale, hp.distance_lengthscale_m, d, grid)
             return np.multiply.outer(scale, kd).ravel()
 
         repaired = self._append_row(t, d, y, k, prior_row)
@@ -116,7 +107,7 @@ class _SharedGP(_ExactGP):
     def refactorise(self, hp: GPHyperparameters) -> list[float]:
         """Adopt ``hp`` and recompute ``L`` and ``v`` from the stored trials (O(n^3)).
 
-        :meth:`_ExactGP.refactorise` with the position factor in the Gram matrix: a batch
+        :meth:`CholeskyGP.refactorise` with the position factor in the Gram matrix: a batch
         Cholesky, or, if it fails or has a pivot below :data:`PIVOT_TOLERANCE`, a row-by-row
         rebuild with the jitter rule of :meth:`append`. Returns the pivots that needed jitter.
         """
@@ -132,7 +123,7 @@ class _SharedGP(_ExactGP):
         )
 
     # -- grid predictions ------------------------------------------------------------------
-    def grid_cache(self, grid: FloatArray) -> _GridCache:
+    def grid_cache(self, grid: FloatArray) -> ExactGridCache:
         """The cache of ``M`` for ``grid``, built in O(n^2 P G) if not held (LRU out)."""
         width = self.n_positions * grid.size
 
@@ -143,7 +134,7 @@ class _SharedGP(_ExactGP):
 
         return self._grid_cache(grid, width, prior)
 
-    def _time_terms(self, t: float, cache: _GridCache) -> list[tuple[float, float, FloatArray]]:
+    def _time_terms(self, t: float, cache: ExactGridCache) -> list[tuple[float, float, FloatArray]]:
         """Per position ``p``: ``(a^T v, ||a||^2, M_p^T a)``, ``a = L^-1 (c_p k_t(T, t))``.
 
         One triangular solve per position plus O(n P G).
@@ -177,7 +168,7 @@ class _SharedGP(_ExactGP):
         hp = self.hp
         cache = self.grid_cache(grid)
         size, n = grid.size, self.n
-        prior = hp.time_outputscale + _rbf(
+        prior = hp.time_outputscale + rbf(
             hp.distance_outputscale, hp.distance_lengthscale_m, grid, grid
         )
         mean = np.empty((self.n_positions, size))
@@ -217,7 +208,7 @@ class _SharedGP(_ExactGP):
         """Joint mean and covariance at points ``x`` (``q x 2``) at ``position`` (``q``)."""
         hp = self.hp
         rho = self.correlation
-        prior = _rbf(hp.time_outputscale, hp.time_lengthscale_h, x[:, 0], x[:, 0]) + _rbf(
+        prior = rbf(hp.time_outputscale, hp.time_lengthscale_h, x[:, 0], x[:, 0]) + rbf(
             hp.distance_outputscale, hp.distance_lengthscale_m, x[:, 1], x[:, 1]
         )
         prior *= rho + (1.0 - rho) * np.equal.outer(position, position)
@@ -229,7 +220,7 @@ class _SharedGP(_ExactGP):
         return mean, 0.5 * (cov + cov.T)
 
 
-class SharedPositionGP(Surrogate):
+class SharedPositionGP(CheckedSurrogate):
     r"""Per replicate, one exact GP over ``(position, time, distance)`` shared by all positions.
 
     The kernel of replicate ``b`` is the paper's additive kernel (Eqs 2 and 4) times a position
@@ -257,7 +248,7 @@ class SharedPositionGP(Surrogate):
     An update costs O(n^2 + n P G) and a grid prediction O(P n^2 + n P G); the first use of a
     grid builds its cache in O(n^2 P G). Memory is about ``4 n^2 + 8 n P G`` bytes per replicate
     and cached grid. Numerical breakdown is repaired with jitter and a :class:`NumericalWarning`,
-    as in :class:`~engage.surrogates.exact.ExactIncrementalGP`.
+    as in :class:`~engage.surrogates.exact.independent.ExactIncrementalGP`.
 
     :meth:`joint_grid` and :meth:`joint_points` give the joint posterior *within* each position
     (the :class:`~engage.surrogates.base.Surrogate` interface); positions are correlated a
@@ -284,18 +275,21 @@ class SharedPositionGP(Surrogate):
         ([[0.1667, 0.0834], [0.3333, 0.1667]], [[0.9167, 0.9792], [0.6667, 0.9166]])
     """
 
+    hyperparameter_rule = EXACT_RULE
+    predicts_outside_domain = True
+
     def __init__(
         self,
         hyperparameters: GPHyperparameters = PAPER_HYPERPARAMETERS,
         position_correlation: float = 0.5,
         max_cached_grids: int = 2,
     ):
-        self.default_hyperparameters = hyperparameters
+        self.initial_hyperparameters = hyperparameters
         self.position_correlation = position_correlation
         self.max_cached_grids = max_cached_grids
 
     # -- lifecycle -------------------------------------------------------------------------
-    def start(
+    def _start(
         self,
         n_replicates: int,
         n_positions: int,
@@ -305,125 +299,41 @@ class SharedPositionGP(Surrogate):
         """Create ``n_replicates`` empty shared models over ``n_positions`` positions (the prior).
 
         Raises:
-            ValueError: if a count is below 1 or a bound is not a finite ``lower < upper``.
-            ConfigError: if ``position_correlation`` is not in ``[0, 1]``, or the hyperparameters
-                are not valid (see :class:`~engage.surrogates.exact.ExactIncrementalGP`).
+            ConfigError: if ``position_correlation`` is not in ``[0, 1]``.
         """
-        for name, count in (("n_replicates", n_replicates), ("n_positions", n_positions)):
-            if int(count) != count or count < 1:
-                raise ValueError(f"{name} = {count!r} must be a positive integer")
-        for name, (lower, upper) in (
-            ("time_bounds_h", time_bounds_h),
-            ("distance_bounds_m", distance_bounds_m),
-        ):
-            if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
-                raise ValueError(f"{name} = ({lower!r}, {upper!r}) must be finite, lower < upper")
-        _check_hyperparameters(self.default_hyperparameters, "hyperparameters")
         rho = _check_correlation(self.position_correlation)
-        if self.max_cached_grids < 1:
-            raise ValueError(f"max_cached_grids = {self.max_cached_grids!r} must be at least 1")
-        self.time_bounds_h_ = (float(time_bounds_h[0]), float(time_bounds_h[1]))
-        self.distance_bounds_m_ = (float(distance_bounds_m[0]), float(distance_bounds_m[1]))
+        max_grids = check_count("max_cached_grids", self.max_cached_grids)
         self.models_ = [
-            _SharedGP(self.default_hyperparameters, int(n_positions), rho, self.max_cached_grids)
-            for _ in range(int(n_replicates))
+            _SharedGP(self.initial_hyperparameters, n_positions, rho, max_grids)
+            for _ in range(n_replicates)
         ]
 
-    @property
-    def n_replicates(self) -> int:
-        """``B``, the number of replicates (after :meth:`start`)."""
-        return len(self._models())
-
-    @property
-    def n_positions(self) -> int:
-        """``P``, the number of positions (after :meth:`start`)."""
-        return self._models()[0].n_positions
-
-    def _models(self) -> list[_SharedGP]:
-        try:
-            return self.models_
-        except AttributeError:
-            raise RuntimeError("SharedPositionGP: call start() before using the model") from None
-
-    # The exact engine's input checks need only n_positions, the bounds and len(_models()).
-    _validate_trial = ExactIncrementalGP._validate_trial
-    _grid_inputs = ExactIncrementalGP._grid_inputs
-    _points = ExactIncrementalGP._points
-
     # -- observe ---------------------------------------------------------------------------
-    def observe(
-        self,
-        position: ArrayLike,
-        time_h: ArrayLike,
-        distance_m: ArrayLike,
-        y: ArrayLike,
-        active: ArrayLike,
-    ) -> None:
+    def _observe(self, trials: Trials) -> None:
         """Append trial ``(position[b], time_h[b], distance_m[b]) -> y[b]`` to replicate ``b``.
-
-        Only replicates with ``active[b]`` are validated and updated. All are validated before
-        any model changes, so a bad value leaves the surrogate as it was.
-
-        Args:
-            position: ``B`` 0-based positions.
-            time_h: ``B`` times (hours), within ``time_bounds_h``.
-            distance_m: ``B`` distances (metres), within ``distance_bounds_m``.
-            y: ``B`` outcomes, each 0 or 1.
-            active: ``B`` booleans.
-
-        Raises:
-            InputDataError: an array has the wrong shape, or an active entry is NaN or infinite,
-                outside the domain, a position out of range, or an outcome other than 0/1; the
-                message names it.
 
         Warns:
             NumericalWarning: if a new Cholesky pivot needed jitter.
         """
-        models = self._models()
-        n_rep = len(models)
-        pos, t, d, y_arr, rows = _checked_trials(
-            self, n_rep, position, time_h, distance_m, y, active
-        )
-        repaired = []
-        for b in rows:
-            p = int(pos[b])
-            pivot = models[b].append(float(t[b]), float(d[b]), float(y_arr[b]), p)
+        repaired: list[tuple[int, int | None, float]] = []
+        for b, p, t, d, y in zip(*(a.tolist() for a in trials), strict=True):
+            pivot = self.models_[b].append(t, d, y, p)
             if pivot is not None:
-                repaired.append((int(b), p, pivot))
+                repaired.append((b, p, pivot))
         if repaired:
-            _warn_jitter(repaired)
+            warn_jitter("SharedPositionGP", repaired)
 
     # -- predictions -----------------------------------------------------------------------
-    def predict_grid(
-        self, time_h: ArrayLike, distances_m: ArrayLike
-    ) -> tuple[FloatArray, FloatArray]:
-        """Posterior mean and latent variance on a distance grid at each replicate's time.
-
-        One triangular solve per position plus O(n P G) per replicate once the grid's cache
-        exists (see the class docstring).
-
-        Args:
-            time_h: ``B`` times (hours), one per replicate.
-            distances_m: ``G`` test distances (metres), shared by every position.
-
-        Returns:
-            ``(mean, variance)``, each ``B x P x G``.
-        """
-        t, grid = self._grid_inputs(time_h, distances_m)
+    def _predict_grid(self, t: FloatArray, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """One triangular solve per position plus O(n P G) per replicate once cached."""
         mean = np.empty((len(self.models_), self.n_positions, grid.size))
         var = np.empty_like(mean)
         for b, model in enumerate(self.models_):
             mean[b], var[b] = model.predict_grid(float(t[b]), grid)
         return mean, var
 
-    def joint_grid(
-        self, time_h: ArrayLike, distances_m: ArrayLike
-    ) -> tuple[FloatArray, FloatArray]:
-        """Posterior mean (``B x P x G``) and joint covariance in each position (``B x P x G x G``).
-
-        ``Cov_pgh = s_t + k_d(d_g, d_h) - (a_p + M_pg)^T (a_p + M_ph)``; O(P (n^2 + n G^2)).
-        """
-        t, grid = self._grid_inputs(time_h, distances_m)
+    def _joint_grid(self, t: FloatArray, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``Cov_pgh = s_t + k_d(d_g, d_h) - (a_p + M_pg)^T (a_p + M_ph)``; O(P (n^2 + n G^2))."""
         n_grid = grid.size
         mean = np.empty((len(self.models_), self.n_positions, n_grid))
         cov = np.empty((len(self.models_), self.n_positions, n_grid, n_grid))
@@ -431,19 +341,8 @@ class SharedPositionGP(Surrogate):
             mean[b], cov[b] = model.joint_grid(float(t[b]), grid)
         return mean, cov
 
-    def predict_points(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Marginal posterior mean and latent variance at arbitrary points of every position.
-
-        One triangular solve with the ``n x P q`` cross-covariance per replicate.
-
-        Args:
-            x: ``B x P x q x 2`` points ``(time_h, distance_m)``; ``x[b, p]`` are at position
-                ``p`` of replicate ``b``.
-
-        Returns:
-            ``(mean, variance)``, each ``B x P x q``.
-        """
-        points = self._points(x)
+    def _predict_points(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """One triangular solve with the ``n x P q`` cross-covariance per replicate."""
         n_pos, q = points.shape[1], points.shape[2]
         position = np.repeat(np.arange(n_pos), q)
         mean = np.empty(points.shape[:3])
@@ -453,12 +352,8 @@ class SharedPositionGP(Surrogate):
             mean[b], var[b] = m.reshape(n_pos, q), v.reshape(n_pos, q)
         return mean, var
 
-    def joint_points(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Joint posterior within each position: mean ``B x P x q``, covariance ``B x P x q x q``.
-
-        ``Cov = K(x, x) - A^T A`` with ``A = L^-1 k(X, x)``, ``x = x[b, p]`` at position ``p``.
-        """
-        points = self._points(x)
+    def _joint_points(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Joint posterior within each position: ``Cov = K(x, x) - A^T A``."""
         q = points.shape[2]
         mean = np.empty(points.shape[:3])
         cov = np.empty(points.shape[:3] + (q,))
@@ -470,82 +365,46 @@ class SharedPositionGP(Surrogate):
     # -- hyperparameters and data ----------------------------------------------------------
     def hyperparameters(self) -> list[list[GPHyperparameters]]:
         """Current hyperparameters, ``[replicate][position]`` (one set repeated per position)."""
-        return [[model.hp] * model.n_positions for model in self._models()]
+        self._started()
+        return [[model.hp] * model.n_positions for model in self.models_]
 
-    def set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
-        """Replace every replicate's hyperparameters and refactorise from its stored trials.
+    def _set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
+        """Refactorise every replicate from its stored trials under its new hyperparameters.
 
         O(n^3) per replicate (a batch Cholesky); grid caches are dropped and rebuilt on next use.
-        ``position_correlation`` is not changed.
-
-        Args:
-            hyperparameters: ``[replicate][position]`` nested lists of :class:`GPHyperparameters`;
-                the entries of one replicate must be equal (one shared model per replicate).
+        ``position_correlation`` is not changed. The entries of one replicate must be equal (one
+        shared model per replicate).
 
         Raises:
-            InputDataError: if the nesting does not match ``B x P``.
-            ConfigError: if an entry is not a valid :class:`GPHyperparameters`, or the entries
-                of a replicate differ (nothing changes).
+            ConfigError: if the entries of a replicate differ (nothing changes).
 
         Warns:
             NumericalWarning: if the new factor needed jitter.
         """
-        models = self._models()
-        if len(hyperparameters) != len(models) or any(
-            len(row) != self.n_positions for row in hyperparameters
-        ):
-            raise InputDataError(
-                f"set_hyperparameters: expected [replicate][position] lists of shape "
-                f"{len(models)} x {self.n_positions}"
-            )
         for b, hp_row in enumerate(hyperparameters):
             for p, hp in enumerate(hp_row):
-                _check_hyperparameters(hp, f"set_hyperparameters: hyperparameters[{b}][{p}]")
                 if hp != hp_row[0]:
                     raise ConfigError(
-                        f"set_hyperparameters: hyperparameters[{b}][{p}] = {hp!r} differs from "
+                        f"hyperparameters[{b}][{p}] = {hp!r} differs from "
                         f"hyperparameters[{b}][0] = {hp_row[0]!r}; SharedPositionGP has one set "
                         "per replicate, shared by its positions"
                     )
-        repaired = []
-        for b, (model, hp_row) in enumerate(zip(models, hyperparameters, strict=True)):
-            repaired.extend((b, -1, pivot) for pivot in model.refactorise(hp_row[0]))
+        repaired: list[tuple[int, int | None, float]] = []
+        for b, (model, hp_row) in enumerate(zip(self.models_, hyperparameters, strict=True)):
+            repaired.extend((b, None, pivot) for pivot in model.refactorise(hp_row[0]))
         if repaired:
-            _warn_jitter(repaired)
+            warn_jitter("SharedPositionGP", repaired)
 
-    def training_data(self, replicate: int, position: int) -> tuple[FloatArray, FloatArray]:
-        """The trials of replicate ``replicate`` at ``position``: inputs ``n x 2``, outcomes ``n``.
-
-        Raises:
-            IndexError: if ``replicate`` or ``position`` is out of range.
-        """
-        model = self._models()[replicate]
-        if not -model.n_positions <= position < model.n_positions:
-            raise IndexError(
-                f"training_data: position = {position!r} must be in [0, {model.n_positions - 1}]"
-            )
-        mask = model.positions[: model.n] == position % model.n_positions
+    def _training_data(self, replicate: int, position: int) -> tuple[FloatArray, FloatArray]:
+        model = self.models_[replicate]
+        mask = model.positions[: model.n] == position
         return model.inputs[: model.n][mask].copy(), model.outcomes[: model.n][mask].copy()
 
     @property
     def n_observations(self) -> NDArray[np.int64]:
         """Number of trials seen at each position of each replicate, ``B x P``."""
-        models = self._models()
+        self._started()
         return np.array(
-            [np.bincount(m.positions[: m.n], minlength=m.n_positions) for m in models],
+            [np.bincount(m.positions[: m.n], minlength=m.n_positions) for m in self.models_],
             dtype=np.int64,
-        ).reshape(len(models), self.n_positions)
-
-
-def _warn_jitter(repaired: list[tuple[int, int, float]]) -> None:
-    """One :class:`NumericalWarning` for the pivots that needed jitter (position -1: a refit)."""
-    b, p, pivot = repaired[0]
-    where = f"replicate {b}" + (f", trial at position {p}" if p >= 0 else " (refit)")
-    more = f" (and {len(repaired) - 1} more)" if len(repaired) > 1 else ""
-    warnings.warn(
-        f"SharedPositionGP: {where}: Cholesky pivot^2 = {pivot:.3g} is at most "
-        f"{PIVOT_TOLERANCE:g} x the prior variance (duplicate inputs with a small noise "
-        f"variance?); added jitter {JITTER:g} x the prior variance{more}",
-        NumericalWarning,
-        stacklevel=3,
-    )
+        ).reshape(self._shape)

@@ -2,8 +2,8 @@
 
 Use :class:`BernoulliHilbertGP` when outcomes should be modelled as what they are -- Bernoulli
 trials with success probability ``Phi(f(t, d))`` -- rather than by the paper's Gaussian regression
-on 0/1 (:class:`~engage.surrogates.hsgp.HilbertGP`,
-:class:`~engage.surrogates.exact.ExactIncrementalGP`). It keeps the batched
+on 0/1 (:class:`~engage.surrogates.hilbert.gaussian.HilbertGP`,
+:class:`~engage.surrogates.exact.independent.ExactIncrementalGP`). It keeps the batched
 :class:`~engage.surrogates.base.Surrogate` interface and a constant cost per trial (``O(M^2)`` per
 model, all ``B x P`` models in a few batched torch operations), so every strategy can use it
 unchanged. Prefer the Gaussian engines to reproduce the paper, and the exact GP whenever exact
@@ -11,8 +11,8 @@ conditioning matters: this learner is an approximation (assumed-density filterin
 paper did not use.
 
 The model. Per (replicate, position), the latent function is the additive GP of the paper's kernel
-(Eq. 2) in the reduced-rank basis of :mod:`engage.surrogates.hsgp` (the same
-:class:`~engage.surrogates.hsgp.HilbertBasis`, features and spectral densities):
+(Eq. 2) in the reduced-rank basis of :mod:`engage.surrogates.hilbert.basis` (the same
+:class:`~engage.surrogates.hilbert.basis.HilbertBasis`, features and spectral densities):
 
 ``f(t, d) = c + phi(t, d)^T w``,  ``w ~ N(0, Lambda)``,  ``P(y = 1 | f) = Phi(f)`` (probit).
 
@@ -27,7 +27,8 @@ replaced by the Gaussian with the same mean and covariance, which in closed form
 ``Sigma <- Sigma - kappa Sigma phi phi^T Sigma / (1 + v)``,  ``kappa = r (z + r)`` in ``(0, 1)``.
 
 The covariance step is applied to the square root ``R`` (Potter's form, as in
-:class:`~engage.surrogates.hsgp.HilbertGP`), so ``Sigma`` stays positive semi-definite to rounding.
+:class:`~engage.surrogates.hilbert.gaussian.HilbertGP`), so ``Sigma`` stays positive
+semi-definite to rounding.
 ADF is one pass of expectation propagation without the revisits: it depends on the order of the
 trials (kept: :meth:`BernoulliHilbertGP.set_hyperparameters` replays them in their original order)
 and its posterior is close to, not equal to, the exact one. Measured in predictive probability
@@ -42,30 +43,21 @@ probit link is monotone), while upper bounds and Thompson draws on ``f`` are the
 choice for a ``BernoulliLikelihood`` model (its ``posterior`` returns ``f`` too).
 :meth:`BernoulliHilbertGP.predict_probability` gives ``P(y = 1) = Phi(m / sqrt(1 + v))``.
 
-Pick it by name with :func:`make_bernoulli_surrogate` (preset ``paper`` | ``fitted``, engine
-``fast`` only).
+Pick it by name with :func:`engage.surrogates.presets.make_surrogate` (``likelihood="bernoulli"``,
+preset ``paper`` | ``fitted``, engine ``fast`` only).
 """
 
 from __future__ import annotations
-
-import math
-from dataclasses import fields
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
-from engage.surrogates.fitting_bounds import HyperparameterBounds
-from engage.surrogates.hsgp import (
-    PAPER_BASIS,
-    BasisConfig,
-    _BasisSurrogate,
-    _GridCache,
-    hyperparameter_tensor,
-)
+from engage.surrogates.checks import PROBIT_RULE, Trials
+from engage.surrogates.hilbert.basis import DTYPE, HALF_LOG_2PI, BasisConfig
+from engage.surrogates.hilbert.engine import BasisSurrogate
 
 __all__ = [
     "BERNOULLI_ENGINES",
@@ -73,17 +65,13 @@ __all__ = [
     "BERNOULLI_PAPER",
     "BERNOULLI_PRESETS",
     "BernoulliHilbertGP",
-    "make_bernoulli_surrogate",
 ]
 
-_DTYPE = torch.float64
-_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
-_FIELDS = tuple(f.name for f in fields(GPHyperparameters))
 #: Below this ``z`` the moments come from their asymptotic series: ``z + r`` cancels (1 - kappa is
 #: 3% off at ``z = -250`` and kappa exceeds 1 near ``z = -1000`` when computed directly).
 _TAIL_Z = -40.0
 
-#: Preset names of :func:`make_bernoulli_surrogate`.
+#: Preset names of the Bernoulli likelihood (:func:`engage.surrogates.presets.make_surrogate`).
 BERNOULLI_PRESETS = ("paper", "fitted")
 #: Engines available for the Bernoulli likelihood (the exact GP has no probit version).
 BERNOULLI_ENGINES = ("fast",)
@@ -97,7 +85,7 @@ BERNOULLI_PAPER = PAPER_HYPERPARAMETERS
 #: fitting bounds (``sqrt(0.5 x 10) ~ 2.24`` h and m, as
 #: :data:`~engage.surrogates.presets.FITTED_START`), latent prior sd 1 (``s_t = s_d = 0.5``) and
 #: zero mean. ``noise_variance`` is unused (1 is a placeholder). Not refitted: see
-#: :meth:`BernoulliHilbertGP.fit`.
+#: :meth:`BernoulliHilbertGP._rebuild`.
 BERNOULLI_FITTED = GPHyperparameters(
     time_lengthscale_h=5.0**0.5,
     distance_lengthscale_m=5.0**0.5,
@@ -117,7 +105,7 @@ def _probit_moments(z: Tensor, log_cdf: Tensor) -> tuple[Tensor, Tensor]:
     2e-11, absolute error of ``kappa`` below 3e-10. ``kappa`` is clamped to ``[0, 1)``, the range
     of a truncated normal's variance reduction.
     """
-    ratio = torch.exp(-0.5 * z * z - _HALF_LOG_2PI - log_cdf)
+    ratio = torch.exp(-0.5 * z * z - HALF_LOG_2PI - log_cdf)
     kappa = ratio * (z + ratio)
     tail = z < _TAIL_Z
     if bool(tail.any()):
@@ -128,18 +116,7 @@ def _probit_moments(z: Tensor, log_cdf: Tensor) -> tuple[Tensor, Tensor]:
     return ratio, kappa.clamp(0.0, 1.0 - 1e-15)
 
 
-def _check_hyperparameters(hp: Tensor) -> None:
-    """Raise :class:`ConfigError` unless all finite with positive lengthscales and outputscales."""
-    bad = ~torch.isfinite(hp).all(-1) | (hp[..., :4] <= 0).any(-1)
-    if bool(bad.any()):
-        values = hp[bad][0].tolist()
-        raise ConfigError(
-            f"hyperparameters {dict(zip(_FIELDS, values, strict=True))} must be finite, "
-            "with positive lengthscales and outputscales"
-        )
-
-
-class BernoulliHilbertGP(_BasisSurrogate):
+class BernoulliHilbertGP(BasisSurrogate):
     """``B x P`` probit GP classifiers in the reduced-rank Hilbert basis, updated online by ADF.
 
     Per model (see the module docstring) ``f(t, d) = c + phi(t, d)^T w``, ``w ~ N(0, Lambda)``,
@@ -164,12 +141,14 @@ class BernoulliHilbertGP(_BasisSurrogate):
     Hyperparameters are :class:`~engage.surrogates.base.GPHyperparameters`: lengthscales,
     outputscales and the constant prior mean ``c`` of ``f``. ``noise_variance`` is **not used**
     (the probit likelihood has no noise parameter; its "noise" is the unit variance inside
-    ``Phi``); it is stored and returned unchanged. They are not fitted (:meth:`fit` is a no-op).
+    ``Phi``); it is stored and returned unchanged. They are not fitted
+    (:func:`engage.surrogates.fitting.refit` leaves them).
 
     Args:
         hyperparameters: Hyperparameters of every model (default: the paper's kernel, zero mean).
-        basis: Basis size; default :func:`~engage.surrogates.hsgp.basis_for_lengthscales` for the
-            lengthscales, computed in :meth:`start`.
+        basis: Basis size; default
+            :func:`~engage.surrogates.hilbert.basis.basis_for_lengthscales` for the lengthscales,
+            computed in :meth:`start`.
 
     Example:
         >>> import numpy as np
@@ -187,22 +166,18 @@ class BernoulliHilbertGP(_BasisSurrogate):
         (True, True, 0.5)
     """
 
+    hyperparameter_rule = PROBIT_RULE
+
     def __init__(
         self,
         hyperparameters: GPHyperparameters = BERNOULLI_PAPER,
         basis: BasisConfig | None = None,
     ) -> None:
-        self.initial_hyperparameters = hyperparameters
-        self.basis = basis
-
-    @staticmethod
-    def _check_hyperparameters(hp: Tensor) -> None:
-        """As the Gaussian engine's check, but the (unused) noise variance need not be positive."""
-        _check_hyperparameters(hp)
+        super().__init__(hyperparameters, basis)
 
     # -- lifecycle -------------------------------------------------------------------------
 
-    def start(
+    def _start(
         self,
         n_replicates: int,
         n_positions: int,
@@ -211,15 +186,14 @@ class BernoulliHilbertGP(_BasisSurrogate):
     ) -> None:
         """Create empty models (the prior) for ``n_replicates x n_positions``."""
         self._start_basis(n_replicates, n_positions, time_bounds_h, distance_bounds_m)
-        self._grids: list[_GridCache] = []
         self._reset_to_prior()
 
     def _reset_to_prior(self) -> None:
         k, m = self.hp_.shape[0], self.basis_.n_features
         scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
         self.root_ = torch.diag_embed(scale).contiguous()
-        self.mean_ = torch.zeros(k, m, dtype=_DTYPE)
-        self.log_evidence_ = torch.zeros(k, dtype=_DTYPE)
+        self.mean_ = torch.zeros(k, m, dtype=DTYPE)
+        self.log_evidence_ = torch.zeros(k, dtype=DTYPE)
 
     @property
     def log_evidence(self) -> NDArray[np.float64]:
@@ -232,25 +206,12 @@ class BernoulliHilbertGP(_BasisSurrogate):
 
     # -- learning ----------------------------------------------------------------------------
 
-    def observe(
-        self,
-        position: NDArray[np.int64],
-        time_h: NDArray[np.float64],
-        distance_m: NDArray[np.float64],
-        y: NDArray[np.float64],
-        active: NDArray[np.bool_],
-    ) -> None:
+    def _observe(self, trials: Trials) -> None:
         """Absorb trial ``(time_h[b], distance_m[b]) -> y[b]`` into model ``(b, position[b])``.
 
         One ADF step per active replicate (class docstring), all in a few batched operations.
-
-        Raises:
-            InputDataError: An active replicate's position, time, distance or outcome is invalid.
         """
-        trials = self._record_trials(position, time_h, distance_m, y, active)
-        if trials is None:
-            return
-        flat, t, d, yv = trials
+        flat, t, d, yv = self._log_trials(trials)
         self._adf_step(flat, t, d, yv, update_grids=True)
 
     def _adf_step(
@@ -275,7 +236,7 @@ class BernoulliHilbertGP(_BasisSurrogate):
         block = max(8, (1 << 17) // (m * m))
         # One reused buffer: a fresh ~1 MB tensor per block is a new mmap, page-faulted on every
         # call (measured 4x slower at M = 80).
-        buffer = torch.empty(min(block, len(flat)), m, m, dtype=_DTYPE)
+        buffer = torch.empty(min(block, len(flat)), m, m, dtype=DTYPE)
         ws, betas, steps, log_cdfs = [], [], [], []
         for start in range(0, len(flat), block):
             sl = slice(start, start + block)
@@ -300,13 +261,8 @@ class BernoulliHilbertGP(_BasisSurrogate):
         self.mean_.index_add_(0, idx, w * step.unsqueeze(-1))
         self.log_evidence_.index_add_(0, idx, log_cdf)
         if update_grids:
-            for grid in self._grids:
+            for grid in self._grids.values():
                 grid.update(idx, w, beta, self.basis_.m_time)
-
-    def _trial_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        if len(self._log) > 1:
-            self._log = [tuple(np.concatenate([p[i] for p in self._log]) for i in range(4))]
-        return self._log[0]
 
     def _replay(self) -> None:
         """Rebuild every posterior from the prior by ADF over the stored trials, in order.
@@ -326,50 +282,19 @@ class BernoulliHilbertGP(_BasisSurrogate):
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
                 rows = by_step[lo:hi]
                 self._adf_step(flat[rows], t[rows], d[rows], yv[rows], update_grids=False)
-        for grid in self._grids:
+        for grid in self._grids.values():
             grid.rebuild(self.root_, self.basis_.m_time)
 
-    # -- hyperparameters ---------------------------------------------------------------------
-
-    def hyperparameters(self) -> list[list[GPHyperparameters]]:
-        """Current hyperparameters, ``[replicate][position]`` (``noise_variance`` is unused)."""
-        hp = self.hp_.reshape(self.n_replicates_, self.n_positions_, 6).tolist()
-        return [[GPHyperparameters(*values) for values in row] for row in hp]
-
-    def set_hyperparameters(self, hyperparameters: list[list[GPHyperparameters]]) -> None:
-        """Replace every model's hyperparameters and re-run ADF over its trials in their order.
+    def _rebuild(self) -> None:
+        """Re-run ADF over every model's trials in their order, under the current ``hp_``.
 
         Costs a replay of the whole history (``O(n M^2)`` per model), unlike the Gaussian
-        engines' ``O(M^3)`` rebuild from sufficient statistics: ADF has none.
-
-        Raises:
-            ConfigError: Wrong shape, or a non-finite or non-positive lengthscale or outputscale.
+        engine's ``O(M^3)`` rebuild from sufficient statistics: ADF has none. Hyperparameters are
+        not fitted (:func:`engage.surrogates.fitting.refit` leaves this engine unchanged): the
+        natural objective would be :attr:`log_evidence`, and each evaluation at new
+        hyperparameters would be such a replay.
         """
-        hp = hyperparameter_tensor(hyperparameters)
-        if hp.shape != (self.n_replicates_, self.n_positions_, 6):
-            raise ConfigError(
-                f"hyperparameters have shape {tuple(hp.shape[:-1])}; expected "
-                f"({self.n_replicates_}, {self.n_positions_}) [replicate][position]"
-            )
-        hp = hp.reshape(-1, 6)
-        self._check_hyperparameters(hp)
-        self.hp_ = hp.clone()
         self._replay()
-
-    def fit(self, bounds: HyperparameterBounds | None = None, min_trials: int = 1) -> None:
-        """Do nothing: this learner keeps its hyperparameters fixed.
-
-        The natural objective would be :attr:`log_evidence` (``sum log Phi(z_i)``), but ADF has no
-        sufficient statistics: each evaluation at new hyperparameters is a replay of the whole
-        history (``O(n M^2)`` per model, sequential in ``n``), so an optimiser's tens of
-        evaluations per refit would cost tens of times the whole run so far. The method exists so
-        that the strategies' refit hook (:func:`~engage.surrogates.presets.refit`) can call it.
-
-        Args:
-            bounds: Ignored.
-            min_trials: Ignored.
-        """
-        del bounds, min_trials
 
     # -- prediction ----------------------------------------------------------------------------
 
@@ -380,49 +305,5 @@ class BernoulliHilbertGP(_BasisSurrogate):
 
         The probit likelihood integrated against the latent ``N(m, v)`` of :meth:`predict_grid`.
         """
-        mean, var = self._grid_moments(time_h, distances_m)
+        mean, var = self._grid_moments(*self._checked_grid(time_h, distances_m))
         return torch.special.ndtr(mean / torch.sqrt(1.0 + var)).numpy()
-
-
-def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> BernoulliHilbertGP:
-    """A fresh (unstarted) probit learner for ``preset`` on ``engine``.
-
-    - ``paper``: the paper's kernel (``l_t = l_d = 1``, ``s_t = s_d = 0.5``), zero mean (prior
-      success probability 0.5), :data:`~engage.surrogates.hsgp.PAPER_BASIS`.
-    - ``fitted``: :data:`BERNOULLI_FITTED` (lengthscales 2.24, latent prior sd 1, zero mean).
-      Despite the name it is *not* refitted (:meth:`BernoulliHilbertGP.fit` is a no-op); the name
-      says its lengthscales are near the Gaussian preset's start and fits (about 1.5-2 h and m).
-      Because the lengthscales never move,
-      the basis is sized for them on the scenario's domain in :meth:`~BernoulliHilbertGP.start`
-      (:func:`~engage.surrogates.hsgp.basis_for_lengthscales`; ``M = 29`` on 12 h x 5 m, largest
-      error of the prior kernel 3e-6) rather than the Gaussian engine's
-      :data:`~engage.surrogates.hsgp.FITTED_BASIS`, which resolves the whole fitting box
-      (``M = 91``, about 10 times the memory per model) for no benefit here.
-
-    Args:
-        preset: ``"paper"`` or ``"fitted"``.
-        engine: ``"fast"`` (the Hilbert basis engine), the only engine with a probit likelihood.
-
-    Raises:
-        ConfigError: An unknown preset, or an engine other than ``"fast"``.
-
-    Example:
-        >>> make_bernoulli_surrogate("paper").basis == PAPER_BASIS
-        True
-        >>> make_bernoulli_surrogate("paper", "exact")  # doctest: +ELLIPSIS
-        Traceback (most recent call last):
-        ...
-        engage.errors.ConfigError: engine 'exact' has no Bernoulli (probit) likelihood; ...: fast
-    """
-    if preset not in BERNOULLI_PRESETS:
-        raise ConfigError(
-            f"unknown preset {preset!r}; valid presets: {', '.join(BERNOULLI_PRESETS)}"
-        )
-    if engine not in BERNOULLI_ENGINES:
-        raise ConfigError(
-            f"engine {engine!r} has no Bernoulli (probit) likelihood; valid engine for "
-            f"likelihood 'bernoulli': {', '.join(BERNOULLI_ENGINES)}"
-        )
-    if preset == "paper":
-        return BernoulliHilbertGP(BERNOULLI_PAPER, basis=PAPER_BASIS)
-    return BernoulliHilbertGP(BERNOULLI_FITTED)

@@ -1,10 +1,10 @@
 """Box bounds on the GP hyperparameters for marginal-likelihood fitting.
 
 Use :class:`HyperparameterBounds` whenever hyperparameters are *fitted* (by
-:func:`engage.surrogates.reference.fit_exact` or by any other engine's fit): every engine fits
+:func:`engage.surrogates.fitting.refit`, whichever the engine): every engine fits
 inside the same box, so fits are comparable across engines. The paper's fixed preset
-(:data:`engage.surrogates.base.PAPER_HYPERPARAMETERS`) is *not* required to lie inside it -- its
-total noise variance of 2 is far above anything a fit on 0/1 outcomes should return.
+(:data:`engage.surrogates.hyperparameters.PAPER_HYPERPARAMETERS`) is *not* required to lie inside
+it -- its total noise variance of 2 is far above anything a fit on 0/1 outcomes should return.
 
 Why the default box looks the way it does:
 
@@ -24,14 +24,14 @@ Why the default box looks the way it does:
   Bounded lengthscales are also what the reduced-rank (HSGP) basis engine needs: its number of
   basis functions is set by the smallest lengthscale and its boundary factor by the largest.
   Its ``FITTED_BASIS`` (M = 91) resolves this box to 1e-4 (5.3e-5 at the worst corner,
-  measured); the earlier box [1, 10] needed M = 187 and cost 4x per trial (issue 7), and a
-  lower bound of 0.5 would need M = 374 (``engage.surrogates.hsgp``).
+  measured); the earlier box [1, 10] needed M = 187 (issue 7), and a lower bound of 0.5 would
+  need M = 374 (:mod:`engage.surrogates.hilbert.basis`).
   Every engine fits in the same box, so fitted results are comparable across engines.
 - **Constant mean** ``c in [-1, 2]``. A prior mean for a probability has no business far outside
   ``[0, 1]``; the box is a little wider so the optimum is not pinned at 0 or 1.
 
 Example:
-    >>> from engage.surrogates.base import PAPER_HYPERPARAMETERS
+    >>> from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
     >>> bounds = HyperparameterBounds()
     >>> bounds.contains(PAPER_HYPERPARAMETERS)
     False
@@ -45,7 +45,7 @@ import math
 from dataclasses import dataclass, fields
 
 from engage.errors import ConfigError
-from engage.surrogates.base import GPHyperparameters
+from engage.surrogates.hyperparameters import GPHyperparameters
 
 __all__ = ["DEFAULT_BOUNDS", "HyperparameterBounds"]
 
@@ -62,7 +62,7 @@ _POSITIVE = (
 class HyperparameterBounds:
     """Closed intervals ``(lower, upper)`` for each field of :class:`GPHyperparameters`.
 
-    Field names match :class:`~engage.surrogates.base.GPHyperparameters` one for one.
+    Field names match :class:`~engage.surrogates.hyperparameters.GPHyperparameters` one for one.
 
     Args:
         time_lengthscale_h: bounds on ``l_t`` (hours).
@@ -126,5 +126,6 @@ class HyperparameterBounds:
         return [(field.name, getattr(self, field.name)) for field in fields(self)]
 
 
-#: The default box, as documented in this module.
+#: The default box, as documented in this module: the one every fit uses unless told otherwise,
+#: and the box :data:`~engage.surrogates.hilbert.basis.FITTED_BASIS` is sized for.
 DEFAULT_BOUNDS = HyperparameterBounds()
