@@ -21,9 +21,7 @@ from engage.plots_hyperparameters import (
 )
 from engage.simulation import SimulationConfig, simulate
 from engage.strategies import make_strategy
-from engage.surrogates import LearnerConfig
-from engage.surrogates.base import PAPER_HYPERPARAMETERS
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS
+from engage.surrogates import DEFAULT_BOUNDS, PAPER_HYPERPARAMETERS, LearnerConfig
 
 
 @pytest.fixture(scope="module")

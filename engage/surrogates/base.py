@@ -431,4 +431,4 @@ class WeightSpaceSampler(ABC):
     def sample_grid(
         self, time_h: ArrayLike, distances_m: ArrayLike, z: ArrayLike
     ) -> NDArray[np.float64]:
-        """Joint posterior draws ``... x B x P x G`` of ``f`` from normals ``z``, ``... x B x P x M``."""
+        """Joint posterior draws ``... x B x P x G`` of ``f``, from normals ``... x B x P x M``."""

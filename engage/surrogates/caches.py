@@ -12,7 +12,7 @@ Example:
     >>> caches = GridCaches(capacity=2)
     >>> for g in (np.zeros(2), np.ones(2), np.zeros(2), np.full(2, 2.0)):
     ...     if caches.get(g) is None:
-    ...         caches.add(g, f"cache of {g[0]}")
+    ...         _ = caches.add(g, f"cache of {g[0]}")
     >>> caches.values()
     ['cache of 0.0', 'cache of 2.0']
 """

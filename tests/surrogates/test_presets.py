@@ -12,8 +12,9 @@ from engage.surrogates import (
     make_surrogate,
 )
 from engage.surrogates.base import PAPER_HYPERPARAMETERS
+from engage.surrogates.fitting.exact import fit_exact
 from engage.surrogates.presets import FITTED_START
-from engage.surrogates.reference import exact_mll, fit_exact
+from engage.surrogates.reference import exact_mll
 
 
 def feed(gp, n, seed=0, replicates=1):
@@ -75,10 +76,10 @@ def test_fast_refit_reaches_the_exact_optimum():
     gp = config.make_surrogate()
     gp.start(1, 1, (0.0, 12.0), (0.0, 5.0))
     x, y = feed(gp, 400, seed=3)
-    bounds = gp.recommended_bounds() if hasattr(gp, "recommended_bounds") else config.bounds
+    bounds = config.bounds
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        gp.fit(bounds)
+        config.refit(gp)
     fitted = gp.hyperparameters()[0][0]
     reference = fit_exact(x, y, initial=fitted, bounds=bounds)
     assert exact_mll(x, y, fitted) == pytest.approx(exact_mll(x, y, reference), rel=1e-3)
@@ -96,12 +97,12 @@ def test_models_with_too_few_trials_keep_their_hyperparameters():
 
 def test_failed_exact_fit_keeps_previous_with_a_warning(monkeypatch):
     from engage.errors import ModelFittingError
-    from engage.surrogates import reference
+    from engage.surrogates import fitting
 
     def broken(*args, **kwargs):
         raise ModelFittingError("optimiser diverged")
 
-    monkeypatch.setattr(reference, "fit_exact", broken)
+    monkeypatch.setattr(fitting, "fit_exact", broken)
     config = LearnerConfig(preset="fitted", engine="exact")
     gp = config.make_surrogate()
     gp.start(1, 1, (0.0, 12.0), (0.0, 5.0))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engage.surrogates.base import GPHyperparameters
+from engage.surrogates.hyperparameters import GPHyperparameters
 
 T_BOUNDS = (0.0, 12.0)
 D_BOUNDS = (0.0, 5.0)

@@ -31,7 +31,7 @@ from engage.surrogates.hilbert.gaussian import HilbertGP
 from engage.surrogates.hilbert.statistics import SufficientStatistics
 from engage.surrogates.hyperparameters import HYPERPARAMETER_FIELDS
 
-__all__ = ["FitSummary", "fit_hilbert_gp", "fit_hyperparameters"]
+__all__ = ["FitSummary", "fit_hilbert_gp", "fit_hyperparameters", "optimiser_box"]
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ class FitSummary:
     messages: tuple[tuple[int, str], ...] = ()
 
 
-def _bounds_array(bounds: HyperparameterBounds) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def optimiser_box(bounds: HyperparameterBounds) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(low, high)`` in the optimiser's space: log for the five positive ones, linear for c."""
     pairs = [getattr(bounds, name) for name in HYPERPARAMETER_FIELDS]
     low = np.array([float(p[0]) for p in pairs])
@@ -127,7 +127,7 @@ def fit_hyperparameters(
         raise ConfigError(f"unknown fit method {method!r}; valid methods: batched, scipy")
     start_time = time.perf_counter()
     bounds = DEFAULT_BOUNDS if bounds is None else bounds
-    low, high = _bounds_array(bounds)
+    low, high = optimiser_box(bounds)
     natural_low = np.array([float(getattr(bounds, f)[0]) for f in HYPERPARAMETER_FIELDS])
     natural_high = np.array([float(getattr(bounds, f)[1]) for f in HYPERPARAMETER_FIELDS])
     batch_shape = stats.batch_shape

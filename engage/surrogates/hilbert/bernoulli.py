@@ -152,6 +152,7 @@ class BernoulliHilbertGP(BasisSurrogate):
 
     Example:
         >>> import numpy as np
+        >>> from engage.surrogates.hilbert.basis import PAPER_BASIS
         >>> gp = BernoulliHilbertGP(basis=PAPER_BASIS)
         >>> gp.start(2, 3, (0.0, 12.0), (0.0, 5.0))
         >>> for _ in range(5):
@@ -202,7 +203,7 @@ class BernoulliHilbertGP(BasisSurrogate):
         The sum of the sequential predictive log-probabilities ``log P(y_i | y_1 .. y_i-1)`` under
         the ADF posteriors: the quantity a hyperparameter fit of this model would maximise.
         """
-        return self.log_evidence_.reshape(self.n_replicates_, self.n_positions_).numpy().copy()
+        return self.log_evidence_.reshape(self._started()).numpy().copy()
 
     # -- learning ----------------------------------------------------------------------------
 

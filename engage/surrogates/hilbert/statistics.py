@@ -90,6 +90,7 @@ def hyperparameter_tensor(
     """Hyperparameters as a float64 tensor ``... x 6``, columns in :class:`GPHyperparameters` order.
 
     Example:
+        >>> from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
         >>> hyperparameter_tensor(PAPER_HYPERPARAMETERS).tolist()
         [1.0, 1.0, 0.5, 0.5, 2.0, 0.0]
     """

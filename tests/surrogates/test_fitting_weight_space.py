@@ -1,4 +1,4 @@
-"""Tests of the batched marginal-likelihood fit (engage.surrogates.batch_fit) against scipy."""
+"""Tests of engage.surrogates.fitting (mll, newton, weight_space): the batched fit against scipy."""
 
 from __future__ import annotations
 
@@ -11,19 +11,18 @@ import torch
 from weight_space_data import D_BOUNDS, FIT_B, FIT_C, T_BOUNDS, bernoulli_data, random_trials
 
 from engage.errors import ConfigError
-from engage.surrogates import batch_fit, hsgp
 from engage.surrogates.base import GPHyperparameters
-from engage.surrogates.fitting_bounds import HyperparameterBounds
-from engage.surrogates.hsgp import (
+from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.fitting import mll, newton, refit, weight_space
+from engage.surrogates.fitting.mll import weight_space_mll
+from engage.surrogates.fitting.weight_space import fit_hilbert_gp, fit_hyperparameters
+from engage.surrogates.hilbert import (
     FITTED_BASIS,
-    FITTED_BOUNDS,
     PAPER_BASIS,
     HilbertBasis,
     HilbertGP,
     SufficientStatistics,
-    fit_hyperparameters,
     hyperparameter_tensor,
-    weight_space_mll,
 )
 from engage.surrogates.presets import FITTED_START
 
@@ -62,22 +61,6 @@ def args_of(stats: SufficientStatistics) -> tuple:
     return (*(getattr(stats, f) for f in FIELDS), stats.basis.omega, stats.basis.m_time)
 
 
-def closed_form(theta: np.ndarray, s: SufficientStatistics) -> tuple[float, np.ndarray]:
-    eye = torch.eye(s.basis.n_features, dtype=torch.float64)
-    return hsgp._mll_value_and_grad(
-        theta,
-        s.gram.numpy(),
-        s.phi_y.numpy(),
-        s.phi_one.numpy(),
-        float(s.yy),
-        float(s.sum_y),
-        float(s.n),
-        s.basis.omega.numpy(),
-        s.basis.m_time,
-        eye,
-    )
-
-
 def autograd_mll(s: SufficientStatistics, theta: torch.Tensor):
     def mll(t: torch.Tensor) -> torch.Tensor:
         return weight_space_mll(s, torch.cat([t[:5].exp(), t[5:]]))
@@ -111,33 +94,30 @@ def eight_models():
 # -- the batched objective -------------------------------------------------------------------
 
 
-def test_value_and_gradient_equal_the_closed_form_and_autograd(eight_models):
+def test_value_and_gradient_equal_autograd_of_the_definition(eight_models):
     singles, stats = eight_models
-    value, grad, ok = batch_fit.mll_value_and_grad_batched(THETAS, *args_of(stats))
+    value, grad, ok = mll.mll_value_and_grad_batched(THETAS, *args_of(stats))
     assert ok.all()
     for k, s in enumerate(singles):
-        ref_value, ref_grad = closed_form(THETAS[k].numpy(), s)
-        assert abs(float(value[k]) - ref_value) <= 1e-10 * abs(ref_value)
-        scale = np.abs(ref_grad).max()
-        np.testing.assert_allclose(grad[k].numpy(), ref_grad, rtol=1e-10, atol=1e-10 * scale)
         theta = THETAS[k].clone().requires_grad_(True)
         auto = autograd_mll(s, theta)(theta)
         (auto_grad,) = torch.autograd.grad(auto, theta)
+        scale = np.abs(auto_grad.numpy()).max()
         assert abs(float(value[k]) - float(auto)) <= 1e-10 * abs(float(auto))
         np.testing.assert_allclose(grad[k].numpy(), auto_grad.numpy(), rtol=1e-9, atol=1e-9 * scale)
 
 
 def test_subsets_chunks_and_the_hessian_variant_agree(eight_models):
     _, stats = eight_models
-    value, grad, _ = batch_fit.mll_value_and_grad_batched(THETAS, *args_of(stats))
+    value, grad, _ = mll.mll_value_and_grad_batched(THETAS, *args_of(stats))
     index = torch.tensor([6, 1, 3])
-    v_sub, g_sub, ok_sub = batch_fit.mll_value_and_grad_batched(
+    v_sub, g_sub, ok_sub = mll.mll_value_and_grad_batched(
         THETAS[index], *args_of(stats), index=index, chunk_size=2
     )
     assert ok_sub.all()
     np.testing.assert_allclose(v_sub.numpy(), value[index].numpy(), rtol=1e-13)
     np.testing.assert_allclose(g_sub.numpy(), grad[index].numpy(), rtol=1e-11, atol=1e-9)
-    v_h, g_h, _, ok_h = batch_fit.mll_value_grad_and_hessian_batched(
+    v_h, g_h, _, ok_h = mll.mll_value_grad_and_hessian_batched(
         THETAS, *args_of(stats), chunk_size=3
     )
     assert ok_h.all()
@@ -153,7 +133,7 @@ def test_subsets_chunks_and_the_hessian_variant_agree(eight_models):
 
 def test_hessian_equals_autograd(eight_models):
     singles, stats = eight_models
-    _, _, hess, ok = batch_fit.mll_value_grad_and_hessian_batched(THETAS, *args_of(stats))
+    _, _, hess, ok = mll.mll_value_grad_and_hessian_batched(THETAS, *args_of(stats))
     assert ok.all()
     for k in (0, 2, 4, 7):
         auto = torch.autograd.functional.hessian(autograd_mll(singles[k], THETAS[k]), THETAS[k])
@@ -170,19 +150,19 @@ def test_a_model_that_is_not_positive_definite_is_flagged_and_isolated(eight_mod
     )
     mixed = stack([singles[0], broken, singles[3]])
     theta = THETAS[[0, 2, 3]]
-    value, grad, ok = batch_fit.mll_value_and_grad_batched(theta, *args_of(mixed))
+    value, grad, ok = mll.mll_value_and_grad_batched(theta, *args_of(mixed))
     assert ok.tolist() == [True, False, True]
     assert value[1] == -np.inf and torch.isnan(grad[1]).all()
-    ref, ref_grad, _ = batch_fit.mll_value_and_grad_batched(
+    ref, ref_grad, _ = mll.mll_value_and_grad_batched(
         THETAS[[0, 3]], *args_of(stack([singles[0], singles[3]]))
     )
     torch.testing.assert_close(value[[0, 2]], ref, rtol=1e-13, atol=0.0)
     torch.testing.assert_close(grad[[0, 2]], ref_grad, rtol=1e-12, atol=1e-9)
-    v_h, _, _, ok_h = batch_fit.mll_value_grad_and_hessian_batched(theta, *args_of(mixed))
+    v_h, _, _, ok_h = mll.mll_value_grad_and_hessian_batched(theta, *args_of(mixed))
     assert ok_h.tolist() == [True, False, True] and v_h[1] == -np.inf
     # and a fit: the broken model fails at its start, the others are fitted
-    low, high = (torch.from_numpy(b) for b in hsgp._bounds_array(FITTED_BOUNDS))
-    result = batch_fit.fit_batched(mixed, theta, low, high)
+    low, high = (torch.from_numpy(b) for b in weight_space.optimiser_box(DEFAULT_BOUNDS))
+    result = newton.fit_batched(mixed, theta, low, high)
     assert result.failed.tolist() == [False, True, False]
     assert result.messages[0][0] == 1
     assert torch.equal(result.theta[1], torch.minimum(torch.maximum(theta[1], low), high))
@@ -242,7 +222,7 @@ def test_batched_fit_reaches_the_scipy_optimum(twenty_models):
     stats, initial, scipy_hp, reference = twenty_models
     hp, summary = fit_hyperparameters(stats, initial)
     assert summary.fitted.all() and not summary.failed.any() and summary.converged.all()
-    assert_inside(hp, FITTED_BOUNDS)
+    assert_inside(hp, DEFAULT_BOUNDS)
     final, ref = summary.mll_final, reference.mll_final
     rel = (final - ref) / np.abs(ref)
     assert np.all(rel >= -1e-3), rel
@@ -269,17 +249,17 @@ def test_batched_fit_reaches_the_scipy_optimum(twenty_models):
 
 def test_bfgs_variant_reaches_the_scipy_optimum(twenty_models):
     stats, initial, _, reference = twenty_models
-    low, high = (torch.from_numpy(b) for b in hsgp._bounds_array(FITTED_BOUNDS))
+    low, high = (torch.from_numpy(b) for b in weight_space.optimiser_box(DEFAULT_BOUNDS))
     theta0 = initial.clone()
     theta0[:, :5] = theta0[:, :5].log()
-    result = batch_fit.fit_batched(stats, theta0, low, high, hessian="bfgs")
+    result = newton.fit_batched(stats, theta0, low, high, hessian="bfgs")
     assert result.converged.all() and not result.failed.any()
     assert torch.all(result.theta >= low) and torch.all(result.theta <= high)
     rel = (result.mll_final.numpy() - reference.mll_final) / np.abs(reference.mll_final)
     assert np.all(rel >= -1e-5), rel
     assert np.mean(np.abs(rel) <= 1e-6) >= 0.9, rel
-    with pytest.raises(ValueError, match="hessian"):
-        batch_fit.fit_batched(stats, theta0, low, high, hessian="sr1")
+    with pytest.raises(ConfigError, match="hessian"):
+        newton.fit_batched(stats, theta0, low, high, hessian="sr1")
 
 
 def test_fit_clips_the_start_and_respects_narrow_bounds():
@@ -319,7 +299,7 @@ def test_min_trials_models_keep_their_hyperparameters():
     counts = gp.n_observations.reshape(-1)
     assert counts[2] < 10 <= counts[:2].min()
     before = gp.hyperparameters()
-    summary = gp.fit(BOUNDS_PAPER_BASIS, min_trials=10)
+    summary = fit_hilbert_gp(gp, BOUNDS_PAPER_BASIS, min_trials=10)
     assert summary.fitted.tolist() == [True, True, False]
     assert not summary.failed.any() and summary.n_evaluations[2] == 0
     assert np.isnan(summary.mll_initial[2]) and np.isnan(summary.mll_final[2])
@@ -330,7 +310,7 @@ def test_min_trials_models_keep_their_hyperparameters():
 def test_a_model_whose_objective_fails_keeps_its_hyperparameters_and_warns(monkeypatch):
     gp = small_gp()
     before = gp.hyperparameters()
-    real = batch_fit.mll_value_grad_and_hessian_batched
+    real = mll.mll_value_grad_and_hessian_batched
 
     def flaky(theta, gram, *args, index=None, **kwargs):
         value, grad, hess, ok = real(theta, gram, *args, index=index, **kwargs)
@@ -338,27 +318,31 @@ def test_a_model_whose_objective_fails_keeps_its_hyperparameters_and_warns(monke
         broken = gram[rows, 0, 0] == gp.gram_[1, 0, 0].item()  # model (1, 0) fails
         return value.masked_fill(broken, -np.inf), grad, hess, ok & ~broken
 
-    monkeypatch.setattr(batch_fit, "mll_value_grad_and_hessian_batched", flaky)
-    with pytest.warns(RuntimeWarning, match=r"failed for 1 model\(s\).*\[\(1, 0\)\]"):
-        summary = gp.fit(BOUNDS_PAPER_BASIS)
+    monkeypatch.setattr(newton, "mll_value_grad_and_hessian_batched", flaky)
+    summary = fit_hilbert_gp(gp, BOUNDS_PAPER_BASIS)
     assert summary.failed.tolist() == [False, True, False]
     assert summary.messages[0][0] == 1 and "positive definite" in summary.messages[0][1]
     assert np.isnan(summary.mll_initial[1]) and not summary.converged[1]
     assert gp.hyperparameters()[1] == before[1]
     assert gp.hyperparameters()[0] != before[0] and gp.hyperparameters()[2] != before[2]
+    # refit warns once, naming the model, and leaves it as it was
+    again = small_gp()
+    with pytest.warns(RuntimeWarning, match=r"failed for 1 model\(s\).*\[\(1, 0\)\]"):
+        refit(again, BOUNDS_PAPER_BASIS, min_trials=1)
+    assert again.hyperparameters() == gp.hyperparameters()
 
 
 def test_non_finite_or_worse_results_are_failures(monkeypatch):
     gp = small_gp()
     before = gp.hyperparameters()
-    real = batch_fit.fit_batched
+    real = newton.fit_batched
 
     def spoiled(*args, **kwargs):
         result = real(*args, **kwargs)
         theta, final = result.theta.clone(), result.mll_final.clone()
         theta[0, 2] = np.nan  # model 0: non-finite result
         final[2] = result.mll_initial[2] - 1.0  # model 2: below its start
-        return batch_fit.BatchFitResult(
+        return newton.BatchFitResult(
             theta=theta,
             mll_initial=result.mll_initial,
             mll_final=final,
@@ -368,10 +352,11 @@ def test_non_finite_or_worse_results_are_failures(monkeypatch):
             n_iterations=result.n_iterations,
         )
 
-    monkeypatch.setattr(batch_fit, "fit_batched", spoiled)
+    monkeypatch.setattr(weight_space, "fit_batched", spoiled)
+    summary = fit_hilbert_gp(gp, BOUNDS_PAPER_BASIS)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        summary = gp.fit(BOUNDS_PAPER_BASIS)
+        refit(small_gp(), BOUNDS_PAPER_BASIS, min_trials=1)
     assert any("failed for 2 model(s)" in str(w.message) for w in caught)
     assert summary.failed.tolist() == [True, False, True]
     assert [k for k, _ in summary.messages] == [0, 2]
@@ -387,15 +372,15 @@ def test_non_finite_or_worse_results_are_failures(monkeypatch):
 def test_the_default_method_is_batched(monkeypatch):
     assert inspect.signature(fit_hyperparameters).parameters["method"].default == "batched"
     calls = []
-    real = batch_fit.fit_batched
+    real = newton.fit_batched
 
     def recording(stats, *args, **kwargs):
         calls.append(int(stats.n.shape[0]))
         return real(stats, *args, **kwargs)
 
-    monkeypatch.setattr(batch_fit, "fit_batched", recording)
+    monkeypatch.setattr(weight_space, "fit_batched", recording)
     gp = small_gp()
-    gp.fit(BOUNDS_PAPER_BASIS, min_trials=10)  # HilbertGP.fit: one batched call, fitted models
+    refit(gp, BOUNDS_PAPER_BASIS, min_trials=10)  # one batched call, on the fitted models
     assert calls == [2]
     stats = gp.sufficient_statistics().flatten()
     fit_hyperparameters(stats, gp.hp_, BOUNDS_PAPER_BASIS, method="scipy")

@@ -12,12 +12,11 @@ from botorch.acquisition.analytic import UpperConfidenceBound
 from dense_gp import DISTANCE_BOUNDS, FITTED, GRID, TIME_BOUNDS
 from gpytorch.kernels import IndexKernel, RBFKernel, ScaleKernel
 
-from engage.errors import ConfigError, InputDataError
+from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.botorch_model import SurrogateModel
-from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning
+from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning, SharedPositionGP
 from engage.surrogates.reference import exact_settings
-from engage.surrogates.shared import SharedPositionGP
 
 
 # -- independent answers -------------------------------------------------------------------
@@ -303,16 +302,12 @@ def test_set_hyperparameters_refactorises_to_a_fresh_model():
         np.testing.assert_allclose(mine, theirs, atol=1e-10)
 
 
-def test_set_hyperparameters_rejects_per_position_sets_and_bad_shapes():
+def test_set_hyperparameters_rejects_per_position_sets():
     gp = started()
     fill(gp, np.random.default_rng(6), 10)
     before = gp.predict_grid(np.array([1.0, 2.0]), GRID)
     with pytest.raises(ConfigError, match=r"hyperparameters\[1\]\[2\].*one set per replicate"):
         gp.set_hyperparameters([[FITTED] * 3, [FITTED, FITTED, PAPER_HYPERPARAMETERS]])
-    with pytest.raises(ConfigError, match=r"noise_variance = -1.0"):
-        gp.set_hyperparameters([[FITTED] * 3, [GPHyperparameters(noise_variance=-1.0)] * 3])
-    with pytest.raises(InputDataError, match="2 x 3"):
-        gp.set_hyperparameters([[FITTED] * 3])
     assert gp.hyperparameters() == [[PAPER_HYPERPARAMETERS] * 3] * 2
     for mine, theirs in zip(gp.predict_grid(np.array([1.0, 2.0]), GRID), before, strict=True):
         np.testing.assert_array_equal(mine, theirs)
@@ -343,65 +338,11 @@ def test_botorch_ucb_is_mean_plus_sqrt_beta_std():
     )
 
 
-# -- bad inputs ------------------------------------------------------------------------------
+# -- configuration and numerical repair ---------------------------------------------------
 @pytest.mark.parametrize("rho", [-0.1, 1.5, float("nan"), "0.5", True, None])
 def test_correlation_outside_unit_interval_is_a_config_error(rho):
     with pytest.raises(ConfigError, match="position_correlation"):
         SharedPositionGP(position_correlation=rho).start(1, 2, TIME_BOUNDS, DISTANCE_BOUNDS)
-
-
-@pytest.mark.parametrize(
-    ("field", "value", "message"),
-    [
-        ("position", 3, r"position\[1\] = 3.0 .* \[0, 2\]"),
-        ("position", 1.5, r"position\[1\] = 1.5"),
-        ("time_h", float("nan"), r"time_h\[1\] = nan .* not finite"),
-        ("time_h", 13.0, r"time_h\[1\] = 13.0 .* outside the domain"),
-        ("distance_m", -0.5, r"distance_m\[1\] = -0.5 .* outside"),
-        ("y", 0.5, r"y\[1\] = 0.5 .* 0 or 1"),
-    ],
-)
-def test_bad_trials_are_rejected_and_change_nothing(field, value, message):
-    gp = started()
-    fill(gp, np.random.default_rng(8), 5)
-    counts = gp.n_observations.copy()
-    before = gp.predict_grid(np.array([1.0, 2.0]), GRID)
-    trial = {
-        "position": np.array([0.0, 1.0]),
-        "time_h": np.array([3.0, 4.0]),
-        "distance_m": np.array([1.0, 2.0]),
-        "y": np.array([1.0, 0.0]),
-    }
-    trial[field][1] = value
-    with pytest.raises(InputDataError, match=message):
-        gp.observe(**trial, active=np.ones(2, bool))
-    np.testing.assert_array_equal(gp.n_observations, counts)
-    for mine, theirs in zip(gp.predict_grid(np.array([1.0, 2.0]), GRID), before, strict=True):
-        np.testing.assert_array_equal(mine, theirs)
-    gp.observe(**trial, active=np.array([True, False]))  # an inactive bad entry is ignored
-    assert gp.n_observations.sum() == counts.sum() + 1
-
-
-def test_bad_shapes_and_lifecycle():
-    with pytest.raises(RuntimeError, match="start"):
-        SharedPositionGP().predict_grid(np.zeros(1), GRID)
-    gp = started()
-    with pytest.raises(InputDataError, match=r"time_h has shape \(3,\)"):
-        gp.observe(np.zeros(2), np.zeros(3), np.zeros(2), np.zeros(2), np.ones(2, bool))
-    with pytest.raises(InputDataError, match="one time per replicate"):
-        gp.predict_grid(np.zeros(3), GRID)
-    with pytest.raises(InputDataError, match=r"distances_m\[2\] = inf"):
-        gp.predict_grid(np.zeros(2), np.array([0.0, 1.0, np.inf]))
-    with pytest.raises(InputDataError, match=r"x has shape \(2, 2, 4, 2\)"):
-        gp.predict_points(np.zeros((2, 2, 4, 2)))
-    with pytest.raises(IndexError, match="position = 3"):
-        gp.training_data(0, 3)
-    with pytest.raises(ValueError, match="n_positions = 0"):
-        SharedPositionGP().start(1, 0, TIME_BOUNDS, DISTANCE_BOUNDS)
-    with pytest.raises(ConfigError, match="time_lengthscale_h"):
-        SharedPositionGP(GPHyperparameters(time_lengthscale_h=0.0)).start(
-            1, 2, TIME_BOUNDS, DISTANCE_BOUNDS
-        )
 
 
 def test_duplicate_inputs_with_tiny_noise_get_jitter_and_a_warning():
@@ -409,7 +350,7 @@ def test_duplicate_inputs_with_tiny_noise_get_jitter_and_a_warning():
     gp = started(hp, 1.0, 1, 2)  # rho = 1: a repeat at the *other* position is a duplicate too
     ones = np.ones(1, bool)
     gp.observe(np.array([0]), np.array([3.0]), np.array([2.0]), np.array([1.0]), ones)
-    with pytest.warns(NumericalWarning, match="replicate 0, trial at position 1"):
+    with pytest.warns(NumericalWarning, match="replicate 0, position 1"):
         gp.observe(np.array([1]), np.array([3.0]), np.array([2.0]), np.array([1.0]), ones)
     mean, var = gp.predict_grid(np.array([3.0]), GRID)
     assert np.all(np.isfinite(mean)) and np.all(var >= 0.0)

@@ -1,4 +1,4 @@
-"""Tests of engage.surrogates.reference (GPyTorch reference, exact MLL, fitting) and its bounds."""
+"""Tests of engage.surrogates.reference (the GPyTorch reference), fitting.exact and bounds."""
 
 from __future__ import annotations
 
@@ -13,12 +13,11 @@ from dense_gp import FITTED, numpy_kernel, numpy_posterior
 
 from engage.errors import ConfigError, InputDataError, ModelFittingError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.fitting.exact import cold_start, fit_exact
 from engage.surrogates.reference import (
     AdditiveGP,
-    cold_start,
     exact_mll,
-    fit_exact,
     reference_joint,
     reference_model,
     reference_predict,

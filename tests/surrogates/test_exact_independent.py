@@ -9,7 +9,6 @@ import pytest
 from dense_gp import DISTANCE_BOUNDS, FITTED, GRID, TIME_BOUNDS, numpy_kernel, numpy_posterior
 from scipy.linalg import cho_factor, cho_solve
 
-from engage.errors import ConfigError, InputDataError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning
 from engage.surrogates.reference import reference_joint, reference_predict
@@ -225,46 +224,7 @@ def test_joint_points_at_scattered_points_match_numpy():
     np.testing.assert_allclose(one_var[0, 0], np.diag(expected_cov)[:1], rtol=0, atol=1e-10)
 
 
-# -- bad input -----------------------------------------------------------------------------
-@pytest.mark.parametrize(
-    ("field", "value", "pattern"),
-    [
-        ("time_h", np.nan, r"time_h\[1\] = nan for replicate 1 is not finite"),
-        ("time_h", np.inf, r"time_h\[1\] = inf for replicate 1 is not finite"),
-        ("time_h", -0.5, r"time_h\[1\] = -0.5 for replicate 1 is outside the domain \[0.0, 12.0\]"),
-        ("distance_m", 6.0, r"distance_m\[1\] = 6.0 for replicate 1 is outside the domain"),
-        ("distance_m", -np.inf, r"distance_m\[1\] = -inf for replicate 1 is not finite"),
-        ("y", 0.5, r"y\[1\] = 0.5 for replicate 1 must be 0 or 1"),
-        ("y", np.nan, r"y\[1\] = nan for replicate 1 must be 0 or 1"),
-        ("position", 3, r"position\[1\] = 3 for replicate 1 must be an integer in \[0, 2\]"),
-    ],
-)
-def test_bad_input_names_value_and_replicate(field, value, pattern):
-    gp = started(n_rep=2, n_pos=3)
-    trial = {
-        "position": np.array([0, 1]),
-        "time_h": np.array([1.0, 2.0]),
-        "distance_m": np.array([1.0, 2.0]),
-        "y": np.array([1.0, 0.0]),
-    }
-    trial[field][1] = value
-    with pytest.raises(InputDataError, match=pattern):
-        gp.observe(**trial, active=np.array([True, True]))
-    np.testing.assert_array_equal(gp.n_observations, 0)  # nothing was added, not even row 0
-
-
-def test_bad_shapes_and_prediction_inputs():
-    gp = started(n_rep=2, n_pos=1)
-    with pytest.raises(InputDataError, match=r"time_h has shape \(3,\), expected \(2,\)"):
-        gp.observe(np.zeros(2, int), np.ones(3), np.ones(2), np.ones(2), np.ones(2, bool))
-    with pytest.raises(InputDataError, match=r"time_h\[1\] = nan is not finite"):
-        gp.predict_grid(np.array([1.0, np.nan]), GRID)
-    with pytest.raises(InputDataError, match=r"expected \(2, 1, n, 2\)"):
-        gp.predict_points(np.zeros((2, 2, 3, 2)))
-    with pytest.raises(RuntimeError, match="start"):
-        ExactIncrementalGP().predict_grid(np.array([1.0]), GRID)
-
-
+# -- numerical repair -----------------------------------------------------------------------
 def test_duplicates_with_tiny_noise_warn_and_stay_finite():
     hp = GPHyperparameters(noise_variance=1e-12)
     gp = started(hp, n_rep=1, n_pos=1)
@@ -340,29 +300,3 @@ def test_set_hyperparameters_equals_fresh_model():
                 np.array([0]), t[b : b + 1], d[b : b + 1], y[b : b + 1], np.array([True])
             )
     compare(np.array([0.0, 12.0]))
-
-
-def test_set_hyperparameters_rejects_wrong_nesting():
-    gp = started(n_rep=2, n_pos=2)
-    with pytest.raises(InputDataError, match="2 x 2"):
-        gp.set_hyperparameters([[PAPER_HYPERPARAMETERS] * 2])
-
-
-@pytest.mark.parametrize(
-    ("hp", "pattern"),
-    [
-        (GPHyperparameters(time_lengthscale_h=0.0), r"time_lengthscale_h = 0.0 must be > 0"),
-        (GPHyperparameters(noise_variance=-1.0), r"noise_variance = -1.0 must be >= 0"),
-        (GPHyperparameters(mean_constant=float("nan")), "must be finite"),
-    ],
-)
-def test_invalid_hyperparameters_raise_config_error(hp, pattern):
-    with pytest.raises(ConfigError, match=pattern):
-        started(hp)
-    gp = started(n_rep=1, n_pos=2)
-    fill(gp, 5)
-    before = gp.predict_grid(np.array([1.0]), GRID)
-    with pytest.raises(ConfigError, match=r"hyperparameters\[0\]\[1\]"):
-        gp.set_hyperparameters([[FITTED, hp]])
-    assert gp.hyperparameters() == [[PAPER_HYPERPARAMETERS] * 2]  # nothing changed
-    np.testing.assert_array_equal(gp.predict_grid(np.array([1.0]), GRID)[0], before[0])

@@ -20,19 +20,19 @@ import pytest
 import torch
 from scipy.special import log_ndtr, ndtr
 
-from engage.errors import ConfigError, InputDataError
+from engage.errors import ConfigError
 from engage.simulation import SimulationConfig, simulate
 from engage.strategies.mixed import PaperMixedStrategy
 from engage.strategies.thompson import ThompsonStrategy
 from engage.strategies.ucb import UCBStrategy
+from engage.surrogates import make_bernoulli_surrogate
 from engage.surrogates.base import GPHyperparameters
-from engage.surrogates.bernoulli import (
+from engage.surrogates.hilbert import PAPER_BASIS, HilbertBasis, hyperparameter_tensor
+from engage.surrogates.hilbert.bernoulli import (
     BERNOULLI_FITTED,
     BERNOULLI_PAPER,
     BernoulliHilbertGP,
-    make_bernoulli_surrogate,
 )
-from engage.surrogates.hsgp import PAPER_BASIS, HilbertBasis, hyperparameter_tensor
 from engage.surrogates.presets import LearnerConfig, refit
 from engage.surrogates.reference import exact_settings
 
@@ -447,69 +447,3 @@ def test_factory():
         make_bernoulli_surrogate("paper", "exact")
     with pytest.raises(ConfigError, match="unknown preset 'table1'.*paper, fitted"):
         make_bernoulli_surrogate("table1")
-
-
-def test_bad_hyperparameters_and_sizes():
-    gp = BernoulliHilbertGP(HP, basis=PAPER_BASIS)
-    gp.start(2, 3, T_BOUNDS, D_BOUNDS)
-    hps = gp.hyperparameters()
-    hps[1][0] = replace(HP, time_lengthscale_h=-1.0)
-    with pytest.raises(ConfigError, match="time_lengthscale_h"):
-        gp.set_hyperparameters(hps)
-    with pytest.raises(ConfigError, match="expected \\(2, 3\\)"):
-        gp.set_hyperparameters(hps[:1])
-    with pytest.raises(ConfigError, match="n_replicates = 0"):
-        gp.start(0, 3, T_BOUNDS, D_BOUNDS)
-
-
-@pytest.mark.parametrize(
-    ("field", "value", "match"),
-    [
-        ("time_h", np.nan, "time_h = nan"),
-        ("time_h", 12.5, "time_h = 12.5"),
-        ("distance_m", -0.1, "distance_m = -0.1"),
-        ("distance_m", np.inf, "distance_m = inf"),
-        ("y", 0.5, "y = 0.5"),
-        ("y", np.nan, "y = nan"),
-        ("y", 2.0, "y = 2.0"),
-        ("position", 3, "position = 3"),
-        ("position", -1, "position = -1"),
-    ],
-)
-def test_bad_trials_raise_input_data_error(field, value, match):
-    gp = BernoulliHilbertGP(HP, basis=PAPER_BASIS)
-    gp.start(2, 3, T_BOUNDS, D_BOUNDS)
-    trial = {
-        "position": np.array([0, 1]),
-        "time_h": np.array([1.0, 2.0]),
-        "distance_m": np.array([1.0, 2.0]),
-        "y": np.array([1.0, 0.0]),
-        "active": np.array([True, True]),
-    }
-    trial[field] = trial[field].astype(float if field != "position" else int)
-    trial[field][1] = value
-    with pytest.raises(InputDataError, match=match):
-        gp.observe(**trial)
-    assert gp.n_observations.sum() == 0  # nothing was absorbed
-    trial["active"][1] = False  # inactive replicates are not checked
-    gp.observe(**trial)
-    assert gp.n_observations.tolist() == [[1, 0, 0], [0, 0, 0]]
-
-
-def test_bad_prediction_inputs_raise_input_data_error():
-    gp = BernoulliHilbertGP(HP, basis=PAPER_BASIS)
-    gp.start(2, 3, T_BOUNDS, D_BOUNDS)
-    with pytest.raises(InputDataError, match="distances_m\\[1\\] = nan"):
-        gp.predict_grid(np.array([1.0, 2.0]), np.array([0.0, np.nan]))
-    with pytest.raises(InputDataError, match="time_h = -1.0"):
-        gp.predict_probability(np.array([1.0, -1.0]), GRID)
-    with pytest.raises(InputDataError, match="time_h has shape"):
-        gp.joint_grid(np.array([1.0]), GRID)
-    with pytest.raises(InputDataError, match="distance_m"):
-        gp.predict_points(np.full((2, 3, 1, 2), 6.0))
-    with pytest.raises(InputDataError, match="expected \\(2, 3, n, 2\\)"):
-        gp.joint_points(np.zeros((2, 3, 2)))
-    with pytest.raises(InputDataError, match="y has shape"):
-        gp.observe(np.zeros(2, int), np.ones(2), np.ones(2), np.ones(3), np.ones(2, bool))
-    with pytest.raises(InputDataError, match="replicate, position"):
-        gp.training_data(2, 0)

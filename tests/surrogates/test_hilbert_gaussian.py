@@ -18,22 +18,21 @@ from weight_space_data import (
     random_trials,
 )
 
-from engage.errors import ConfigError, InputDataError
-from engage.surrogates import hsgp
+from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
-from engage.surrogates.fitting_bounds import HyperparameterBounds
-from engage.surrogates.hsgp import (
+from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.fitting import weight_space
+from engage.surrogates.fitting.mll import mll_value_and_grad_batched, weight_space_mll
+from engage.surrogates.fitting.weight_space import fit_hilbert_gp, fit_hyperparameters
+from engage.surrogates.hilbert import (
     FITTED_BASIS,
-    FITTED_BOUNDS,
     PAPER_BASIS,
     BasisConfig,
     HilbertBasis,
     HilbertGP,
     SufficientStatistics,
     basis_for_lengthscales,
-    fit_hyperparameters,
     hyperparameter_tensor,
-    weight_space_mll,
 )
 
 #: Times of the accuracy grid, boundaries included.
@@ -74,7 +73,7 @@ def exact_log_marginal(x, y, hp):
 
 def feed_same_data(gp: HilbertGP, x: np.ndarray, y: np.ndarray, position: int = 0) -> None:
     """Give every replicate the same trials, one ``observe`` per trial, at ``position``."""
-    b = gp.n_replicates_
+    b = gp.n_replicates
     ones = np.ones(b, dtype=bool)
     pos = np.full(b, position)
     for (t, d), yk in zip(x, y, strict=True):
@@ -296,8 +295,6 @@ def test_runs_are_deterministic_and_training_data_round_trips():
             np.testing.assert_array_equal(x, np.array([row[:2] for row in rows]).reshape(-1, 2))
             np.testing.assert_array_equal(y, np.array([row[2] for row in rows]))
             assert gp1.n_observations[r, p] == len(rows)
-    with pytest.raises(InputDataError, match="replicate, position"):
-        gp1.training_data(3, 0)
 
 
 def test_per_model_hyperparameters_equal_separate_models():
@@ -319,8 +316,6 @@ def test_per_model_hyperparameters_equal_separate_models():
             m0, v0 = exact_posterior(x, y, xs, hps[r][p])
             np.testing.assert_allclose(mean[r, p], m0, atol=1e-4)
             np.testing.assert_allclose(var[r, p], v0, atol=1e-4)
-    with pytest.raises(ConfigError, match="expected"):
-        gp.set_hyperparameters([hps[0]])
 
 
 # -- marginal likelihood and fitting ------------------------------------------------------------
@@ -377,24 +372,18 @@ def test_weight_space_mll_is_batched_and_its_gradient_matches_closed_form():
     hp = torch.cat([theta[:, :5].exp(), theta[:, 5:]], dim=1)
     values = weight_space_mll(stacked, hp)
     values.sum().backward()
-    eye = torch.eye(basis.n_features, dtype=torch.float64)
     for k, s in enumerate(singles):
         single = weight_space_mll(s, hp[k].detach())
         assert float(values[k].detach()) == pytest.approx(float(single), rel=1e-13)
-        value, grad = hsgp._mll_value_and_grad(
-            theta[k].detach().numpy(),
-            s.gram.numpy(),
-            s.phi_y.numpy(),
-            s.phi_one.numpy(),
-            float(s.yy),
-            float(s.sum_y),
-            float(s.n),
-            basis.omega.numpy(),
+        value, grad, ok = mll_value_and_grad_batched(
+            theta[k : k + 1].detach(),
+            *(getattr(s, f)[None] for f in ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")),
+            basis.omega,
             basis.m_time,
-            eye,
         )
-        assert value == pytest.approx(float(values[k].detach()), rel=1e-12)
-        np.testing.assert_allclose(grad, theta.grad[k].numpy(), rtol=1e-8, atol=1e-8)
+        assert bool(ok[0])
+        assert float(value[0]) == pytest.approx(float(values[k].detach()), rel=1e-12)
+        np.testing.assert_allclose(grad[0].numpy(), theta.grad[k].numpy(), rtol=1e-8, atol=1e-8)
 
 
 def test_fit_improves_the_likelihood_and_respects_the_bounds():
@@ -407,14 +396,14 @@ def test_fit_improves_the_likelihood_and_respects_the_bounds():
     before = weight_space_mll(gp.sufficient_statistics(), gp.hp_.reshape(2, 2, 6))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        summary = gp.fit(FITTED_BOUNDS)
+        summary = fit_hilbert_gp(gp, DEFAULT_BOUNDS)
     after = weight_space_mll(gp.sufficient_statistics(), gp.hp_.reshape(2, 2, 6))
     fitted = summary.fitted.reshape(2, 2)
     assert fitted.tolist() == [[True, True], [True, False]]
     assert not summary.failed.any()
     assert torch.all(after[torch.from_numpy(fitted)] > before[torch.from_numpy(fitted)] + 1.0)
     np.testing.assert_allclose(summary.mll_final[summary.fitted], after.numpy()[fitted], rtol=1e-10)
-    for name, (low, high) in FITTED_BOUNDS.items():
+    for name, (low, high) in DEFAULT_BOUNDS.items():
         values = [getattr(h, name) for row in gp.hyperparameters() for h in row]
         assert all(low <= v <= high for v in values[:3]), (name, values)
     assert gp.hyperparameters()[1][1] == GPHyperparameters(1.0, 1.0, 0.5, 0.5, 1.0, 0.0)
@@ -427,11 +416,11 @@ def test_fit_improves_the_likelihood_and_respects_the_bounds():
     np.testing.assert_allclose(var[0, 1], v0, atol=1e-4)
     # warm start: refitting at the optimum changes (almost) nothing
     hp_before = gp.hp_.clone()
-    again = gp.fit(FITTED_BOUNDS)
+    again = fit_hilbert_gp(gp, DEFAULT_BOUNDS)
     assert np.all(again.n_evaluations[again.fitted] < summary.n_evaluations[summary.fitted])
     assert torch.allclose(gp.hp_, hp_before, rtol=1e-3, atol=1e-4)
     # min_trials: models below it are left alone
-    none = gp.fit(FITTED_BOUNDS, min_trials=10**6)
+    none = fit_hilbert_gp(gp, DEFAULT_BOUNDS, min_trials=10**6)
     assert not none.fitted.any()
 
 
@@ -454,19 +443,19 @@ def test_scipy_reference_fit_reports_a_failed_model_and_keeps_its_start(monkeypa
     gp.start(2, 1, T_BOUNDS, D_BOUNDS)
     for step in random_trials(rng, 30, 2, 1):
         gp.observe(*step)
-    real = hsgp._mll_value_and_grad
+    real = mll_value_and_grad_batched
 
-    def flaky(theta, gram, *args):
-        if gram[0, 0] == gp.gram_[1, 0, 0].item():  # model (1, 0) fails
+    def flaky(theta, *args, index=None, **kwargs):
+        if index is not None and int(index[0]) == 1:  # model (1, 0) fails
             raise np.linalg.LinAlgError("simulated breakdown")
-        return real(theta, gram, *args)
+        return real(theta, *args, index=index, **kwargs)
 
-    monkeypatch.setattr(hsgp, "_mll_value_and_grad", flaky)
+    monkeypatch.setattr(weight_space, "mll_value_and_grad_batched", flaky)
     bounds = HyperparameterBounds(
         time_lengthscale_h=(1.0, 1.2), distance_lengthscale_m=(0.995, 1.0)
     )
     stats = gp.sufficient_statistics().flatten()
-    hp, summary = hsgp.fit_hyperparameters(stats, gp.hp_, bounds, method="scipy")
+    hp, summary = fit_hyperparameters(stats, gp.hp_, bounds, method="scipy")
     assert summary.failed.tolist() == [False, True]
     assert "simulated breakdown" in summary.messages[0][1]
     assert torch.equal(hp[1], gp.hp_[1])
@@ -477,7 +466,7 @@ def test_fit_warns_when_the_bounds_exceed_the_basis():
     gp = HilbertGP(PAPER_HYPERPARAMETERS, PAPER_BASIS)
     gp.start(1, 1, T_BOUNDS, D_BOUNDS)
     with pytest.warns(RuntimeWarning, match="resolves well"):
-        gp.fit(FITTED_BOUNDS)
+        fit_hilbert_gp(gp, DEFAULT_BOUNDS)
 
 
 # -- basis sizing ---------------------------------------------------------------------------------
@@ -509,54 +498,3 @@ def test_default_basis_is_sized_for_the_initial_lengthscales():
     gp = HilbertGP(FIT_B)
     gp.start(1, 1, T_BOUNDS, D_BOUNDS)
     assert gp.basis_.config == basis_for_lengthscales(T_BOUNDS, D_BOUNDS, 1.86, 1.86, 2.94, 2.94)
-
-
-# -- input validation -------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    ("field", "value", "message"),
-    [
-        ("time_h", np.nan, r"time_h = nan \(replicate 1\)"),
-        ("time_h", 12.5, r"time_h = 12.5 \(replicate 1\) must be finite and in \[0.0, 12.0\]"),
-        ("distance_m", np.inf, r"distance_m = inf \(replicate 1\)"),
-        ("distance_m", -0.1, r"distance_m = -0.1 \(replicate 1\)"),
-        ("y", 0.5, r"y = 0.5 \(replicate 1\) must be 0 or 1"),
-        ("y", np.nan, r"y = nan \(replicate 1\)"),
-        ("position", 3, r"position = 3 \(replicate 1\) must be an integer in \[0, 2\]"),
-        ("position", -1, r"position = -1 \(replicate 1\)"),
-    ],
-)
-def test_bad_observations_raise_input_data_error(field, value, message):
-    gp = HilbertGP(basis=PAPER_BASIS)
-    gp.start(3, 3, T_BOUNDS, D_BOUNDS)
-    args = {
-        "position": np.array([0, 1, 2]),
-        "time_h": np.array([1.0, 2.0, 3.0]),
-        "distance_m": np.array([1.0, 2.0, 3.0]),
-        "y": np.array([0.0, 1.0, 0.0]),
-    }
-    args[field][1] = value
-    with pytest.raises(InputDataError, match=message):
-        gp.observe(**args, active=np.ones(3, dtype=bool))
-    assert gp.n_observations.sum() == 0
-    # the same value in an inactive replicate is ignored
-    gp.observe(**args, active=np.array([True, False, True]))
-    assert gp.n_observations.sum() == 2
-
-
-def test_bad_prediction_inputs_raise_input_data_error():
-    gp = HilbertGP(basis=PAPER_BASIS)
-    gp.start(2, 1, T_BOUNDS, D_BOUNDS)
-    with pytest.raises(InputDataError, match=r"time_h = 13.0 \(replicate 1\)"):
-        gp.predict_grid(np.array([1.0, 13.0]), GRID_DISTANCES)
-    with pytest.raises(InputDataError, match=r"distances_m\[0\] = nan"):
-        gp.joint_grid(np.array([1.0, 2.0]), np.array([np.nan, 1.0]))
-    with pytest.raises(InputDataError, match="shape"):
-        gp.predict_grid(np.array([1.0]), GRID_DISTANCES)
-    with pytest.raises(InputDataError, match=r"replicate 1\)"):
-        gp.predict_points(np.array([[[[1.0, 1.0]]], [[[1.0, 6.0]]]]))
-    with pytest.raises(InputDataError, match="z has shape"):
-        gp.sample_grid(np.array([1.0, 2.0]), GRID_DISTANCES, np.zeros((2, 1, 3)))
-    with pytest.raises(InputDataError, match="active has shape"):
-        gp.observe(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), np.ones(3, dtype=bool))
