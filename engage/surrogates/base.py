@@ -53,12 +53,18 @@ from engage.surrogates.hyperparameters import (
 
 __all__ = [
     "HYPERPARAMETER_FIELDS",
+    "Moments",
     "PAPER_HYPERPARAMETERS",
     "CheckedSurrogate",
     "GPHyperparameters",
     "Surrogate",
     "WeightSpaceSampler",
 ]
+
+
+FloatArray = NDArray[np.float64]
+#: ``(mean, variance)`` or ``(mean, covariance)`` of a prediction.
+Moments = tuple[FloatArray, FloatArray]
 
 
 class Surrogate(ABC):
@@ -169,7 +175,7 @@ class CheckedSurrogate(Surrogate):
     ``ValueError`` subclasses, and each message names the field, the value and what is valid).
     An engine implements the hooks, which receive checked ``float64`` arrays:
 
-    - ``_start(n_replicates, n_positions, time_bounds_h, distance_bounds_m)``;
+    - ``_start()``, after :meth:`start` has checked and stored the counts and the domain;
     - ``_observe(trials)`` with a :class:`~engage.surrogates.checks.Trials` of the active
       replicates (never empty);
     - ``_predict_grid(t, d)``, ``_joint_grid(t, d)``, ``_predict_points(x)``,
@@ -218,7 +224,7 @@ class CheckedSurrogate(Surrogate):
         self._shape = (n_rep, n_pos)
         self.time_bounds_h_ = time_bounds
         self.distance_bounds_m_ = distance_bounds
-        self._start(n_rep, n_pos, time_bounds, distance_bounds)
+        self._start()
 
     @property
     def n_replicates(self) -> int:
@@ -289,21 +295,17 @@ class CheckedSurrogate(Surrogate):
             return None, None
         return self.time_bounds_h_, self.distance_bounds_m_
 
-    def _checked_grid(
-        self, time_h: ArrayLike, distances_m: ArrayLike
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _checked_grid(self, time_h: ArrayLike, distances_m: ArrayLike) -> Moments:
         """``(time_h, distances_m)`` as checked ``float64`` arrays ``B`` and ``G``."""
         return checks.check_grid(
             time_h, distances_m, self._started()[0], *self._prediction_domain()
         )
 
-    def _checked_points(self, x: ArrayLike) -> NDArray[np.float64]:
+    def _checked_points(self, x: ArrayLike) -> FloatArray:
         """``x`` as a checked ``float64`` array ``B x P x n x 2``."""
         return checks.check_points(x, self._started(), *self._prediction_domain())
 
-    def predict_grid(
-        self, time_h: ArrayLike, distances_m: ArrayLike
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def predict_grid(self, time_h: ArrayLike, distances_m: ArrayLike) -> Moments:
         """Posterior mean and latent variance at ``(time_h[b], distances_m[g])``, ``B x P x G``.
 
         Raises:
@@ -312,9 +314,7 @@ class CheckedSurrogate(Surrogate):
         """
         return self._predict_grid(*self._checked_grid(time_h, distances_m))
 
-    def joint_grid(
-        self, time_h: ArrayLike, distances_m: ArrayLike
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def joint_grid(self, time_h: ArrayLike, distances_m: ArrayLike) -> Moments:
         """Posterior mean (``B x P x G``) and joint covariance (``B x P x G x G``) on the grid.
 
         Raises:
@@ -322,7 +322,7 @@ class CheckedSurrogate(Surrogate):
         """
         return self._joint_grid(*self._checked_grid(time_h, distances_m))
 
-    def predict_points(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def predict_points(self, x: ArrayLike) -> Moments:
         """Marginal posterior mean and latent variance at ``x`` (``B x P x n x 2``).
 
         Raises:
@@ -331,7 +331,7 @@ class CheckedSurrogate(Surrogate):
         """
         return self._predict_points(self._checked_points(x))
 
-    def joint_points(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def joint_points(self, x: ArrayLike) -> Moments:
         """Joint posterior at ``x`` (``B x P x q x 2``): mean ``B x P x q``, cov ``B x P x q x q``.
 
         Raises:
@@ -351,9 +351,7 @@ class CheckedSurrogate(Surrogate):
         checks.check_hyperparameter_grid(hyperparameters, self._started(), self.hyperparameter_rule)
         self._set_hyperparameters(hyperparameters)
 
-    def training_data(
-        self, replicate: int, position: int
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def training_data(self, replicate: int, position: int) -> Moments:
         """The trials of model ``(replicate, position)``, in order: ``x`` ``n x 2``, ``y`` ``n``.
 
         Raises:
@@ -365,41 +363,31 @@ class CheckedSurrogate(Surrogate):
     # -- the engine's hooks ----------------------------------------------------------------
 
     @abstractmethod
-    def _start(
-        self,
-        n_replicates: int,
-        n_positions: int,
-        time_bounds_h: tuple[float, float],
-        distance_bounds_m: tuple[float, float],
-    ) -> None:
-        """Create the engine's empty models (arguments checked)."""
+    def _start(self) -> None:
+        """Create the engine's empty models for :attr:`n_replicates` x :attr:`n_positions`.
+
+        Called by :meth:`start` once the counts, the domain (``time_bounds_h_``,
+        ``distance_bounds_m_``) and the initial hyperparameters are checked and stored.
+        """
 
     @abstractmethod
     def _observe(self, trials: checks.Trials) -> None:
         """Absorb the checked trials of the active replicates."""
 
     @abstractmethod
-    def _predict_grid(
-        self, t: NDArray[np.float64], d: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _predict_grid(self, t: FloatArray, d: FloatArray) -> Moments:
         """:meth:`predict_grid` on checked inputs."""
 
     @abstractmethod
-    def _joint_grid(
-        self, t: NDArray[np.float64], d: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _joint_grid(self, t: FloatArray, d: FloatArray) -> Moments:
         """:meth:`joint_grid` on checked inputs."""
 
     @abstractmethod
-    def _predict_points(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _predict_points(self, x: FloatArray) -> Moments:
         """:meth:`predict_points` on checked inputs."""
 
     @abstractmethod
-    def _joint_points(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _joint_points(self, x: FloatArray) -> Moments:
         """:meth:`joint_points` on checked inputs."""
 
     @abstractmethod
@@ -407,9 +395,7 @@ class CheckedSurrogate(Surrogate):
         """:meth:`set_hyperparameters` on checked hyperparameters."""
 
     @abstractmethod
-    def _training_data(
-        self, replicate: int, position: int
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _training_data(self, replicate: int, position: int) -> Moments:
         """:meth:`training_data` for a checked model index."""
 
 

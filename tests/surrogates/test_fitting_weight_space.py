@@ -58,7 +58,7 @@ def statistics(basis: HilbertBasis, data: list[tuple[np.ndarray, np.ndarray]]):
 
 
 def args_of(stats: SufficientStatistics) -> tuple:
-    return (*(getattr(stats, f) for f in FIELDS), stats.basis.omega, stats.basis.m_time)
+    return (stats,)
 
 
 def autograd_mll(s: SufficientStatistics, theta: torch.Tensor):
@@ -312,10 +312,10 @@ def test_a_model_whose_objective_fails_keeps_its_hyperparameters_and_warns(monke
     before = gp.hyperparameters()
     real = mll.mll_value_grad_and_hessian_batched
 
-    def flaky(theta, gram, *args, index=None, **kwargs):
-        value, grad, hess, ok = real(theta, gram, *args, index=index, **kwargs)
+    def flaky(theta, stats, index=None, **kwargs):
+        value, grad, hess, ok = real(theta, stats, index=index, **kwargs)
         rows = torch.arange(len(theta)) if index is None else index
-        broken = gram[rows, 0, 0] == gp.gram_[1, 0, 0].item()  # model (1, 0) fails
+        broken = stats.gram[rows, 0, 0] == gp.gram_[1, 0, 0].item()  # model (1, 0) fails
         return value.masked_fill(broken, -np.inf), grad, hess, ok & ~broken
 
     monkeypatch.setattr(newton, "mll_value_grad_and_hessian_batched", flaky)

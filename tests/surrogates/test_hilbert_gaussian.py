@@ -375,12 +375,7 @@ def test_weight_space_mll_is_batched_and_its_gradient_matches_closed_form():
     for k, s in enumerate(singles):
         single = weight_space_mll(s, hp[k].detach())
         assert float(values[k].detach()) == pytest.approx(float(single), rel=1e-13)
-        value, grad, ok = mll_value_and_grad_batched(
-            theta[k : k + 1].detach(),
-            *(getattr(s, f)[None] for f in ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")),
-            basis.omega,
-            basis.m_time,
-        )
+        value, grad, ok = mll_value_and_grad_batched(theta[k : k + 1].detach(), s.flatten())
         assert bool(ok[0])
         assert float(value[0]) == pytest.approx(float(values[k].detach()), rel=1e-12)
         np.testing.assert_allclose(grad[0].numpy(), theta.grad[k].numpy(), rtol=1e-8, atol=1e-8)

@@ -83,18 +83,12 @@ class ExactIncrementalGP(CheckedSurrogate):
         self.max_cached_grids = max_cached_grids
 
     # -- lifecycle -------------------------------------------------------------------------
-    def _start(
-        self,
-        n_replicates: int,
-        n_positions: int,
-        time_bounds_h: tuple[float, float],
-        distance_bounds_m: tuple[float, float],
-    ) -> None:
+    def _start(self) -> None:
         """Create ``n_replicates x n_positions`` empty models (the GP prior)."""
         max_grids = check_count("max_cached_grids", self.max_cached_grids)
         self.models_ = [
-            [CholeskyGP(self.initial_hyperparameters, max_grids) for _ in range(n_positions)]
-            for _ in range(n_replicates)
+            [CholeskyGP(self.initial_hyperparameters, max_grids) for _ in range(self.n_positions)]
+            for _ in range(self.n_replicates)
         ]
 
     # -- observe ---------------------------------------------------------------------------

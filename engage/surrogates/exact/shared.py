@@ -289,13 +289,7 @@ class SharedPositionGP(CheckedSurrogate):
         self.max_cached_grids = max_cached_grids
 
     # -- lifecycle -------------------------------------------------------------------------
-    def _start(
-        self,
-        n_replicates: int,
-        n_positions: int,
-        time_bounds_h: tuple[float, float],
-        distance_bounds_m: tuple[float, float],
-    ) -> None:
+    def _start(self) -> None:
         """Create ``n_replicates`` empty shared models over ``n_positions`` positions (the prior).
 
         Raises:
@@ -304,8 +298,8 @@ class SharedPositionGP(CheckedSurrogate):
         rho = _check_correlation(self.position_correlation)
         max_grids = check_count("max_cached_grids", self.max_cached_grids)
         self.models_ = [
-            _SharedGP(self.initial_hyperparameters, n_positions, rho, max_grids)
-            for _ in range(n_replicates)
+            _SharedGP(self.initial_hyperparameters, self.n_positions, rho, max_grids)
+            for _ in range(self.n_replicates)
         ]
 
     # -- observe ---------------------------------------------------------------------------

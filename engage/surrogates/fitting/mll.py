@@ -219,14 +219,14 @@ def _value_and_grad_chunk(
 
 def _evaluate(
     theta: Tensor,
-    stats: tuple[Tensor, ...],
-    omega: Tensor,
-    m_time: int,
+    stats: SufficientStatistics,
     index: Tensor | None,
     chunk_size: int,
     hessian: bool,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
     """Chunked evaluation of :func:`_value_and_grad_chunk` over ``K`` models."""
+    omega, m_time = stats.basis.omega, stats.basis.m_time
+    fields = (stats.gram, stats.phi_y, stats.phi_one, stats.yy, stats.sum_y, stats.n)
     theta = torch.as_tensor(theta, dtype=DTYPE)
     count = theta.shape[0]
     value = torch.empty(count, dtype=DTYPE)
@@ -237,7 +237,7 @@ def _evaluate(
         part = slice(start, min(start + chunk_size, count))
         rows = torch.arange(part.start, part.stop) if index is None else index[part]
         v, g, o, h = _value_and_grad_chunk(
-            theta[part], *(t[rows] for t in stats), omega, m_time, hessian
+            theta[part], *(t[rows] for t in fields), omega, m_time, hessian
         )
         value[part], grad[part], ok[part] = v, g, o
         if hess is not None and h is not None:
@@ -247,14 +247,7 @@ def _evaluate(
 
 def mll_value_and_grad_batched(
     theta: Tensor,
-    gram: Tensor,
-    phi_y: Tensor,
-    phi_one: Tensor,
-    yy: Tensor,
-    sum_y: Tensor,
-    n: Tensor,
-    omega: Tensor,
-    m_time: int,
+    stats: SufficientStatistics,
     *,
     index: Tensor | None = None,
     chunk_size: int = CHUNK,
@@ -284,14 +277,8 @@ def mll_value_and_grad_batched(
 
     Args:
         theta: ``K x 6`` log-hyperparameters (``c`` linear), float64.
-        gram: ``Phi^T Phi``, ``N x M x M`` (``N = K`` without ``index``).
-        phi_y: ``Phi^T y``, ``N x M``.
-        phi_one: ``Phi^T 1``, ``N x M``.
-        yy: ``y^T y``, ``N``.
-        sum_y: ``sum y``, ``N``.
-        n: Numbers of trials, ``N``.
-        omega: The basis' ``M`` frequencies, ``m_time`` time ones first.
-        m_time: Number of time features.
+        stats: Statistics with one batch axis ``N`` (``N = K`` without ``index``; see
+            :meth:`~engage.surrogates.hilbert.statistics.SufficientStatistics.flatten`).
         index: Optional ``K`` rows of the statistics to use (model ``k`` is row ``index[k]``),
             so that a subset is evaluated without copying the whole ``gram``.
         chunk_size: Models per batched linear-algebra call.
@@ -306,27 +293,17 @@ def mll_value_and_grad_batched(
         >>> x = torch.tensor([[1.0, 2.0], [6.0, 3.0], [9.0, 1.0]], dtype=torch.float64)
         >>> s = SufficientStatistics.from_data(basis, x, torch.tensor([1.0, 0.0, 1.0]))
         >>> theta = torch.tensor([[0.0, 0.0, -0.7, -0.7, 0.7, 0.0]], dtype=torch.float64)
-        >>> value, grad, ok = mll_value_and_grad_batched(
-        ...     theta, s.gram[None], s.phi_y[None], s.phi_one[None], s.yy[None], s.sum_y[None],
-        ...     s.n[None], basis.omega, basis.m_time)
+        >>> value, grad, ok = mll_value_and_grad_batched(theta, s.flatten())
         >>> value.shape, grad.shape, ok.tolist()
         (torch.Size([1]), torch.Size([1, 6]), [True])
     """
-    stats = (gram, phi_y, phi_one, yy, sum_y, n)
-    value, grad, ok, _ = _evaluate(theta, stats, omega, m_time, index, chunk_size, False)
+    value, grad, ok, _ = _evaluate(theta, stats, index, chunk_size, False)
     return value, grad, ok
 
 
 def mll_value_grad_and_hessian_batched(
     theta: Tensor,
-    gram: Tensor,
-    phi_y: Tensor,
-    phi_one: Tensor,
-    yy: Tensor,
-    sum_y: Tensor,
-    n: Tensor,
-    omega: Tensor,
-    m_time: int,
+    stats: SufficientStatistics,
     *,
     index: Tensor | None = None,
     chunk_size: int = CHUNK,
@@ -352,21 +329,13 @@ def mll_value_grad_and_hessian_batched(
 
     Args:
         theta: ``K x 6`` log-hyperparameters.
-        gram: ``Phi^T Phi``, ``N x M x M``.
-        phi_y: ``Phi^T y``, ``N x M``.
-        phi_one: ``Phi^T 1``, ``N x M``.
-        yy: ``y^T y``, ``N``.
-        sum_y: ``sum y``, ``N``.
-        n: Numbers of trials, ``N``.
-        omega: The basis' ``M`` frequencies.
-        m_time: Number of time features.
+        stats: Statistics with one batch axis ``N``.
         index: Optional ``K`` rows of the statistics to use.
         chunk_size: Models per batched linear-algebra call.
 
     Returns:
         ``(value K, grad K x 6, hess K x 6 x 6, ok K)``; ``hess`` is meaningless where not ``ok``.
     """
-    stats = (gram, phi_y, phi_one, yy, sum_y, n)
-    value, grad, ok, hess = _evaluate(theta, stats, omega, m_time, index, chunk_size, True)
+    value, grad, ok, hess = _evaluate(theta, stats, index, chunk_size, True)
     assert hess is not None
     return value, grad, hess, ok

@@ -170,9 +170,7 @@ def fit_batched(
         raise ConfigError(f"hessian = {hessian!r} is unknown; valid: 'exact', 'bfgs'")
     newton = hessian == "exact"
     flat = stats.flatten()
-    gram, phi_y, phi_one = flat.gram, flat.phi_y, flat.phi_one
-    yy, sum_y, n = flat.yy, flat.sum_y, flat.n
-    omega, m_time = stats.basis.omega, stats.basis.m_time
+    n = flat.n
     count = n.shape[0]
     low = torch.as_tensor(low, dtype=DTYPE).expand(count, N_THETA)
     high = torch.as_tensor(high, dtype=DTYPE).expand(count, N_THETA)
@@ -187,7 +185,6 @@ def fit_batched(
         The Hessian is computed for the models flagged in ``with_hessian`` (none if ``None``).
         The objective functions are looked up at call time.
         """
-        args = (gram, phi_y, phi_one, yy, sum_y, n, omega, m_time)
         size = points.shape[0]
         value = torch.empty(size, dtype=DTYPE)
         grad = torch.empty(size, N_THETA, dtype=DTYPE)
@@ -198,14 +195,14 @@ def fit_batched(
             hess = torch.zeros(size, N_THETA, N_THETA, dtype=DTYPE)
             part = torch.nonzero(with_hessian).flatten()
             v, gr, h, o = mll_value_grad_and_hessian_batched(
-                points[part], *args, index=rows[part], chunk_size=chunk_size
+                points[part], flat, index=rows[part], chunk_size=chunk_size
             )
             value[part], grad[part], hess[part], ok[part] = v, gr, h, o
             plain = ~with_hessian
         if bool(plain.any()):
             part = torch.nonzero(plain).flatten()
             v, gr, o = mll_value_and_grad_batched(
-                points[part], *args, index=rows[part], chunk_size=chunk_size
+                points[part], flat, index=rows[part], chunk_size=chunk_size
             )
             value[part], grad[part], ok[part] = v, gr, o
         ok = ok & torch.isfinite(value) & torch.isfinite(grad).all(-1)

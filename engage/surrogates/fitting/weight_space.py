@@ -185,7 +185,6 @@ def fit_hyperparameters(
         converged[good] = fit.converged.numpy()[~bad]
         thetas[:, :5] = np.exp(thetas[:, :5])
         result[good] = np.clip(thetas[~bad], natural_low, natural_high)
-    statistics = tuple(getattr(flat, f) for f in ("gram", "phi_y", "phi_one", "yy", "sum_y", "n"))
     for k in index if method == "scipy" else ():
         row = torch.tensor([int(k)])
         scale = 1.0 / n[k]
@@ -194,11 +193,7 @@ def fit_hyperparameters(
             theta: NDArray[np.float64], row: Tensor = row
         ) -> tuple[float, NDArray[np.float64]]:
             value, grad, ok = mll_value_and_grad_batched(
-                torch.from_numpy(np.asarray(theta, dtype=np.float64).reshape(1, 6)),
-                *statistics,
-                stats.basis.omega,
-                stats.basis.m_time,
-                index=row,
+                torch.from_numpy(np.asarray(theta, dtype=np.float64).reshape(1, 6)), flat, index=row
             )
             if not bool(ok[0]):
                 raise np.linalg.LinAlgError("I + D G D / sigma^2 is not positive definite")

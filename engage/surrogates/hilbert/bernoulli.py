@@ -178,15 +178,9 @@ class BernoulliHilbertGP(BasisSurrogate):
 
     # -- lifecycle -------------------------------------------------------------------------
 
-    def _start(
-        self,
-        n_replicates: int,
-        n_positions: int,
-        time_bounds_h: tuple[float, float],
-        distance_bounds_m: tuple[float, float],
-    ) -> None:
+    def _start(self) -> None:
         """Create empty models (the prior) for ``n_replicates x n_positions``."""
-        self._start_basis(n_replicates, n_positions, time_bounds_h, distance_bounds_m)
+        self._start_basis()
         self._reset_to_prior()
 
     def _reset_to_prior(self) -> None:

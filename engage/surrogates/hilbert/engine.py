@@ -87,15 +87,10 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         self.initial_hyperparameters = hyperparameters
         self.basis = basis
 
-    def _start_basis(
-        self,
-        n_replicates: int,
-        n_positions: int,
-        time_bounds_h: tuple[float, float],
-        distance_bounds_m: tuple[float, float],
-    ) -> int:
+    def _start_basis(self) -> int:
         """Build the basis, the hyperparameter rows, the log and the grid caches; return ``K``."""
         h = self.initial_hyperparameters
+        time_bounds_h, distance_bounds_m = self.time_bounds_h_, self.distance_bounds_m_
         config = self.basis
         if config is None:
             config = basis_for_lengthscales(
@@ -107,7 +102,7 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
                 h.distance_lengthscale_m,
             )
         self.basis_ = HilbertBasis(config, time_bounds_h, distance_bounds_m)
-        k = n_replicates * n_positions
+        k = self.n_replicates * self.n_positions
         self.hp_ = hyperparameter_tensor(h).expand(k, 6).clone()
         self.n_ = np.zeros(k, dtype=np.int64)
         self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []

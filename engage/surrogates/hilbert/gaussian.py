@@ -71,15 +71,9 @@ class HilbertGP(BasisSurrogate):
 
     # -- lifecycle -----------------------------------------------------------------------
 
-    def _start(
-        self,
-        n_replicates: int,
-        n_positions: int,
-        time_bounds_h: tuple[float, float],
-        distance_bounds_m: tuple[float, float],
-    ) -> None:
+    def _start(self) -> None:
         """Create empty models (the prior) for ``n_replicates x n_positions``."""
-        k = self._start_basis(n_replicates, n_positions, time_bounds_h, distance_bounds_m)
+        k = self._start_basis()
         m = self.basis_.n_features
         self.gram_ = torch.zeros(k, m, m, dtype=DTYPE)
         self.phi_y_ = torch.zeros(k, m, dtype=DTYPE)
