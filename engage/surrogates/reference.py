@@ -3,8 +3,8 @@
 Use this module to *check* an engine against GPyTorch (:func:`reference_predict`,
 :func:`reference_joint`) and to evaluate the exact marginal log likelihood (:func:`exact_mll`);
 fitting by it is :func:`engage.surrogates.fitting.exact.fit_exact`, on :func:`additive_model`.
-Do not use it inside the per-trial loop: rebuilding a GPyTorch model per trial costs hundreds of
-times more than :class:`engage.surrogates.exact.independent.ExactIncrementalGP`.
+Do not use it inside the per-trial loop: it rebuilds a GPyTorch model, ``O(n^3)`` per trial,
+where :class:`engage.surrogates.exact.independent.ExactIncrementalGP` appends a row in ``O(n^2)``.
 
 Every computation here runs under :func:`exact_settings`, so results never depend on whether
 botorch has been imported (importing botorch changes GPyTorch's global defaults; without it,

@@ -10,7 +10,7 @@ TIME_BOUNDS = (0.0, 12.0)
 DISTANCE_BOUNDS = (0.0, 5.0)
 GRID = np.linspace(0.0, 5.0, 51)
 
-#: Typical marginal-likelihood fit on this kind of data (NOTES-performance Sec. 4, "fit A"):
+#: Typical marginal-likelihood fit on this kind of data ("fit A" of weight_space_data.py):
 #: long distance lengthscale, small noise -- a worse-conditioned K than the paper preset.
 FITTED = GPHyperparameters(
     time_lengthscale_h=3.44,

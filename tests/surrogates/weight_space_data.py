@@ -9,7 +9,7 @@ from engage.surrogates.hyperparameters import GPHyperparameters
 T_BOUNDS = (0.0, 12.0)
 D_BOUNDS = (0.0, 5.0)
 
-#: Marginal-likelihood fits on this kind of data (NOTES-performance.md Sec. 4).
+#: Marginal-likelihood fits on this kind of data (Bernoulli outcomes on the paper's domain).
 FIT_A = GPHyperparameters(3.44, 7.84, 0.026, 0.67, 0.176, 0.3)
 FIT_B = GPHyperparameters(1.86, 2.94, 0.012, 0.11, 0.174, 0.3)
 #: The median fit of paper-mixed on the paper scenario after 30 days (40 replicates x 3 positions).

@@ -264,15 +264,14 @@ class SharedPositionGP(CheckedSurrogate):
     Example:
         >>> import numpy as np
         >>> gp = SharedPositionGP(position_correlation=0.5)
-        >>> gp.start(n_replicates=1, n_positions=2, time_bounds_h=(0.0, 12.0),
-        ...          distance_bounds_m=(0.0, 5.0))
-        >>> gp.observe(np.array([1]), np.array([2.0]), np.array([1.0]), np.array([1.0]),
-        ...            np.array([True]))
-        >>> mean, var = gp.predict_grid(np.array([2.0]), np.array([1.0, 5.0]))
-        >>> mean.shape
-        (1, 2, 2)
-        >>> np.round(mean[0], 4).tolist(), np.round(var[0], 4).tolist()
-        ([[0.1667, 0.0834], [0.3333, 0.1667]], [[0.9167, 0.9792], [0.6667, 0.9166]])
+        >>> gp.start(1, 2, (0.0, 12.0), (0.0, 5.0))
+        >>> one = np.ones(1)
+        >>> gp.observe(one.astype(int), 2.0 * one, one, one, one.astype(bool))  # at position 1
+        >>> mean, var = gp.predict_grid(2.0 * one, np.array([1.0, 5.0]))
+        >>> np.round(mean[0], 4).tolist()  # position 0 learns half as much as position 1
+        [[0.1667, 0.0834], [0.3333, 0.1667]]
+        >>> np.round(var[0], 4).tolist()
+        [[0.9167, 0.9792], [0.6667, 0.9166]]
     """
 
     hyperparameter_rule = EXACT_RULE

@@ -86,8 +86,7 @@ def fit_exact(
     Note:
         On a few cores, run one thread per process (``OMP_NUM_THREADS=1
         OPENBLAS_NUM_THREADS=1``, or ``torch.set_num_threads(1)``): torch's OpenMP threads and
-        OpenBLAS's threads, left spinning by numpy calls, compete for the cores and made fits
-        about 10x slower on a 2-core machine.
+        OpenBLAS's threads, left spinning by numpy calls, compete for the cores.
     """
     from botorch.exceptions.errors import ModelFittingError as BotorchFittingError
     from botorch.exceptions.warnings import OptimizationWarning

@@ -38,7 +38,7 @@ _LOG_2PI = math.log(2.0 * math.pi)
 N_THETA = 6
 
 #: Models per batched linear-algebra call. A chunk of ``32 x 91 x 91`` float64 matrices (2 MB)
-#: stays in a core's L2 cache; one call over all 900 models is about 2x slower (memory-bound).
+#: stays in a core's L2 cache; one call over all models would be memory-bound.
 CHUNK = 32
 
 #: Floor on ``log Lambda_j``: ``Lambda^-1`` enters the factorised matrix, and below ``e^-600`` a

@@ -129,9 +129,9 @@ def fit_batched(
         theta0: Starting points ``K x 6`` (clipped into the box).
         low: Lower bounds, ``6`` or ``K x 6``, in ``theta``'s units (log for the first five).
         high: Upper bounds, likewise.
-        hessian: ``"exact"`` (the default: Newton with
-            :func:`mll_value_grad_and_hessian_batched`, about 1.3x the cost of an evaluation of
-            :func:`mll_value_and_grad_batched`, a fifth of BFGS's evaluations) or ``"bfgs"``.
+        hessian: ``"exact"`` (the default: Newton with the exact Hessian of
+            :func:`~engage.surrogates.fitting.mll.mll_value_grad_and_hessian_batched`, one more
+            ``M^3`` product per evaluation, a fifth of BFGS's evaluations) or ``"bfgs"``.
         max_iterations: Steps per model.
         pgtol: Projected-gradient tolerance (max-norm, on ``f = -log p / n``).
         ftol: Relative-decrease tolerance.

@@ -230,7 +230,7 @@ class BernoulliHilbertGP(BasisSurrogate):
         m = self.basis_.n_features
         block = max(8, (1 << 17) // (m * m))
         # One reused buffer: a fresh ~1 MB tensor per block is a new mmap, page-faulted on every
-        # call (measured 4x slower at M = 80).
+        # call.
         buffer = torch.empty(min(block, len(flat)), m, m, dtype=DTYPE)
         ws, betas, steps, log_cdfs = [], [], [], []
         for start in range(0, len(flat), block):
