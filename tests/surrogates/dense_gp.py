@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from engage.surrogates.hyperparameters import GPHyperparameters
@@ -40,3 +42,34 @@ def numpy_posterior(
     mean = hp.mean_constant + ks @ np.linalg.solve(ky, y - hp.mean_constant)
     cov = numpy_kernel(hp, x_test, x_test) - ks @ np.linalg.solve(ky, ks.T)
     return mean, cov
+
+
+def rbf(scale: float, lengthscale: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``scale exp(-(a - b)^2 / (2 lengthscale^2))``, ``len(a) x len(b)``."""
+    return scale * np.exp(-0.5 * (np.subtract.outer(a, b) / lengthscale) ** 2)
+
+
+def additive_kernel(hp: GPHyperparameters, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Eq. 2 on point sets ``a`` (``n x 2``) and ``b`` (``m x 2``)."""
+    return rbf(hp.time_outputscale, hp.time_lengthscale_h, a[:, 0], b[:, 0]) + rbf(
+        hp.distance_outputscale, hp.distance_lengthscale_m, a[:, 1], b[:, 1]
+    )
+
+
+def exact_posterior(x, y, xs, hp):
+    """Eqs 5-6 with a constant mean: mean and latent variance at ``xs``, dense Cholesky."""
+    k = additive_kernel(hp, x, x) + hp.noise_variance * np.eye(len(y))
+    k_star = additive_kernel(hp, xs, x)
+    chol = np.linalg.cholesky(k)
+    alpha = np.linalg.solve(chol.T, np.linalg.solve(chol, y - hp.mean_constant))
+    v = np.linalg.solve(chol, k_star.T)
+    prior_var = hp.time_outputscale + hp.distance_outputscale
+    return hp.mean_constant + k_star @ alpha, prior_var - (v * v).sum(0)
+
+
+def exact_log_marginal(x, y, hp):
+    """The exact log marginal likelihood by a dense Cholesky."""
+    k = additive_kernel(hp, x, x) + hp.noise_variance * np.eye(len(y))
+    chol = np.linalg.cholesky(k)
+    r = np.linalg.solve(chol, y - hp.mean_constant)
+    return -0.5 * r @ r - np.log(np.diag(chol)).sum() - 0.5 * len(y) * math.log(2 * math.pi)

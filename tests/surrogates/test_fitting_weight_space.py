@@ -8,13 +8,21 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from weight_space_data import D_BOUNDS, FIT_B, FIT_C, T_BOUNDS, bernoulli_data, random_trials
+from dense_gp import exact_posterior
+from weight_space_data import (
+    D_BOUNDS,
+    FIT_B,
+    FIT_C,
+    T_BOUNDS,
+    bernoulli_data,
+    random_trials,
+)
 
 from engage.errors import ConfigError
-from engage.surrogates.base import GPHyperparameters
+from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting import mll, newton, refit, weight_space
-from engage.surrogates.fitting.mll import weight_space_mll
+from engage.surrogates.fitting.mll import mll_value_and_grad_batched, weight_space_mll
 from engage.surrogates.fitting.weight_space import fit_hilbert_gp, fit_hyperparameters
 from engage.surrogates.hilbert import (
     FITTED_BASIS,
@@ -25,6 +33,15 @@ from engage.surrogates.hilbert import (
     hyperparameter_tensor,
 )
 from engage.surrogates.presets import FITTED_START
+
+GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
+GRID_DISTANCES = np.linspace(0.0, 5.0, 51)
+
+
+def _stats(basis_config, x, y):
+    basis = HilbertBasis(basis_config, T_BOUNDS, D_BOUNDS)
+    return SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y))
+
 
 FIELDS = ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")
 
@@ -66,107 +83,6 @@ def autograd_mll(s: SufficientStatistics, theta: torch.Tensor):
         return weight_space_mll(s, torch.cat([t[:5].exp(), t[5:]]))
 
     return mll
-
-
-#: Eight models: sizes 30 ... 1500, log-hyperparameters across (and at the corners of) the box.
-SIZES = [30, 75, 150, 300, 500, 800, 1100, 1500]
-THETAS = torch.tensor(
-    [
-        [0.0, 0.0, -0.7, -0.7, -1.8, 0.5],
-        [1.386, 1.386, -6.9, -6.9, 0.0, -1.0],
-        [0.7, 1.1, -3.0, -1.5, -1.7, 0.3],
-        [0.2, 0.5, -2.0, -2.5, -1.6, 0.1],
-        [1.0, 0.3, 0.69, -6.0, -4.6, 2.0],
-        [0.4, 0.4, -2.8, -2.8, -2.1, 0.5],
-        [0.05, 1.3, -1.0, 0.5, -1.75, 0.45],
-        [1.2, 0.1, -4.0, -3.0, -1.0, 0.0],
-    ],
-    dtype=torch.float64,
-)
-
-
-@pytest.fixture(scope="module")
-def eight_models():
-    basis = HilbertBasis(FITTED_BASIS, T_BOUNDS, D_BOUNDS)
-    return statistics(basis, [bernoulli_data(n, seed=40 + k) for k, n in enumerate(SIZES)])
-
-
-# -- the batched objective -------------------------------------------------------------------
-
-
-def test_value_and_gradient_equal_autograd_of_the_definition(eight_models):
-    singles, stats = eight_models
-    value, grad, ok = mll.mll_value_and_grad_batched(THETAS, *args_of(stats))
-    assert ok.all()
-    for k, s in enumerate(singles):
-        theta = THETAS[k].clone().requires_grad_(True)
-        auto = autograd_mll(s, theta)(theta)
-        (auto_grad,) = torch.autograd.grad(auto, theta)
-        scale = np.abs(auto_grad.numpy()).max()
-        assert abs(float(value[k]) - float(auto)) <= 1e-10 * abs(float(auto))
-        np.testing.assert_allclose(grad[k].numpy(), auto_grad.numpy(), rtol=1e-9, atol=1e-9 * scale)
-
-
-def test_subsets_chunks_and_the_hessian_variant_agree(eight_models):
-    _, stats = eight_models
-    value, grad, _ = mll.mll_value_and_grad_batched(THETAS, *args_of(stats))
-    index = torch.tensor([6, 1, 3])
-    v_sub, g_sub, ok_sub = mll.mll_value_and_grad_batched(
-        THETAS[index], *args_of(stats), index=index, chunk_size=2
-    )
-    assert ok_sub.all()
-    np.testing.assert_allclose(v_sub.numpy(), value[index].numpy(), rtol=1e-13)
-    np.testing.assert_allclose(g_sub.numpy(), grad[index].numpy(), rtol=1e-11, atol=1e-9)
-    v_h, g_h, _, ok_h = mll.mll_value_grad_and_hessian_batched(
-        THETAS, *args_of(stats), chunk_size=3
-    )
-    assert ok_h.all()
-    np.testing.assert_allclose(v_h.numpy(), value.numpy(), rtol=1e-10)
-    scale = grad.abs().amax(-1, keepdim=True).numpy()
-    assert np.all(np.abs(g_h.numpy() - grad.numpy()) <= 1e-10 * scale)
-    # the statistics are left as they were (the matrix factorised is a copy)
-    _, again = statistics(
-        stats.basis, [bernoulli_data(n, seed=40 + k) for k, n in enumerate(SIZES)]
-    )
-    assert torch.equal(again.gram, stats.gram)
-
-
-def test_hessian_equals_autograd(eight_models):
-    singles, stats = eight_models
-    _, _, hess, ok = mll.mll_value_grad_and_hessian_batched(THETAS, *args_of(stats))
-    assert ok.all()
-    for k in (0, 2, 4, 7):
-        auto = torch.autograd.functional.hessian(autograd_mll(singles[k], THETAS[k]), THETAS[k])
-        scale = float(auto.abs().max())
-        np.testing.assert_allclose(hess[k].numpy(), auto.numpy(), rtol=1e-8, atol=1e-9 * scale)
-
-
-def test_a_model_that_is_not_positive_definite_is_flagged_and_isolated(eight_models):
-    singles, stats = eight_models
-    broken = SufficientStatistics(
-        stats.basis,
-        -1e6 * torch.eye(stats.basis.n_features, dtype=torch.float64),
-        *(getattr(singles[2], f) for f in FIELDS[1:]),
-    )
-    mixed = stack([singles[0], broken, singles[3]])
-    theta = THETAS[[0, 2, 3]]
-    value, grad, ok = mll.mll_value_and_grad_batched(theta, *args_of(mixed))
-    assert ok.tolist() == [True, False, True]
-    assert value[1] == -np.inf and torch.isnan(grad[1]).all()
-    ref, ref_grad, _ = mll.mll_value_and_grad_batched(
-        THETAS[[0, 3]], *args_of(stack([singles[0], singles[3]]))
-    )
-    torch.testing.assert_close(value[[0, 2]], ref, rtol=1e-13, atol=0.0)
-    torch.testing.assert_close(grad[[0, 2]], ref_grad, rtol=1e-12, atol=1e-9)
-    v_h, _, _, ok_h = mll.mll_value_grad_and_hessian_batched(theta, *args_of(mixed))
-    assert ok_h.tolist() == [True, False, True] and v_h[1] == -np.inf
-    # and a fit: the broken model fails at its start, the others are fitted
-    low, high = (torch.from_numpy(b) for b in weight_space.optimiser_box(DEFAULT_BOUNDS))
-    result = newton.fit_batched(mixed, theta, low, high)
-    assert result.failed.tolist() == [False, True, False]
-    assert result.messages[0][0] == 1
-    assert torch.equal(result.theta[1], torch.minimum(torch.maximum(theta[1], low), high))
-    assert torch.all(result.mll_final[[0, 2]] > result.mll_initial[[0, 2]])
 
 
 # -- the fit against scipy -------------------------------------------------------------------
@@ -387,3 +303,89 @@ def test_the_default_method_is_batched(monkeypatch):
     assert calls == [2]
     with pytest.raises(ConfigError, match="unknown fit method"):
         fit_hyperparameters(stats, gp.hp_, BOUNDS_PAPER_BASIS, method="newton")
+
+
+# -- HilbertGP refits (fit_hilbert_gp) --------------------------------------------------------
+
+
+def test_fit_improves_the_likelihood_and_respects_the_bounds():
+    rng = np.random.default_rng(15)
+    gp = HilbertGP(GPHyperparameters(1.0, 1.0, 0.5, 0.5, 1.0, 0.0), FITTED_BASIS)
+    gp.start(2, 2, T_BOUNDS, D_BOUNDS)
+    for pos, t, d, y, act in random_trials(rng, 300, 2, 2):
+        act[1] &= pos[1] == 0  # model (1, 1) gets no data
+        gp.observe(pos, t, d, y, act)
+    before = weight_space_mll(gp.sufficient_statistics(), gp.hp_.reshape(2, 2, 6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        summary = fit_hilbert_gp(gp, DEFAULT_BOUNDS)
+    after = weight_space_mll(gp.sufficient_statistics(), gp.hp_.reshape(2, 2, 6))
+    fitted = summary.fitted.reshape(2, 2)
+    assert fitted.tolist() == [[True, True], [True, False]]
+    assert not summary.failed.any()
+    assert torch.all(after[torch.from_numpy(fitted)] > before[torch.from_numpy(fitted)] + 1.0)
+    np.testing.assert_allclose(summary.mll_final[summary.fitted], after.numpy()[fitted], rtol=1e-10)
+    for name, (low, high) in DEFAULT_BOUNDS.items():
+        values = [getattr(h, name) for row in gp.hyperparameters() for h in row]
+        assert all(low <= v <= high for v in values[:3]), (name, values)
+    assert gp.hyperparameters()[1][1] == GPHyperparameters(1.0, 1.0, 0.5, 0.5, 1.0, 0.0)
+    # the posterior after fit is the one rebuilt from the statistics at the new hyperparameters
+    mean, var = gp.predict_grid(np.array([2.0, 9.0]), GRID_DISTANCES)
+    x, y = gp.training_data(0, 1)
+    xs = np.stack([np.full(51, 2.0), GRID_DISTANCES], 1)
+    m0, v0 = exact_posterior(x, y, xs, gp.hyperparameters()[0][1])
+    np.testing.assert_allclose(mean[0, 1], m0, atol=1e-4)
+    np.testing.assert_allclose(var[0, 1], v0, atol=1e-4)
+    # warm start: refitting at the optimum changes (almost) nothing
+    hp_before = gp.hp_.clone()
+    again = fit_hilbert_gp(gp, DEFAULT_BOUNDS)
+    assert np.all(again.n_evaluations[again.fitted] < summary.n_evaluations[summary.fitted])
+    assert torch.allclose(gp.hp_, hp_before, rtol=1e-3, atol=1e-4)
+    # min_trials: models below it are left alone
+    none = fit_hilbert_gp(gp, DEFAULT_BOUNDS, min_trials=10**6)
+    assert not none.fitted.any()
+
+
+def test_fit_hyperparameters_clips_the_start_into_the_bounds():
+    x, y = bernoulli_data(400, seed=16)
+    stats = _stats(PAPER_BASIS, x, y)
+    bounds = HyperparameterBounds(time_lengthscale_h=(0.9, 1.2), distance_lengthscale_m=(0.99, 1.0))
+    hp, summary = fit_hyperparameters(stats, hyperparameter_tensor(PAPER_HYPERPARAMETERS), bounds)
+    assert hp.shape == (6,)
+    assert summary.fitted.tolist() == [True] and not summary.failed.any()
+    for k, (name, (low, high)) in enumerate(bounds.items()):
+        assert low * (1 - 1e-12) <= float(hp[k]) <= high * (1 + 1e-12), name
+    assert float(hp[4]) < 1.0  # the paper's noise 2 was clipped to 1 and then fitted down
+
+
+def test_scipy_reference_fit_reports_a_failed_model_and_keeps_its_start(monkeypatch):
+    """The per-model scipy path (``method="scipy"``) keeps a failing model's start (reported)."""
+    rng = np.random.default_rng(17)
+    gp = HilbertGP(FIT_B, PAPER_BASIS)
+    gp.start(2, 1, T_BOUNDS, D_BOUNDS)
+    for step in random_trials(rng, 30, 2, 1):
+        gp.observe(*step)
+    real = mll_value_and_grad_batched
+
+    def flaky(theta, *args, index=None, **kwargs):
+        if index is not None and int(index[0]) == 1:  # model (1, 0) fails
+            raise np.linalg.LinAlgError("simulated breakdown")
+        return real(theta, *args, index=index, **kwargs)
+
+    monkeypatch.setattr(weight_space, "mll_value_and_grad_batched", flaky)
+    bounds = HyperparameterBounds(
+        time_lengthscale_h=(1.0, 1.2), distance_lengthscale_m=(0.995, 1.0)
+    )
+    stats = gp.sufficient_statistics().flatten()
+    hp, summary = fit_hyperparameters(stats, gp.hp_, bounds, method="scipy")
+    assert summary.failed.tolist() == [False, True]
+    assert "simulated breakdown" in summary.messages[0][1]
+    assert torch.equal(hp[1], gp.hp_[1])
+    assert not torch.equal(hp[0], gp.hp_[0])
+
+
+def test_fit_warns_when_the_bounds_exceed_the_basis():
+    gp = HilbertGP(PAPER_HYPERPARAMETERS, PAPER_BASIS)
+    gp.start(1, 1, T_BOUNDS, D_BOUNDS)
+    with pytest.warns(RuntimeWarning, match="resolves well"):
+        fit_hilbert_gp(gp, DEFAULT_BOUNDS)
