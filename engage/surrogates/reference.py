@@ -103,7 +103,8 @@ class AdditiveGP(ExactGP):
         train_x: ``n x 2`` training inputs ``(time_h, distance_m)``.
         train_y: ``n`` training outcomes.
         bounds: if given, every hyperparameter gets an ``Interval`` constraint from it, enforced
-            by the optimiser's box (for fitting, see :func:`fit_exact`); otherwise lengthscales
+            by the optimiser's box (for fitting, see
+            :func:`engage.surrogates.fitting.exact.fit_exact`); otherwise lengthscales
             and outputscales are only positive, the mean is free and the noise is above
             :data:`NOISE_FLOOR`.
     """

@@ -422,5 +422,5 @@ def test_refit_fits_the_models_with_enough_trials(make, name):
 
 
 def test_refit_of_an_unregistered_type_is_an_error():
-    with pytest.raises(TypeError, match="no hyperparameter fit"):
+    with pytest.raises(ConfigError, match="int has no registered hyperparameter fit"):
         refit_function(int)

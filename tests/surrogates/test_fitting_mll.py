@@ -10,10 +10,14 @@ import torch
 from dense_gp import exact_log_marginal
 from weight_space_data import (
     D_BOUNDS,
+    FIELDS,
     FIT_B,
     FIT_C,
     T_BOUNDS,
     bernoulli_data,
+    stack,
+    statistics,
+    stats_of,
 )
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS
@@ -30,41 +34,6 @@ from engage.surrogates.hilbert import (
 
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
 GRID_DISTANCES = np.linspace(0.0, 5.0, 51)
-
-
-FIELDS = ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")
-
-
-def stack(singles: list[SufficientStatistics]) -> SufficientStatistics:
-    return SufficientStatistics(
-        singles[0].basis, *(torch.stack([getattr(s, f) for s in singles]) for f in FIELDS)
-    )
-
-
-def flat_data(n: int, seed: int, p: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
-    """Outcomes that do not depend on the inputs: the outputscales fit to their lower bound."""
-    rng = np.random.default_rng(seed)
-    x = np.stack([rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)], axis=1)
-    return x, (rng.uniform(size=n) < p).astype(float)
-
-
-def wiggly_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """A surface with features narrower than the smallest allowed lengthscale (1 h)."""
-    rng = np.random.default_rng(seed)
-    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
-    p = 1.0 / (1.0 + np.exp(-3.0 * np.sin(2.5 * t) - 0.5 * (d - 2.0)))
-    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
-
-
-def statistics(basis: HilbertBasis, data: list[tuple[np.ndarray, np.ndarray]]):
-    singles = [
-        SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y)) for x, y in data
-    ]
-    return singles, stack(singles)
-
-
-def args_of(stats: SufficientStatistics) -> tuple:
-    return (stats,)
 
 
 def autograd_mll(s: SufficientStatistics, theta: torch.Tensor):
@@ -102,7 +71,7 @@ def eight_models():
 
 def test_value_and_gradient_equal_autograd_of_the_definition(eight_models):
     singles, stats = eight_models
-    value, grad, ok = mll.mll_value_and_grad_batched(THETAS, *args_of(stats))
+    value, grad, ok = mll.mll_value_and_grad_batched(THETAS, stats)
     assert ok.all()
     for k, s in enumerate(singles):
         theta = THETAS[k].clone().requires_grad_(True)
@@ -115,17 +84,15 @@ def test_value_and_gradient_equal_autograd_of_the_definition(eight_models):
 
 def test_subsets_chunks_and_the_hessian_variant_agree(eight_models):
     _, stats = eight_models
-    value, grad, _ = mll.mll_value_and_grad_batched(THETAS, *args_of(stats))
+    value, grad, _ = mll.mll_value_and_grad_batched(THETAS, stats)
     index = torch.tensor([6, 1, 3])
     v_sub, g_sub, ok_sub = mll.mll_value_and_grad_batched(
-        THETAS[index], *args_of(stats), index=index, chunk_size=2
+        THETAS[index], stats, index=index, chunk_size=2
     )
     assert ok_sub.all()
     np.testing.assert_allclose(v_sub.numpy(), value[index].numpy(), rtol=1e-13)
     np.testing.assert_allclose(g_sub.numpy(), grad[index].numpy(), rtol=1e-11, atol=1e-9)
-    v_h, g_h, _, ok_h = mll.mll_value_grad_and_hessian_batched(
-        THETAS, *args_of(stats), chunk_size=3
-    )
+    v_h, g_h, _, ok_h = mll.mll_value_grad_and_hessian_batched(THETAS, stats, chunk_size=3)
     assert ok_h.all()
     np.testing.assert_allclose(v_h.numpy(), value.numpy(), rtol=1e-10)
     scale = grad.abs().amax(-1, keepdim=True).numpy()
@@ -139,7 +106,7 @@ def test_subsets_chunks_and_the_hessian_variant_agree(eight_models):
 
 def test_hessian_equals_autograd(eight_models):
     singles, stats = eight_models
-    _, _, hess, ok = mll.mll_value_grad_and_hessian_batched(THETAS, *args_of(stats))
+    _, _, hess, ok = mll.mll_value_grad_and_hessian_batched(THETAS, stats)
     assert ok.all()
     for k in (0, 2, 4, 7):
         auto = torch.autograd.functional.hessian(autograd_mll(singles[k], THETAS[k]), THETAS[k])
@@ -156,15 +123,15 @@ def test_a_model_that_is_not_positive_definite_is_flagged_and_isolated(eight_mod
     )
     mixed = stack([singles[0], broken, singles[3]])
     theta = THETAS[[0, 2, 3]]
-    value, grad, ok = mll.mll_value_and_grad_batched(theta, *args_of(mixed))
+    value, grad, ok = mll.mll_value_and_grad_batched(theta, mixed)
     assert ok.tolist() == [True, False, True]
     assert value[1] == -np.inf and torch.isnan(grad[1]).all()
     ref, ref_grad, _ = mll.mll_value_and_grad_batched(
-        THETAS[[0, 3]], *args_of(stack([singles[0], singles[3]]))
+        THETAS[[0, 3]], stack([singles[0], singles[3]])
     )
     torch.testing.assert_close(value[[0, 2]], ref, rtol=1e-13, atol=0.0)
     torch.testing.assert_close(grad[[0, 2]], ref_grad, rtol=1e-12, atol=1e-9)
-    v_h, _, _, ok_h = mll.mll_value_grad_and_hessian_batched(theta, *args_of(mixed))
+    v_h, _, _, ok_h = mll.mll_value_grad_and_hessian_batched(theta, mixed)
     assert ok_h.tolist() == [True, False, True] and v_h[1] == -np.inf
     # and a fit: the broken model fails at its start, the others are fitted
     low, high = (torch.from_numpy(b) for b in weight_space.optimiser_box(DEFAULT_BOUNDS))
@@ -178,11 +145,6 @@ def test_a_model_that_is_not_positive_definite_is_flagged_and_isolated(eight_mod
 # -- the definition against the dense exact GP -----------------------------------------------
 
 
-def _stats(basis_config, x, y):
-    basis = HilbertBasis(basis_config, T_BOUNDS, D_BOUNDS)
-    return SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y))
-
-
 @pytest.mark.parametrize(
     ("hp", "config", "tolerance"),
     [
@@ -194,7 +156,7 @@ def _stats(basis_config, x, y):
 )
 def test_weight_space_mll_matches_exact_gp(hp, config, tolerance):
     x, y = bernoulli_data(1000, seed=12)
-    stats = _stats(config, x, y)
+    stats = stats_of(config, x, y)
     value = float(weight_space_mll(stats, hyperparameter_tensor(hp)))
     exact = exact_log_marginal(x, y, hp)
     assert abs(value - exact) < tolerance * abs(exact), (value, exact)

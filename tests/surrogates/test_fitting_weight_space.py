@@ -15,7 +15,11 @@ from weight_space_data import (
     FIT_C,
     T_BOUNDS,
     bernoulli_data,
+    flat_data,
     random_trials,
+    statistics,
+    stats_of,
+    wiggly_data,
 )
 
 from engage.errors import ConfigError
@@ -36,53 +40,6 @@ from engage.surrogates.presets import FITTED_START
 
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
 GRID_DISTANCES = np.linspace(0.0, 5.0, 51)
-
-
-def _stats(basis_config, x, y):
-    basis = HilbertBasis(basis_config, T_BOUNDS, D_BOUNDS)
-    return SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y))
-
-
-FIELDS = ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")
-
-
-def stack(singles: list[SufficientStatistics]) -> SufficientStatistics:
-    return SufficientStatistics(
-        singles[0].basis, *(torch.stack([getattr(s, f) for s in singles]) for f in FIELDS)
-    )
-
-
-def flat_data(n: int, seed: int, p: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
-    """Outcomes that do not depend on the inputs: the outputscales fit to their lower bound."""
-    rng = np.random.default_rng(seed)
-    x = np.stack([rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)], axis=1)
-    return x, (rng.uniform(size=n) < p).astype(float)
-
-
-def wiggly_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """A surface with features narrower than the smallest allowed lengthscale (1 h)."""
-    rng = np.random.default_rng(seed)
-    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
-    p = 1.0 / (1.0 + np.exp(-3.0 * np.sin(2.5 * t) - 0.5 * (d - 2.0)))
-    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
-
-
-def statistics(basis: HilbertBasis, data: list[tuple[np.ndarray, np.ndarray]]):
-    singles = [
-        SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y)) for x, y in data
-    ]
-    return singles, stack(singles)
-
-
-def args_of(stats: SufficientStatistics) -> tuple:
-    return (stats,)
-
-
-def autograd_mll(s: SufficientStatistics, theta: torch.Tensor):
-    def mll(t: torch.Tensor) -> torch.Tensor:
-        return weight_space_mll(s, torch.cat([t[:5].exp(), t[5:]]))
-
-    return mll
 
 
 # -- the fit against scipy -------------------------------------------------------------------
@@ -348,7 +305,7 @@ def test_fit_improves_the_likelihood_and_respects_the_bounds():
 
 def test_fit_hyperparameters_clips_the_start_into_the_bounds():
     x, y = bernoulli_data(400, seed=16)
-    stats = _stats(PAPER_BASIS, x, y)
+    stats = stats_of(PAPER_BASIS, x, y)
     bounds = HyperparameterBounds(time_lengthscale_h=(0.9, 1.2), distance_lengthscale_m=(0.99, 1.0))
     hp, summary = fit_hyperparameters(stats, hyperparameter_tensor(PAPER_HYPERPARAMETERS), bounds)
     assert hp.shape == (6,)

@@ -1,9 +1,11 @@
-"""Data and fits shared by the weight-space engine's tests (test_hsgp, test_batch_fit)."""
+"""Data, fits and statistics shared by the Hilbert engines' and their fits' tests."""
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 
+from engage.surrogates.hilbert import HilbertBasis, SufficientStatistics
 from engage.surrogates.hyperparameters import GPHyperparameters
 
 T_BOUNDS = (0.0, 12.0)
@@ -34,3 +36,42 @@ def random_trials(rng, n_steps: int, b: int, p: int):
             (rng.uniform(size=b) < 0.4).astype(float),
             rng.uniform(size=b) < 0.8,
         )
+
+
+def stats_of(basis_config, x, y) -> SufficientStatistics:
+    """The statistics of one model on ``basis_config`` over the test domain."""
+    basis = HilbertBasis(basis_config, T_BOUNDS, D_BOUNDS)
+    return SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y))
+
+
+FIELDS = ("gram", "phi_y", "phi_one", "yy", "sum_y", "n")
+
+
+def stack(singles: list[SufficientStatistics]) -> SufficientStatistics:
+    """Single-model statistics stacked into a batch of ``len(singles)``."""
+    return SufficientStatistics(
+        singles[0].basis, *(torch.stack([getattr(s, f) for s in singles]) for f in FIELDS)
+    )
+
+
+def flat_data(n: int, seed: int, p: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """Outcomes that do not depend on the inputs: the outputscales fit to their lower bound."""
+    rng = np.random.default_rng(seed)
+    x = np.stack([rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)], axis=1)
+    return x, (rng.uniform(size=n) < p).astype(float)
+
+
+def wiggly_data(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A surface with features narrower than the smallest allowed lengthscale (1 h)."""
+    rng = np.random.default_rng(seed)
+    t, d = rng.uniform(*T_BOUNDS, n), rng.uniform(*D_BOUNDS, n)
+    p = 1.0 / (1.0 + np.exp(-3.0 * np.sin(2.5 * t) - 0.5 * (d - 2.0)))
+    return np.stack([t, d], axis=1), (rng.uniform(size=n) < p).astype(float)
+
+
+def statistics(basis: HilbertBasis, data: list[tuple[np.ndarray, np.ndarray]]):
+    """Per-model statistics of ``data`` and their stacked batch."""
+    singles = [
+        SufficientStatistics.from_data(basis, torch.tensor(x), torch.tensor(y)) for x, y in data
+    ]
+    return singles, stack(singles)

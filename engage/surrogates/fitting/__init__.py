@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from engage.errors import ModelFittingError
+from engage.errors import ConfigError, ModelFittingError
 from engage.surrogates.base import Surrogate
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting.exact import fit_exact
@@ -61,11 +61,19 @@ def register_refit(engine: type) -> Callable[[RefitFunction], RefitFunction]:
 
 
 def refit_function(engine: type) -> RefitFunction:
-    """The fit :func:`refit` uses for surrogates of type ``engine`` (nearest registered base)."""
+    """The fit :func:`refit` uses for surrogates of type ``engine`` (nearest registered base).
+
+    Raises:
+        ConfigError: No base of ``engine`` has a registered fit.
+    """
     for cls in engine.__mro__:
         if cls in _REFITS:
             return _REFITS[cls]
-    raise TypeError(f"no hyperparameter fit is registered for {engine.__name__}")
+    registered = ", ".join(sorted(cls.__name__ for cls in _REFITS))
+    raise ConfigError(
+        f"surrogate type {engine.__name__} has no registered hyperparameter fit; "
+        f"registered: {registered} (and their subclasses)"
+    )
 
 
 def refit(

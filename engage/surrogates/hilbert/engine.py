@@ -11,6 +11,8 @@ subclass learns (``_start``, ``_observe``, ``_set_hyperparameters``) and keeps t
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
@@ -149,9 +151,9 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         self.hp_ = hp.clone()
         self._rebuild()
 
+    @abstractmethod
     def _rebuild(self) -> None:
         """Recompute the posteriors from the data under the current ``hp_``."""
-        raise NotImplementedError
 
     # -- prediction ----------------------------------------------------------------------------
 
