@@ -28,6 +28,7 @@ from scipy.linalg.blas import dtpsv
 from scipy.linalg.lapack import dtpttr, dtrttp
 
 from engage.surrogates.caches import GridCaches
+from engage.surrogates.checks import Trials
 from engage.surrogates.hyperparameters import GPHyperparameters
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "CholeskyGP",
     "ExactGridCache",
     "NumericalWarning",
+    "append_trials",
     "packed_size",
     "rbf",
     "warn_jitter",
@@ -368,13 +370,17 @@ class CholeskyGP:
         return mean, 0.5 * (cov + cov.T)
 
 
-def warn_jitter(engine: str, repaired: list[tuple[int, int | None, float]]) -> None:
+def warn_jitter(
+    engine: str, repaired: list[tuple[int, int | None, float]], stacklevel: int = 4
+) -> None:
     """One :class:`NumericalWarning` for the pivots that needed jitter.
 
     Args:
         engine: The engine's name, first in the message.
         repaired: ``(replicate, position, pivot^2 before jitter)``; position ``None`` for a
             refactorisation of a model shared by all positions.
+        stacklevel: Of the warning: the default points at the caller of the engine's public
+            method (which calls its hook, which calls this).
     """
     b, p, pivot = repaired[0]
     where = f"replicate {b}, position {p}" if p is not None else f"replicate {b} (refit)"
@@ -384,5 +390,25 @@ def warn_jitter(engine: str, repaired: list[tuple[int, int | None, float]]) -> N
         f"{PIVOT_TOLERANCE:g} x the prior variance (duplicate inputs with a small noise "
         f"variance?); added jitter {JITTER:g} x the prior variance{more}",
         NumericalWarning,
-        stacklevel=4,
+        stacklevel=stacklevel,
     )
+
+
+def append_trials(
+    engine: str, trials: Trials, append: Callable[[int, int, float, float, float], float | None]
+) -> None:
+    """Append each checked trial in order with ``append(b, p, t, d, y)``; one warning for jitter.
+
+    Args:
+        engine: The engine's name, for :func:`warn_jitter`.
+        trials: The active replicates' trials.
+        append: Adds one trial to the model of ``(b, p)``; returns the pivot before jitter if it
+            needed jitter, else ``None``.
+    """
+    repaired: list[tuple[int, int | None, float]] = []
+    for b, p, t, d, y in zip(*(a.tolist() for a in trials), strict=True):
+        pivot = append(b, p, t, d, y)
+        if pivot is not None:
+            repaired.append((b, p, pivot))
+    if repaired:
+        warn_jitter(engine, repaired, stacklevel=5)

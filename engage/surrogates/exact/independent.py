@@ -19,7 +19,12 @@ from numpy.typing import NDArray
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
 from engage.surrogates.checks import EXACT_RULE, Trials, check_count
-from engage.surrogates.exact.core import CholeskyGP, NumericalWarning, warn_jitter
+from engage.surrogates.exact.core import (
+    CholeskyGP,
+    NumericalWarning,
+    append_trials,
+    warn_jitter,
+)
 
 __all__ = ["ExactIncrementalGP", "NumericalWarning"]
 
@@ -98,13 +103,10 @@ class ExactIncrementalGP(CheckedSurrogate):
         Warns:
             NumericalWarning: if a new Cholesky pivot needed jitter.
         """
-        repaired: list[tuple[int, int | None, float]] = []
-        for b, p, t, d, y in zip(*(a.tolist() for a in trials), strict=True):
-            pivot = self.models_[b][p].append(t, d, y)
-            if pivot is not None:
-                repaired.append((b, p, pivot))
-        if repaired:
-            warn_jitter("ExactIncrementalGP", repaired)
+        models = self.models_
+        append_trials(
+            "ExactIncrementalGP", trials, lambda b, p, t, d, y: models[b][p].append(t, d, y)
+        )
 
     # -- predictions -----------------------------------------------------------------------
     def _each_model(

@@ -27,7 +27,13 @@ from numpy.typing import ArrayLike, NDArray
 from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
 from engage.surrogates.checks import EXACT_RULE, Trials, check_count
-from engage.surrogates.exact.core import CholeskyGP, ExactGridCache, rbf, warn_jitter
+from engage.surrogates.exact.core import (
+    CholeskyGP,
+    ExactGridCache,
+    append_trials,
+    rbf,
+    warn_jitter,
+)
 
 __all__ = ["SharedPositionGP"]
 
@@ -308,13 +314,10 @@ class SharedPositionGP(CheckedSurrogate):
         Warns:
             NumericalWarning: if a new Cholesky pivot needed jitter.
         """
-        repaired: list[tuple[int, int | None, float]] = []
-        for b, p, t, d, y in zip(*(a.tolist() for a in trials), strict=True):
-            pivot = self.models_[b].append(t, d, y, p)
-            if pivot is not None:
-                repaired.append((b, p, pivot))
-        if repaired:
-            warn_jitter("SharedPositionGP", repaired)
+        models = self.models_
+        append_trials(
+            "SharedPositionGP", trials, lambda b, p, t, d, y: models[b].append(t, d, y, p)
+        )
 
     # -- predictions -----------------------------------------------------------------------
     def _predict_grid(self, t: FloatArray, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
