@@ -224,7 +224,11 @@ class CheckedSurrogate(Surrogate):
         self._shape = (n_rep, n_pos)
         self.time_bounds_h_ = time_bounds
         self.distance_bounds_m_ = distance_bounds
-        self._start()
+        try:
+            self._start()
+        except BaseException:
+            del self._shape  # not started: a failed start leaves no half-built models in use
+            raise
 
     @property
     def n_replicates(self) -> int:

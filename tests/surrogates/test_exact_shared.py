@@ -341,8 +341,11 @@ def test_botorch_ucb_is_mean_plus_sqrt_beta_std():
 # -- configuration and numerical repair ---------------------------------------------------
 @pytest.mark.parametrize("rho", [-0.1, 1.5, float("nan"), "0.5", True, None])
 def test_correlation_outside_unit_interval_is_a_config_error(rho):
+    gp = SharedPositionGP(position_correlation=rho)
     with pytest.raises(ConfigError, match="position_correlation"):
-        SharedPositionGP(position_correlation=rho).start(1, 2, TIME_BOUNDS, DISTANCE_BOUNDS)
+        gp.start(1, 2, TIME_BOUNDS, DISTANCE_BOUNDS)
+    with pytest.raises(RuntimeError, match=r"call start\(\)"):  # a failed start starts nothing
+        gp.predict_grid(np.zeros(1), GRID)
 
 
 def test_duplicate_inputs_with_tiny_noise_get_jitter_and_a_warning():
