@@ -8,12 +8,12 @@ paths measured side by side:
   settings, :func:`engage.surrogates.reference.exact_settings`);
 - **BoTorch condition_on_observations** -- a ``SingleTaskGP`` conditioned on the new trial (chained
   from step to step, as a sequential loop would), then ``posterior``;
-- **exact incremental** -- :class:`~engage.surrogates.exact.ExactIncrementalGP`, one Cholesky row
+- **exact incremental** -- :class:`~engage.surrogates.ExactIncrementalGP`, one Cholesky row
   appended, grid prediction by the additive-kernel trick;
-- **fast (HSGP)** -- :class:`~engage.surrogates.hsgp.HilbertGP` with
-  :data:`~engage.surrogates.hsgp.PAPER_BASIS`, one replicate; and per replicate when 300
+- **fast (HSGP)** -- :class:`~engage.surrogates.HilbertGP` with
+  :data:`~engage.surrogates.PAPER_BASIS`, one replicate; and per replicate when 300
   replicates advance together (the way studies run it), with the paper basis and with
-  :data:`~engage.surrogates.hsgp.FITTED_BASIS` (the ``fitted`` preset's).
+  :data:`~engage.surrogates.FITTED_BASIS` (the ``fitted`` preset's).
 
 Each number is the median over ``repeats`` consecutive steps after a warm-up; ratios are to the
 rebuild measured in the same run. Run with one thread per process (``make bench`` sets it).
@@ -84,8 +84,8 @@ def bench_update_paths(
     sizes: Sequence[int] = (100, 400, 1600), repeats: int = 5, seed: int = 0
 ) -> list[BenchRow]:
     """Measure every path at every ``n``; see the module docstring."""
-    from engage.surrogates.base import PAPER_HYPERPARAMETERS as HP
-    from engage.surrogates.hsgp import FITTED_BASIS, PAPER_BASIS, HilbertGP
+    from engage.surrogates import FITTED_BASIS, PAPER_BASIS, HilbertGP
+    from engage.surrogates import PAPER_HYPERPARAMETERS as HP
 
     rng = np.random.default_rng(seed)
     grid = np.linspace(0.0, 5.0, GRID_POINTS)
@@ -122,9 +122,8 @@ def _bench_size(
     import torch
     from botorch.models import SingleTaskGP
 
-    from engage.surrogates.base import PAPER_HYPERPARAMETERS as HP
-    from engage.surrogates.exact import ExactIncrementalGP
-    from engage.surrogates.hsgp import PAPER_BASIS, HilbertGP
+    from engage.surrogates import PAPER_BASIS, ExactIncrementalGP, HilbertGP
+    from engage.surrogates import PAPER_HYPERPARAMETERS as HP
     from engage.surrogates.reference import (
         PARAMETER_NAMES,
         exact_settings,

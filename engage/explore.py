@@ -45,7 +45,7 @@ from engage.scenario import Scenario
 from engage.scenario_file import load_scenario
 from engage.simulation import SimulationConfig, simulate
 from engage.strategies import STRATEGIES, LearningStrategy, Strategy, strategy_from_label
-from engage.surrogates.presets import PRESETS
+from engage.surrogates import PRESETS
 
 __all__ = ["LEARNING_STRATEGIES", "Explorer", "ExplorerRun", "ExplorerWidget", "widgets"]
 

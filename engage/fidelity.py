@@ -1,6 +1,6 @@
 """Fidelity of the constant-cost engine: does it learn like the exact GP?
 
-Use these functions to check that a study run on :class:`~engage.surrogates.hsgp.HilbertGP` (the
+Use these functions to check that a study run on :class:`~engage.surrogates.HilbertGP` (the
 ``fast`` engine) says what the paper's exact GP would have said. Two questions, two tools:
 
 - :func:`compare_learning_curves` -- *outcomes*. Two logs of one strategy on the same replicates
@@ -40,8 +40,7 @@ from engage.analysis import mean_interval
 from engage.errors import ConfigError, LogFormatError
 from engage.logs import validate_log
 from engage.scenario import Scenario
-from engage.surrogates.base import Surrogate
-from engage.surrogates.presets import make_surrogate
+from engage.surrogates import Surrogate, make_surrogate
 from engage.threads import single_threaded
 
 __all__ = [
@@ -57,7 +56,7 @@ __all__ = [
 DEFAULT_MARGIN = 0.01
 
 #: The tolerance the constant-cost engine is built to meet against the exact GP
-#: (:mod:`engage.surrogates.hsgp`): drawn on :func:`engage.plots.fidelity.plot_posterior_error`.
+#: (:mod:`engage.surrogates.hilbert`): drawn on :func:`engage.plots.fidelity.plot_posterior_error`.
 POSTERIOR_TOLERANCE = 1e-4
 
 
@@ -402,10 +401,10 @@ def posterior_error_along_run(
     """Replay a trial log into the exact GP and the constant-cost engine; compare posteriors.
 
     The trials of each chosen replicate are fed, in order, to an
-    :class:`~engage.surrogates.exact.ExactIncrementalGP` and to a
-    :class:`~engage.surrogates.hsgp.HilbertGP` (both from :func:`make_surrogate` with
+    :class:`~engage.surrogates.ExactIncrementalGP` and to a
+    :class:`~engage.surrogates.HilbertGP` (both from :func:`make_surrogate` with
     ``preset``: the same hyperparameters, and for ``paper`` the
-    :data:`~engage.surrogates.hsgp.PAPER_BASIS`), all replicates batched together. At each
+    :data:`~engage.surrogates.PAPER_BASIS`), all replicates batched together. At each
     checkpoint -- after the same number ``n`` of trials in every replicate -- both are evaluated
     on an ``n_time x n_distance`` grid spanning the whole time x distance domain, for every
     position, and the largest absolute differences of the posterior mean and standard

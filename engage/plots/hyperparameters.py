@@ -25,8 +25,12 @@ from matplotlib.ticker import MaxNLocator
 
 from engage.hyperparameters import HYPERPARAMETER_LABELS, hyperparameter_bands
 from engage.plots.style import draw_band, position_colour
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates import (
+    DEFAULT_BOUNDS,
+    PAPER_HYPERPARAMETERS,
+    GPHyperparameters,
+    HyperparameterBounds,
+)
 
 __all__ = ["plot_hyperparameter_trajectories", "plot_paired_regret"]
 

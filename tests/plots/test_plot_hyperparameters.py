@@ -11,9 +11,8 @@ from engage.hyperparameters import HYPERPARAMETER_LABELS
 from engage.plots.hyperparameters import plot_hyperparameter_trajectories, plot_paired_regret
 from engage.simulation import SimulationConfig, simulate
 from engage.strategies import make_strategy
-from engage.surrogates import LearnerConfig
+from engage.surrogates import DEFAULT_BOUNDS, LearnerConfig
 from engage.surrogates.base import PAPER_HYPERPARAMETERS
-from engage.surrogates.fitting_bounds import DEFAULT_BOUNDS
 
 
 @pytest.fixture(autouse=True)
