@@ -7,7 +7,9 @@ Which to use:
   for single runs, for validation, and wherever exactness matters more than speed.
 - :class:`HilbertGP` -- the constant-cost engine: a reduced-rank Hilbert-space GP whose cost per
   trial does not grow with n, batched over replicates (torch). Matches the exact GP within 1e-4 on
-  the scenario's domain for lengthscales in its basis' range. Use it for studies.
+  the scenario's domain for lengthscales in its basis' range: the presets size the basis for each
+  scenario's domain from a domain-free :class:`BasisSpec` (a world that would need more than
+  192 basis functions is refused). Use it for studies.
 - :class:`SharedPositionGP` -- one exact GP per replicate across positions, with the kernel
   ``(s_t k_t + s_d k_d) (rho + (1 - rho) [p = p'])``: what is seen at one position informs the
   others (``rho = 0`` is the paper's independent models).
@@ -36,9 +38,12 @@ from engage.surrogates.fitting import refit
 from engage.surrogates.hilbert import (
     FITTED_BASIS,
     PAPER_BASIS,
+    PAPER_BASIS_SPEC,
     BasisConfig,
+    BasisSpec,
     BernoulliHilbertGP,
     HilbertGP,
+    spec_for_bounds,
 )
 from engage.surrogates.presets import (
     ENGINES,
@@ -55,9 +60,11 @@ __all__ = [
     "FITTED_BASIS",
     "FITTED_START",
     "PAPER_BASIS",
+    "PAPER_BASIS_SPEC",
     "PAPER_HYPERPARAMETERS",
     "PRESETS",
     "BasisConfig",
+    "BasisSpec",
     "BernoulliHilbertGP",
     "ExactIncrementalGP",
     "GPHyperparameters",
@@ -71,4 +78,5 @@ __all__ = [
     "make_bernoulli_surrogate",
     "make_surrogate",
     "refit",
+    "spec_for_bounds",
 ]

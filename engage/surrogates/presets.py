@@ -10,8 +10,9 @@
   Cholesky appends; fits with BoTorch's ``fit_gpytorch_mll``). ``fast``:
   :class:`~engage.surrogates.hilbert.gaussian.HilbertGP`, the constant-cost reduced-rank engine
   batched over replicates (fits by the weight-space marginal likelihood from sufficient
-  statistics), with the basis sized for the preset's lengthscales
-  (:data:`~engage.surrogates.hilbert.basis.PAPER_BASIS` for ``paper``,
+  statistics), with the basis sized for the preset's lengthscales on the scenario's domain
+  (:mod:`engage.surrogates.hilbert.sizing`; on the paper's 12 h x 5 m exactly
+  :data:`~engage.surrogates.hilbert.basis.PAPER_BASIS` for ``paper`` and
   :data:`~engage.surrogates.hilbert.basis.FITTED_BASIS` for the fitting bounds).
 - **Likelihood** ``gaussian`` (the paper's regression on 0/1 outcomes) or ``bernoulli``
   (:class:`~engage.surrogates.hilbert.bernoulli.BernoulliHilbertGP`, fast engine only,
@@ -36,10 +37,9 @@ import numpy as np
 
 from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
-from engage.surrogates.bounds import HyperparameterBounds
+from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.exact import ExactIncrementalGP, SharedPositionGP
 from engage.surrogates.fitting import refit
-from engage.surrogates.hilbert.basis import FITTED_BASIS, PAPER_BASIS
 from engage.surrogates.hilbert.bernoulli import (
     BERNOULLI_ENGINES,
     BERNOULLI_FITTED,
@@ -47,6 +47,7 @@ from engage.surrogates.hilbert.bernoulli import (
     BernoulliHilbertGP,
 )
 from engage.surrogates.hilbert.gaussian import HilbertGP
+from engage.surrogates.hilbert.sizing import PAPER_BASIS_SPEC, spec_for_bounds
 
 __all__ = [
     "ENGINES",
@@ -86,6 +87,7 @@ def make_surrogate(
     engine: str = "fast",
     position_correlation: float | None = None,
     likelihood: str = "gaussian",
+    bounds: HyperparameterBounds = DEFAULT_BOUNDS,
 ) -> Surrogate:
     """A fresh (unstarted) surrogate for ``preset`` on ``engine`` with ``likelihood``.
 
@@ -97,6 +99,8 @@ def make_surrogate(
             (:class:`~engage.surrogates.exact.shared.SharedPositionGP`, exact engine, fixed
             hyperparameters), so trials at one position inform the others.
         likelihood: ``"gaussian"`` or ``"bernoulli"`` (:func:`make_bernoulli_surrogate`).
+        bounds: The ``fitted`` preset's fitting box: the fast engine's basis is sized for its
+            lengthscales on the scenario's domain when the surrogate starts.
 
     Raises:
         ConfigError: An unknown preset, engine or likelihood (the message lists the valid
@@ -123,14 +127,18 @@ def make_surrogate(
         return SharedPositionGP(hp, position_correlation=position_correlation)
     if engine == "exact":
         return ExactIncrementalGP(hp)
-    return HilbertGP(hp, basis=PAPER_BASIS if preset == "paper" else FITTED_BASIS)
+    # Domain-free specs, resolved in start() for the scenario's domain (or refused there); on
+    # the paper's 12 h x 5 m they resolve to exactly PAPER_BASIS and FITTED_BASIS.
+    return HilbertGP(hp, basis=PAPER_BASIS_SPEC if preset == "paper" else spec_for_bounds(bounds))
 
 
 def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> BernoulliHilbertGP:
     """A fresh (unstarted) probit learner for ``preset`` on ``engine``.
 
     - ``paper``: the paper's kernel (``l_t = l_d = 1``, ``s_t = s_d = 0.5``), zero mean (prior
-      success probability 0.5), :data:`~engage.surrogates.hilbert.basis.PAPER_BASIS`.
+      success probability 0.5), the Gaussian paper preset's basis
+      (:data:`~engage.surrogates.hilbert.sizing.PAPER_BASIS_SPEC`, sized for the scenario's
+      domain; :data:`~engage.surrogates.hilbert.basis.PAPER_BASIS` on the paper's).
     - ``fitted``: :data:`~engage.surrogates.hilbert.bernoulli.BERNOULLI_FITTED` (lengthscales
       2.24, latent prior sd 1, zero mean). Despite the name it is *not* refitted (:func:`refit`
       leaves it); the name says its lengthscales are near the Gaussian preset's start and fits
@@ -149,7 +157,7 @@ def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> Be
         ConfigError: An unknown preset, or an engine other than ``"fast"``.
 
     Example:
-        >>> make_bernoulli_surrogate("paper").basis == PAPER_BASIS
+        >>> make_bernoulli_surrogate("paper").basis == PAPER_BASIS_SPEC
         True
         >>> make_bernoulli_surrogate("paper", "exact")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
@@ -163,7 +171,7 @@ def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> Be
             f"likelihood 'bernoulli': {', '.join(BERNOULLI_ENGINES)}"
         )
     if preset == "paper":
-        return BernoulliHilbertGP(BERNOULLI_PAPER, basis=PAPER_BASIS)
+        return BernoulliHilbertGP(BERNOULLI_PAPER, basis=PAPER_BASIS_SPEC)
     return BernoulliHilbertGP(BERNOULLI_FITTED)
 
 
@@ -217,7 +225,9 @@ class LearnerConfig:
 
     def make_surrogate(self) -> Surrogate:
         """A fresh surrogate for this configuration."""
-        return make_surrogate(self.preset, self.engine, self.position_correlation, self.likelihood)
+        return make_surrogate(
+            self.preset, self.engine, self.position_correlation, self.likelihood, self.bounds
+        )
 
     def should_refit(self, day: int) -> bool:
         """Whether to refit after day ``day`` (1-based): the Gaussian ``fitted`` preset only."""

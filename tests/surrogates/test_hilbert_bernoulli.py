@@ -438,7 +438,9 @@ def test_fit_is_a_no_op():
 
 def test_factory():
     paper = make_bernoulli_surrogate("paper", "fast")
-    assert paper.basis == PAPER_BASIS and paper.initial_hyperparameters == BERNOULLI_PAPER
+    assert paper.initial_hyperparameters == BERNOULLI_PAPER
+    paper.start(1, 1, T_BOUNDS, D_BOUNDS)
+    assert paper.basis_.config == PAPER_BASIS  # its spec, resolved on the paper's domain
     fitted = make_bernoulli_surrogate("fitted")
     fitted.start(1, 1, T_BOUNDS, D_BOUNDS)
     assert fitted.hyperparameters()[0][0] == BERNOULLI_FITTED

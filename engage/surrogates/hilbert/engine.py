@@ -33,6 +33,7 @@ from engage.surrogates.hilbert.basis import (
     HilbertBasis,
     basis_for_lengthscales,
 )
+from engage.surrogates.hilbert.sizing import BasisSpec
 from engage.surrogates.hilbert.statistics import hyperparameter_tensor, tensor_to_hyperparameters
 
 __all__ = ["BasisSurrogate", "WeightGridCache"]
@@ -75,7 +76,11 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         hyperparameters: Initial hyperparameters of every model (kept as
             ``initial_hyperparameters``; :meth:`hyperparameters` returns the current ones).
         basis: Basis size; default :func:`~engage.surrogates.hilbert.basis.basis_for_lengthscales`
-            for the initial lengthscales (fixed at those values), computed in :meth:`start`.
+            for the initial lengthscales (fixed at those values), computed in :meth:`start`. A
+            domain-free :class:`~engage.surrogates.hilbert.sizing.BasisSpec` is resolved for the
+            domain in :meth:`start` (how the presets size it; a domain it cannot serve is refused
+            there with a :class:`~engage.errors.ConfigError`). A :class:`BasisConfig` is taken as
+            it is, relative to whatever domain the engine starts on.
     """
 
     #: Number of distance grids whose variance caches are kept up to date.
@@ -84,7 +89,7 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     def __init__(
         self,
         hyperparameters: GPHyperparameters = PAPER_HYPERPARAMETERS,
-        basis: BasisConfig | None = None,
+        basis: BasisConfig | BasisSpec | None = None,
     ) -> None:
         self.initial_hyperparameters = hyperparameters
         self.basis = basis
@@ -94,6 +99,8 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         h = self.initial_hyperparameters
         time_bounds_h, distance_bounds_m = self.time_bounds_h_, self.distance_bounds_m_
         config = self.basis
+        if isinstance(config, BasisSpec):  # domain-free: sized for this domain (or refused)
+            config = config.resolve(time_bounds_h, distance_bounds_m)
         if config is None:
             config = basis_for_lengthscales(
                 time_bounds_h,
