@@ -16,13 +16,18 @@ __all__ = ["RandomStrategy"]
 class RandomStrategy(Strategy):
     """Choose ``p ~ U{1..|P|}`` and ``d ~ U(min D, max D)``, ignoring all outcomes.
 
+    Every choice is logged with its propensity: ``1 / |P|`` for the position and the uniform
+    density ``1 / (max D - min D)`` for the distance.
+
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage import load_scenario
         >>> s = RandomStrategy()
-        >>> s.start(load_scenario("paper"), n_replicates=1)
-        >>> s.choose_distance(np.array([0]), np.array([3.0]), np.full((1, 4), 0.5)).value
-        array([2.5])
+        >>> s.start(load_scenario("paper"), n_replicates=2)
+        >>> u = np.array([[0.5, 0.5, 0.5, 0.5], [0.9, 0.9, 0.9, 0.9]])
+        >>> d = s.choose_distance(np.array([0, 2]), np.array([3.0, 9.0]), u)
+        >>> d.value.tolist(), d.probability.tolist(), d.branch.tolist()
+        ([2.5, 4.5], [0.2, 0.2], ['uniform', 'uniform'])
     """
 
     name = "random"

@@ -19,12 +19,10 @@ from scipy.special import ndtri
 
 from engage.strategies.base import Decision
 from engage.strategies.grid import (
-    DEFAULT_GRID_POINTS,
     LearningStrategy,
     at_position,
     best_position,
 )
-from engage.surrogates import LearnerConfig, Surrogate
 from engage.surrogates.base import WeightSpaceSampler
 
 __all__ = ["SAMPLE_COLUMNS", "ThompsonStrategy", "robust_cholesky"]
@@ -127,15 +125,6 @@ class ThompsonStrategy(LearningStrategy):
         "Thompson sampling on the grid: the argmax of one joint posterior draw per decision "
         "(BoTorch MaxPosteriorSampling on P x x*)."
     )
-
-    def __init__(
-        self,
-        surrogate: Surrogate | None = None,
-        *,
-        learner: LearnerConfig | None = None,
-        n_grid: int = DEFAULT_GRID_POINTS,
-    ):
-        super().__init__(surrogate, learner=learner, n_grid=n_grid)
 
     @property
     def n_uniforms(self) -> int:
