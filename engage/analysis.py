@@ -187,13 +187,15 @@ def expected_regret(log: pd.DataFrame, scenario: Scenario) -> pd.DataFrame:
         LogFormatError: A required column is missing.
 
     Example:
-        >>> from engage.scenario_file import load_scenario
-        >>> from engage.simulation import SimulationConfig, simulate
-        >>> from engage.strategies import make_strategy
-        >>> world = load_scenario("paper")
-        >>> log = simulate(world, make_strategy("oracle"), SimulationConfig(n_days=2))
-        >>> expected_regret(log, world)["cumulative_regret"].tolist()
-        [0.0, 0.0]
+        Two approaches on day 1 and one on day 2, each at a time where the best approach has
+        ``p* = 0.9``:
+
+        >>> from engage import load_scenario
+        >>> log = pd.DataFrame({"replicate": 0, "day": [1, 1, 2], "time_h": [2.0, 6.0, 2.0],
+        ...                     "p_true": [0.9, 0.4, 0.7], "success": [True, False, True]})
+        >>> regret = expected_regret(log, load_scenario("paper"))
+        >>> regret[["day", "approaches", "regret", "cumulative_regret"]].round(3).values.tolist()
+        [[1.0, 2.0, 0.5, 0.5], [2.0, 1.0, 0.2, 0.7]]
     """
     _require_columns(log, ("replicate", "day", "time_h", "p_true", "success"), "expected_regret")
     keys = [k for k in ("strategy", "replicate", "day") if k in log.columns]
@@ -724,8 +726,7 @@ def summarize_study(
         LogFormatError: A required column is missing.
 
     Example:
-        >>> from engage.scenario_file import load_scenario
-        >>> from engage.simulation import SimulationConfig, simulate
+        >>> from engage import SimulationConfig, load_scenario, simulate
         >>> from engage.strategies import make_strategy
         >>> world = load_scenario("paper")
         >>> config = SimulationConfig(n_days=3, n_replicates=4)
@@ -852,8 +853,7 @@ def learning_curves(
         One row per (strategy, day).
 
     Example:
-        >>> from engage.scenario_file import load_scenario
-        >>> from engage.simulation import SimulationConfig, simulate
+        >>> from engage import SimulationConfig, load_scenario, simulate
         >>> from engage.strategies import make_strategy
         >>> world = load_scenario("paper")
         >>> log = simulate(world, make_strategy("random"), SimulationConfig(n_days=3,

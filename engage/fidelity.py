@@ -437,8 +437,7 @@ def posterior_error_along_run(
             below 1, 2 and 2.
 
     Example:
-        >>> from engage.scenario_file import load_scenario
-        >>> from engage.simulation import SimulationConfig, simulate
+        >>> from engage import SimulationConfig, load_scenario, simulate
         >>> from engage.strategies import make_strategy
         >>> world = load_scenario("paper")
         >>> log = simulate(world, make_strategy("random"), SimulationConfig(n_days=1,
