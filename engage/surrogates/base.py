@@ -61,8 +61,7 @@ __all__ = [
     "WeightSpaceSampler",
 ]
 
-
-FloatArray = NDArray[np.float64]
+FloatArray = checks.FloatArray
 #: ``(mean, variance)`` or ``(mean, covariance)`` of a prediction.
 Moments = tuple[FloatArray, FloatArray]
 

@@ -76,6 +76,15 @@ def optimiser_box(bounds: HyperparameterBounds) -> tuple[NDArray[np.float64], ND
     return low, high
 
 
+def _result_problem(theta: NDArray[np.float64], start: float, final: float) -> str | None:
+    """Why a fit's result is refused (non-finite, or ``log p`` fell), or ``None`` if it stands."""
+    if not (np.all(np.isfinite(theta)) and math.isfinite(final)):
+        return f"non-finite result {theta}, log p = {final}"
+    if final < start - 1e-8 * max(1.0, abs(start)):
+        return f"log p fell from {start} to {final}"
+    return None
+
+
 def fit_hyperparameters(
     stats: SufficientStatistics,
     initial: Tensor,
@@ -169,12 +178,8 @@ def fit_hyperparameters(
         n_evaluations[index] = fit.n_evaluations.numpy()
         reasons = dict(fit.messages)
         for j in np.flatnonzero(~fit.failed.numpy()):
-            start_value, final_value = start_values[j], final_values[j]
-            if not (np.all(np.isfinite(thetas[j])) and math.isfinite(final_value)):
-                reasons[j] = f"FloatingPointError: non-finite result {thetas[j]}, log p = "
-                reasons[j] += str(final_value)
-            elif final_value < start_value - 1e-8 * max(1.0, abs(start_value)):
-                reasons[j] = f"FloatingPointError: log p fell from {start_value} to {final_value}"
+            if problem := _result_problem(thetas[j], start_values[j], final_values[j]):
+                reasons[j] = f"FloatingPointError: {problem}"
         bad = np.zeros(len(index), dtype=bool)
         bad[list(reasons)] = True
         failed[index] = bad
@@ -220,10 +225,8 @@ def fit_hyperparameters(
             )
             n_evaluations[k] = opt.nfev
             final_value = -opt.fun / scale
-            if not (np.all(np.isfinite(opt.x)) and math.isfinite(final_value)):
-                raise FloatingPointError(f"non-finite result {opt.x}, log p = {final_value}")
-            if final_value < start_value - 1e-8 * max(1.0, abs(start_value)):
-                raise FloatingPointError(f"log p fell from {start_value} to {final_value}")
+            if problem := _result_problem(opt.x, start_value, final_value):
+                raise FloatingPointError(problem)
         except (np.linalg.LinAlgError, ArithmeticError, ValueError, RuntimeError) as err:
             failed[k] = True
             messages.append((int(k), f"{type(err).__name__}: {err}"))
