@@ -29,6 +29,7 @@ Example:
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -45,6 +46,7 @@ __all__ = [
     "PROBIT_RULE",
     "HyperparameterRule",
     "Trials",
+    "check_correlation",
     "check_count",
     "check_grid",
     "check_hyperparameter_grid",
@@ -83,6 +85,20 @@ def check_count(name: str, value: object) -> int:
     if not ok:
         raise ConfigError(f"{name} = {show(value)} must be a positive integer")
     return int(value)  # type: ignore[call-overload]
+
+
+def check_correlation(value: object) -> float:
+    """``value`` as a float if it is a number in ``[0, 1]``, else :class:`ConfigError`.
+
+    The ``position_correlation`` ``rho`` of the shared model across positions.
+    """
+    rho = float(value) if isinstance(value, numbers.Real) else math.nan
+    if isinstance(value, bool) or not 0.0 <= rho <= 1.0:
+        raise ConfigError(
+            f"position_correlation = {value!r} must be a number in [0, 1] "
+            "(0: independent positions, 1: position ignored)"
+        )
+    return rho
 
 
 def check_interval(name: str, bounds: Sequence[float]) -> Bounds:

@@ -38,6 +38,7 @@ import numpy as np
 from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
+from engage.surrogates.checks import check_correlation
 from engage.surrogates.exact import ExactIncrementalGP, SharedPositionGP
 from engage.surrogates.fitting import refit
 from engage.surrogates.hilbert.bernoulli import (
@@ -215,6 +216,20 @@ class LearnerConfig:
                 f"position_correlation = {self.position_correlation!r} with preset "
                 f"{self.preset!r}: the shared model keeps fixed hyperparameters (valid preset: "
                 "paper); fitting its kernel is not implemented"
+            )
+        if self.position_correlation is not None:
+            check_correlation(self.position_correlation)
+            if self.engine != "exact":
+                raise ConfigError(
+                    f"position_correlation = {self.position_correlation!r} with engine "
+                    f"{self.engine!r}: the shared model runs on the exact engine only (valid "
+                    "engine: exact)"
+                )
+        if isinstance(self.min_trials_to_fit, bool) or not (
+            isinstance(self.min_trials_to_fit, int | np.integer) and self.min_trials_to_fit >= 0
+        ):
+            raise ConfigError(
+                f"min_trials_to_fit = {self.min_trials_to_fit!r}: must be an integer >= 0"
             )
         if isinstance(self.refit_every_days, bool) or not (
             isinstance(self.refit_every_days, int | np.integer) and self.refit_every_days >= 1

@@ -44,6 +44,16 @@ def test_make_surrogate_engines(engine, cls):
         ({"likelihood": "poisson"}, "valid likelihoods: gaussian, bernoulli"),
         ({"likelihood": "bernoulli", "engine": "exact"}, "valid engine: fast"),
         ({"refit_every_days": 0}, "refit_every_days"),
+        ({"min_trials_to_fit": -1}, r"min_trials_to_fit = -1: must be an integer >= 0"),
+        ({"min_trials_to_fit": 2.5}, r"min_trials_to_fit = 2.5"),
+        (
+            {"preset": "paper", "engine": "exact", "position_correlation": 1.5},
+            r"position_correlation = 1.5 must be a number in \[0, 1\]",
+        ),
+        (
+            {"preset": "paper", "engine": "fast", "position_correlation": 0.5},
+            r"position_correlation = 0.5 with engine 'fast'.*valid engine: exact",
+        ),
     ],
 )
 def test_learner_config_validation(kwargs, match):

@@ -18,15 +18,12 @@ Hyperparameters are one :class:`~engage.surrogates.base.GPHyperparameters` per r
 
 from __future__ import annotations
 
-import math
-import numbers
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
-from engage.surrogates.checks import EXACT_RULE, Trials, check_count
+from engage.surrogates.checks import EXACT_RULE, Trials, check_correlation, check_count
 from engage.surrogates.exact.core import (
     CholeskyGP,
     ExactGridCache,
@@ -38,17 +35,6 @@ from engage.surrogates.exact.core import (
 __all__ = ["SharedPositionGP"]
 
 FloatArray = NDArray[np.float64]
-
-
-def _check_correlation(value: object) -> float:
-    """``value`` as a float if it is a number in ``[0, 1]``, else :class:`ConfigError`."""
-    rho = float(value) if isinstance(value, numbers.Real) else math.nan
-    if isinstance(value, bool) or not 0.0 <= rho <= 1.0:
-        raise ConfigError(
-            f"position_correlation = {value!r} must be a number in [0, 1] "
-            "(0: independent positions, 1: position ignored)"
-        )
-    return rho
 
 
 class _SharedGP(CholeskyGP):
@@ -300,7 +286,7 @@ class SharedPositionGP(CheckedSurrogate):
         Raises:
             ConfigError: if ``position_correlation`` is not in ``[0, 1]``.
         """
-        rho = _check_correlation(self.position_correlation)
+        rho = check_correlation(self.position_correlation)
         max_grids = check_count("max_cached_grids", self.max_cached_grids)
         self.models_ = [
             _SharedGP(self.initial_hyperparameters, self.n_positions, rho, max_grids)
