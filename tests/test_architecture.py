@@ -134,9 +134,10 @@ def test_no_private_name_crosses_a_subpackage_border():
 
 
 def test_nothing_cites_files_outside_the_repository():
-    notes = "NOTES" + "-"  # spelled in two parts so that this file does not match itself
+    # each pattern spelled in two parts, so that this file does not match itself
+    notes, shared = "NOTES" + "-", "../" + "shared"
     hits = subprocess.run(
-        ["git", "grep", "-l", "-e", notes, "-e", "../shared", "--", "."],
+        ["git", "grep", "-l", "-e", notes, "-e", shared, "--", "."],
         cwd=ROOT,
         capture_output=True,
         text=True,
