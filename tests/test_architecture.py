@@ -137,7 +137,7 @@ def test_nothing_cites_files_outside_the_repository():
     # each pattern spelled in two parts, so that this file does not match itself
     notes, shared = "NOTES" + "-", "../" + "shared"
     hits = subprocess.run(
-        ["git", "grep", "-l", "-e", notes, "-e", shared, "--", "."],
+        ["git", "grep", "-l", "-F", "-e", notes, "-e", shared, "--", "."],
         cwd=ROOT,
         capture_output=True,
         text=True,
