@@ -168,8 +168,9 @@ def test_label_keys_override_the_learner_options():
          "unknown key 'engine'; 'random' is a baseline: it has no learner and takes no keys"),
         (["--strategy", "random", "--engine", "exact"], "engage: error: --engine: strategy "
          "'random' has no learner (a baseline)"),
-        (["--strategy", "paper-mixed:position_correlation=0.5"], "engage: error: "
-         "position_correlation = 0.5: the shared model runs on the exact engine only"),
+        (["--strategy", "paper-mixed:position_correlation=0.5"], "engage: error: strategy "
+         "'paper-mixed:position_correlation=0.5': position_correlation = 0.5 with engine 'fast': "
+         "the shared model runs on the exact engine only (valid engine: exact)"),
     ],
 )  # fmt: skip
 def test_a_bad_label_exits_2_with_one_line_and_writes_nothing(tmp_path, args, message):
