@@ -34,13 +34,13 @@ $(STAMP): pyproject.toml
 ## Create the virtual environment .venv (torch 2.13.0 CPU, then engage[dev]); idempotent.
 install: $(STAMP)
 
-## Run the whole test suite (notebooks in smoke mode, slow tests included).
+## Run the whole test suite (notebooks in smoke mode, slow tests included), on both cores.
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 ## Run the test suite without the tests marked slow.
 test-fast: install
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 -m "not slow"
 
 ## Execute every notebook with papermill into reports/ and write reports/index.md (SMOKE=1: tiny runs; JOBS=2 side by side).
 report: install
