@@ -63,7 +63,6 @@ __all__ = [
     "BERNOULLI_ENGINES",
     "BERNOULLI_FITTED",
     "BERNOULLI_PAPER",
-    "BERNOULLI_PRESETS",
     "BernoulliHilbertGP",
 ]
 
@@ -71,8 +70,6 @@ __all__ = [
 #: 3% off at ``z = -250`` and kappa exceeds 1 near ``z = -1000`` when computed directly).
 _TAIL_Z = -40.0
 
-#: Preset names of the Bernoulli likelihood (:func:`engage.surrogates.presets.make_surrogate`).
-BERNOULLI_PRESETS = ("paper", "fitted")
 #: Engines available for the Bernoulli likelihood (the exact GP has no probit version).
 BERNOULLI_ENGINES = ("fast",)
 
