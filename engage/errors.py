@@ -15,7 +15,15 @@ Example:
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "EngageError", "InputDataError", "LogFormatError", "ModelFittingError"]
+__all__ = [
+    "ConfigError",
+    "EngageError",
+    "InputDataError",
+    "LogFormatError",
+    "ModelFittingError",
+    "RequestError",
+    "StateError",
+]
 
 
 class EngageError(Exception):
@@ -36,3 +44,26 @@ class LogFormatError(EngageError, ValueError):
 
 class ModelFittingError(EngageError, RuntimeError):
     """Hyperparameter fitting failed; callers keep the previous hyperparameters."""
+
+
+class StateError(EngageError, RuntimeError):
+    """A robot's state folder is damaged, foreign, of a newer schema, or in use by another process.
+
+    Nothing on disk is changed when it is raised.
+    """
+
+
+class RequestError(EngageError, ValueError):
+    """A request to a robot's learner is invalid; nothing was changed.
+
+    Args:
+        message: One line naming the field, the value and what would be valid.
+        field: The request field at fault (``None`` when no single field is).
+        status: The HTTP status the service answers with: 422 (an invalid value), 404 (an
+            unknown decision id) or 409 (a conflict with an earlier request).
+    """
+
+    def __init__(self, message: str, field: str | None = None, status: int = 422) -> None:
+        super().__init__(message)
+        self.field = field
+        self.status = status

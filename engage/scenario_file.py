@@ -26,7 +26,13 @@ import tomllib
 from engage.errors import ConfigError
 from engage.scenario import ArrivalProfile, Bump, BumpModel, GridModel, Position, Scenario
 
-__all__ = ["builtin_scenarios", "load_scenario", "parse_scenario"]
+__all__ = [
+    "builtin_scenarios",
+    "load_scenario",
+    "parse_scenario",
+    "read_scenario_text",
+    "scenario_from_text",
+]
 
 _TOP_KEYS = {"name", "description", "domain", "arrivals", "positions"}
 _DOMAIN_KEYS = {"time_h", "distance_m"}
@@ -54,21 +60,38 @@ def load_scenario(source: str | Path = "paper") -> Scenario:
     Raises:
         ConfigError: The file is missing, empty, not TOML, or fails validation.
     """
+    text, label = read_scenario_text(source)
+    return scenario_from_text(text, label)
+
+
+def read_scenario_text(source: str | Path = "paper") -> tuple[str, str]:
+    """The TOML text of a built-in scenario or a scenario file, and how to name it in errors.
+
+    Raises:
+        ConfigError: The file is missing, not a file, or not readable text.
+    """
     if isinstance(source, str) and source in builtin_scenarios():
         text = (resources.files("engage") / "scenarios" / f"{source}.toml").read_text()
-        label = f"scenario '{source}'"
-    else:
-        path = Path(source)
-        label = str(path)
-        if not path.exists():
-            names = ", ".join(builtin_scenarios())
-            raise ConfigError(f"{label}: no such file (built-in scenarios: {names})")
-        if not path.is_file():
-            raise ConfigError(f"{label}: not a file")
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError(f"{label}: cannot be read as text ({err})") from None
+        return text, f"scenario '{source}'"
+    path = Path(source)
+    label = str(path)
+    if not path.exists():
+        names = ", ".join(builtin_scenarios())
+        raise ConfigError(f"{label}: no such file (built-in scenarios: {names})")
+    if not path.is_file():
+        raise ConfigError(f"{label}: not a file")
+    try:
+        return path.read_text(), label
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{label}: cannot be read as text ({err})") from None
+
+
+def scenario_from_text(text: str, label: str = "scenario") -> Scenario:
+    """Parse and validate a scenario's TOML text.
+
+    Raises:
+        ConfigError: The text is empty, not TOML, or fails validation.
+    """
     if not text.strip():
         raise ConfigError(f"{label}: the file is empty; see the README's 'Scenario files'")
     try:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from engage.arrivals import sample_arrivals
@@ -44,7 +45,14 @@ from engage.scenario import Scenario
 from engage.strategies.base import Strategy
 from engage.threads import single_threaded
 
-__all__ = ["LOG_COLUMNS", "SimulationConfig", "replicate_generators", "simulate"]
+__all__ = [
+    "LOG_COLUMNS",
+    "DayArrivals",
+    "SimulationConfig",
+    "day_arrivals",
+    "replicate_generators",
+    "simulate",
+]
 
 #: Columns of the trial log, in order.
 LOG_COLUMNS = (
@@ -132,6 +140,60 @@ def replicate_generators(
     return world, strategy
 
 
+@dataclass(frozen=True)
+class DayArrivals:
+    """One replicate's people of one day, as Algorithm 1 meets them.
+
+    Args:
+        step: ``n`` step indices of the arrivals (arrival times rounded up to the ``Delta t``
+            grid).
+        time_h: ``n`` approach times (hours), on the step grid.
+        decision_step: ``n`` steps of the position decision each arrival falls under.
+        decision_time_h: ``n`` times of those decisions (hours).
+        outcome_u: ``n`` uniforms; approach ``k`` succeeds when ``outcome_u[k] < p``.
+    """
+
+    step: NDArray[np.int64]
+    time_h: NDArray[np.float64]
+    decision_step: NDArray[np.int64]
+    decision_time_h: NDArray[np.float64]
+    outcome_u: NDArray[np.float64]
+
+    @property
+    def new_decision(self) -> NDArray[np.bool_]:
+        """``n`` flags: the arrival is the first of its decision interval (a position is chosen)."""
+        flags = np.ones(self.step.size, dtype=bool)
+        flags[1:] = self.decision_step[1:] != self.decision_step[:-1]
+        return flags
+
+
+def day_arrivals(
+    scenario: Scenario, config: SimulationConfig, world: np.random.Generator
+) -> DayArrivals:
+    """Draw one day's arrivals and outcome uniforms from a replicate's world stream.
+
+    Example:
+        >>> from engage.scenario_file import load_scenario
+        >>> world, _ = replicate_generators(0, "random", 0)
+        >>> people = day_arrivals(load_scenario("paper"), SimulationConfig(), world)
+        >>> people.time_h.size, int(people.new_decision.sum())  # two people came in one step
+        (59, 58)
+    """
+    t0, t1 = scenario.time_bounds_h
+    step_h = config.step_minutes / 60.0
+    times = sample_arrivals(scenario.arrivals, t0, t1, world)
+    step = np.ceil((times - t0) / step_h - 1e-9).astype(np.int64)
+    outcome_u = world.random(times.size)
+    decision_step = (step // config.steps_per_decision) * config.steps_per_decision
+    return DayArrivals(
+        step=step,
+        time_h=np.minimum(t0 + step * step_h, t1),
+        decision_step=decision_step,
+        decision_time_h=t0 + decision_step * step_h,
+        outcome_u=outcome_u,
+    )
+
+
 def simulate(
     scenario: Scenario,
     strategy: Strategy,
@@ -177,17 +239,17 @@ def _simulate(
     successes = total = 0
     days = tqdm(range(1, config.n_days + 1), desc=strategy.name, unit="day", disable=not progress)
     for day in days:
-        arrivals = [sample_arrivals(scenario.arrivals, t0, t1, world) for world, _ in generators]
-        counts = np.array([a.size for a in arrivals])
+        people = [day_arrivals(scenario, config, world) for world, _ in generators]
+        counts = np.array([p.step.size for p in people])
         width = int(counts.max(initial=0))
         mask = np.arange(width)[None, :] < counts[:, None]
         step = np.zeros((n, width), dtype=np.int64)
         outcome_u = np.ones((n, width))
         strategy_u = np.zeros((n, width, n_u))
-        for i, (a, (world, strat_rng)) in enumerate(zip(arrivals, generators, strict=True)):
-            step[i, : a.size] = np.ceil((a - t0) / step_h - 1e-9).astype(np.int64)
-            outcome_u[i, : a.size] = world.random(a.size)
-            strategy_u[i, : a.size] = strat_rng.random((a.size, n_u))
+        for i, (p, (_, strat_rng)) in enumerate(zip(people, generators, strict=True)):
+            step[i, : p.step.size] = p.step
+            outcome_u[i, : p.step.size] = p.outcome_u
+            strategy_u[i, : p.step.size] = strat_rng.random((p.step.size, n_u))
         time_h = np.minimum(t0 + step * step_h, t1)
         decision_step = (step // config.steps_per_decision) * config.steps_per_decision
         decision_time = t0 + decision_step * step_h

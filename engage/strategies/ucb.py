@@ -151,6 +151,18 @@ class UCBStrategy(LearningStrategy):
         super().start(scenario, n_replicates)
         self.model_ = SurrogateModel(self.surrogate_)
 
+    def __getstate__(self) -> dict:
+        """The attributes without the BoTorch model, which is rebuilt around the surrogate."""
+        state = dict(vars(self))
+        state.pop("model_", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore the attributes and rebuild the BoTorch model around the surrogate."""
+        self.__dict__.update(state)
+        if "surrogate_" in state:
+            self.model_ = SurrogateModel(self.surrogate_)
+
     def beta_values(self, n_trials: ArrayLike) -> NDArray[np.float64]:
         """``beta`` after ``n_trials`` trials (broadcast to its shape)."""
         n = np.asarray(n_trials, dtype=np.float64)

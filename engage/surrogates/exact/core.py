@@ -113,10 +113,10 @@ class CholeskyGP:
     # -- storage ---------------------------------------------------------------------------
     def _allocate(self, capacity: int) -> None:
         self.capacity = capacity
-        self.inputs = np.empty((capacity, 2))
-        self.outcomes = np.empty(capacity)
-        self.v = np.empty(capacity)
-        self.packed = np.empty(packed_size(capacity))
+        self.inputs = np.zeros((capacity, 2))
+        self.outcomes = np.zeros(capacity)
+        self.v = np.zeros(capacity)
+        self.packed = np.zeros(packed_size(capacity))
 
     def _grow(self) -> None:
         n, old = self.n, (self.inputs, self.outcomes, self.v, self.packed)
@@ -126,7 +126,7 @@ class CholeskyGP:
         self.v[:n] = old[2][:n]
         self.packed[: packed_size(n)] = old[3][: packed_size(n)]
         for cache in self.grids.values():
-            w = np.empty((self.capacity, cache.w.shape[1]))
+            w = np.zeros((self.capacity, cache.w.shape[1]))
             w[:n] = cache.w[:n]
             cache.w = w
 
@@ -298,7 +298,7 @@ class CholeskyGP:
         if cache is not None:
             return cache
         n = self.n
-        w = np.empty((self.capacity, width))
+        w = np.zeros((self.capacity, width))
         if n > 0:
             w[:n] = self.solve_many(prior())
         valid = w[:n]

@@ -57,7 +57,7 @@ class _SharedGP(CholeskyGP):
     # -- storage ---------------------------------------------------------------------------
     def _allocate(self, capacity: int) -> None:
         super()._allocate(capacity)
-        self.positions = np.empty(capacity, dtype=np.int64)
+        self.positions = np.zeros(capacity, dtype=np.int64)
 
     def _grow(self) -> None:
         n, positions = self.n, self.positions

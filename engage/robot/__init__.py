@@ -1,0 +1,12 @@
+"""engage on a real robot: an online learner with crash-safe state, a CLI and an HTTP service.
+
+* :class:`~engage.robot.learner.Learner` -- ``position`` / ``approach`` / ``outcome`` /
+  ``abandon`` on a strategy living in a state folder (event log + snapshots, no pickle).
+* :mod:`engage.robot.core` -- the deterministic decision machine the learner persists.
+* :mod:`engage.robot.people` -- simulated people that drive a learner as the simulator would.
+"""
+
+from engage.robot.core import RobotCore
+from engage.robot.learner import Learner
+
+__all__ = ["Learner", "RobotCore"]
