@@ -188,13 +188,13 @@ class RobotCore:
 
     def _outcome(self, request: dict[str, Any]) -> dict[str, Any]:
         _fields(request, "outcome", required=("decision_id", "success"))
-        decision_id, record = self._approach_record(request)
         success = request["success"]
         if not (isinstance(success, bool) or (type(success) is int and success in (0, 1))):
             raise RequestError(
                 f"success = {success!r}: must be true/false (or 1/0)", field="success"
             )
         success = bool(success)
+        decision_id, record = self._approach_record(request)
         status = "success" if success else "failure"
         if record["status"] == status:
             return {
@@ -246,6 +246,7 @@ class RobotCore:
         decision = self.strategy.choose_position(np.array([time_h]), self.row[None, :])
         decision_id = f"pos-{self.seq + 1:06d}"
         self.current_position = {
+            "kind": "position",
             "decision_id": decision_id,
             "day": day,
             "time_h": time_h,
@@ -253,6 +254,7 @@ class RobotCore:
             "probability": float(decision.probability[0]),
             "branch": str(decision.branch[0]),
         }
+        self.decisions[decision_id] = self.current_position
         self.n_position_decisions += 1
         return _position_answer(self.current_position)
 

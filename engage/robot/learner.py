@@ -35,6 +35,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import math
 import uuid
 import warnings
@@ -61,6 +62,7 @@ from engage.robot.state import (
 )
 from engage.scenario_file import read_scenario_text, scenario_from_text
 from engage.simulation import LOG_COLUMNS
+from engage.strategies.base import Strategy
 from engage.strategies.registry import parse_label
 
 __all__ = ["DEFAULT_SNAPSHOT_EVERY", "Learner"]
@@ -351,6 +353,19 @@ class Learner:
         self.core, self._last_crc32 = fresh.core, fresh._last_crc32
 
     # -- views ---------------------------------------------------------------------------
+    def model_view(self) -> Strategy:
+        """A copy of the strategy as it stands, for looking at (posteriors, plots).
+
+        Never evaluate the live strategy outside a request: predictions fill its grid caches
+        (and may evict the one it decides with), so the live learner would no longer be the
+        one a replay of the event log rebuilds. The copy is made once per event.
+        """
+        cached = getattr(self, "_view", None)
+        if cached is None or cached[0] != self.core.seq:
+            cached = (self.core.seq, copy.deepcopy(self.core.strategy))
+            self._view = cached
+        return cached[1]
+
     def status(self) -> dict[str, Any]:
         """Trials, pending decisions, days, model version, strategy (JSON-compatible)."""
         core = self.core
