@@ -6,7 +6,9 @@ Sub-commands:
 - ``engage strategies`` -- the registered strategies, one line each;
 - ``engage simulate --strategy LABEL --days N --replicates R --seed S --out FILE.parquet``;
 - ``engage predict --log LOG --position P --time H [--preset …] [--engine …] --json`` -- what a
-  learner makes of a trial log (simulated or a real robot's) at one position and time.
+  learner makes of a trial log (simulated or a real robot's) at one position and time;
+- ``engage robot init|position|approach|outcome|abandon|status|export|verify DIR ...`` -- a real
+  robot's learner in a state folder (:mod:`engage.robot.commands`).
 
 A strategy (``--strategy`` of ``simulate`` and ``study``, ``--study`` of ``bench``) is a label of
 :mod:`engage.strategies.registry`: a registry name with optional ``key=value`` options,
@@ -162,6 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--workers", type=_positive_int, default=None, help="study workers (default: one per core)"
     )
+
+    from engage.robot.commands import add_robot_parser
+
+    add_robot_parser(sub, label_help)
     return parser
 
 
@@ -396,8 +402,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     )
 
 
+def _cmd_robot(args: argparse.Namespace) -> int:
+    from engage.robot.commands import run_robot
+
+    return run_robot(args)
+
+
 _COMMANDS = {
     "bench": _cmd_bench,
+    "robot": _cmd_robot,
     "scenario": _cmd_scenario,
     "strategies": _cmd_strategies,
     "simulate": _cmd_simulate,
