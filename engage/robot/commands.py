@@ -28,9 +28,11 @@ printed as ``engage: warning: ...`` lines on standard error.
 
 Example:
     $ engage robot init robot --strategy paper-mixed --seed 1
+    created robot: strategy paper-mixed, paper (3 positions, day 0-12 h, distances 0-5 m), ...
     $ engage robot approach robot --day 1 --time 9.2
-    approach to 0.22 m at position 1, entrance (density 1.18, branch mean) -- decision app-000002
-    $ engage robot outcome robot --decision app-000002 --success 1
+    approach to 0.22 m at position 1, entrance (density 1.18, branch mean) -- decision app-000001
+    $ engage robot outcome robot --decision app-000001 --success 1
+    app-000001: success, learned (1 trial, model version 1)
 """
 
 from __future__ import annotations
@@ -107,11 +109,19 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     Returns:
         The ``robot`` parser; :func:`run_robot` runs what it parsed.
     """
-    robot = sub.add_parser("robot", help="a real robot's learner in a state folder")
+    robot = sub.add_parser(
+        "robot",
+        help="a real robot's learner in a state folder",
+        description="A real robot's learner in a state folder: one request per command.",
+    )
     commands = robot.add_subparsers(dest="robot_command", required=True, metavar="COMMAND")
-    day = {"type": _integer_at_least(1), "required": True, "help": "the robot's day, from 1"}
-    time = {"type": _hours, "required": True, "help": "time of day in hours"}
-    request_id = {"default": None, "help": "idempotency key: the same key again repeats the answer"}
+    day = {"type": _integer_at_least(1), "required": True, "metavar": "D", "help": "day, from 1"}
+    time = {"type": _hours, "required": True, "metavar": "H", "help": "time of day in hours"}
+    request_id = {
+        "default": None,
+        "metavar": "ID",
+        "help": "idempotency key: the same key again repeats the first answer",
+    }
 
     def command(name: str, help_text: str) -> argparse.ArgumentParser:
         p = commands.add_parser(name, help=help_text, description=help_text)
@@ -120,13 +130,18 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
         return p
 
     p = command("init", "create a state folder for a new learner")
-    p.add_argument("--strategy", required=True, help=label_help)
-    p.add_argument("--scenario", default="paper", help="built-in name or TOML file (copied)")
-    p.add_argument("--seed", type=_integer_at_least(0), default=0, help="root seed (default 0)")
+    p.add_argument("--strategy", required=True, metavar="LABEL", help=label_help)
+    p.add_argument(
+        "--scenario", default="paper", metavar="S", help="built-in name or TOML file (copied)"
+    )
+    p.add_argument(
+        "--seed", type=_integer_at_least(0), default=0, metavar="N", help="root seed (default 0)"
+    )
     p.add_argument(
         "--snapshot-every",
         type=_integer_at_least(1),
         default=None,
+        metavar="K",
         help="events between snapshots (default 500)",
     )
 
@@ -142,6 +157,7 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
         "--position",
         type=_integer_at_least(1),
         default=None,
+        metavar="P",
         help="where the robot stands, from 1 (default: the last position decision of the day)",
     )
     p.add_argument("--request-id", **request_id)
@@ -155,10 +171,10 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     p = command("abandon", "the person left before an outcome (logged, not learned)")
     p.add_argument("--decision", required=True, metavar="ID", help="approach id, app-NNNNNN")
 
-    command("status", "trials, pending decisions, days, model version, strategy (read-only)")
+    command("status", "trials, pending decisions, days, model version (read-only)")
 
     p = command("export", "write the learned trials as a simulator trial log (read-only)")
-    p.add_argument("--out", required=True, help="trial log file, .parquet or .csv")
+    p.add_argument("--out", required=True, metavar="LOG", help="trial log file, .parquet or .csv")
 
     command("verify", "check the whole folder by replaying its event log (read-only)")
     return robot
