@@ -47,7 +47,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(folder: Path, port: int, timeout_s: float = 120.0) -> tuple[subprocess.Popen, float]:
+def start_server(
+    folder: Path, port: int, timeout_s: float = 120.0
+) -> tuple[subprocess.Popen, float]:
     """Start ``engage serve folder`` in a new process; wait for ``/healthz``.
 
     Returns:
@@ -147,7 +149,9 @@ def robot_latency(
     return result
 
 
-def main(labels: Sequence[str] = DEFAULT_ROBOT_LABELS, days: int = 60, latency_days: int = 3) -> int:
+def main(
+    labels: Sequence[str] = DEFAULT_ROBOT_LABELS, days: int = 60, latency_days: int = 3
+) -> int:
     """Print the latency table for ``labels``; exit status 0."""
     rows = []
     for label in labels:
@@ -168,8 +172,19 @@ def main(labels: Sequence[str] = DEFAULT_ROBOT_LABELS, days: int = 60, latency_d
                     f"<= {target:g}" + ("" if k["p99_ms"] <= target else "  MISSED"),
                 ]
             )
-        rows.append([label, "server start", r["trials"], 1, f"{r['start_s'] * 1e3:.0f}", "", "", ""])
+        rows.append(
+            [label, "server start", r["trials"], 1, f"{r['start_s'] * 1e3:.0f}", "", "", ""]
+        )
         print(f"{label}: {days} days built in {r['build_s']:.1f} s", flush=True)
-    headers = ["strategy", "request", "trials behind", "n", "p50 ms", "p99 ms", "max ms", "p99 target"]
+    headers = [
+        "strategy",
+        "request",
+        "trials behind",
+        "n",
+        "p50 ms",
+        "p99 ms",
+        "max ms",
+        "p99 target",
+    ]
     print(tabulate(rows, headers=headers))
     return 0

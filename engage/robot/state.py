@@ -310,7 +310,12 @@ class FolderLock:
         self._fd = fd
 
     def release(self) -> None:
-        """Release the lock (idempotent)."""
+        """Empty the holder's name and release the lock (idempotent).
+
+        Emptying it keeps a folder byte-identical across a command that changed nothing.
+        """
         if self._fd is not None:
+            with suppress(OSError):
+                os.ftruncate(self._fd, 0)
             os.close(self._fd)
             self._fd = None

@@ -1,9 +1,8 @@
 """``engage robot ...``: the operator's command line, in-process, plus one subprocess smoke test.
 
 Every refusal is checked twice: its one-line message (naming the option, the value and what is
-valid), and that the state folder's files are byte for byte what they were before. The ``lock``
-file is left out of that comparison: taking the lock rewrites it with the holder's pid and
-command, and it holds no state.
+valid), and that the state folder's files -- the lock file included, which names its holder only
+while held -- are byte for byte what they were before.
 """
 
 import hashlib
@@ -79,11 +78,11 @@ def answer(capsys, *args):
 
 
 def fingerprint(folder: Path) -> dict[str, str]:
-    """SHA-256 of every file under ``folder`` but the lock."""
+    """SHA-256 of every file under ``folder``."""
     return {
         str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
         for p in sorted(folder.rglob("*"))
-        if p.is_file() and p.name != "lock"
+        if p.is_file()
     }
 
 
@@ -307,8 +306,8 @@ def test_a_request_id_repeats_the_first_answer(paper_robot, capsys):
         ),
         (
             ["outcome", "--decision", "pos-000001", "--success", 1],
-            "--decision: decision_id = 'pos-000001': unknown (approaches are app-000002 .. "
-            "app-000004)",
+            "--decision: decision_id = 'pos-000001': a position decision; outcomes and "
+            "abandonments belong to approach decisions",
         ),
         (
             ["abandon", "--decision", "app-000002"],
