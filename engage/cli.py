@@ -6,7 +6,9 @@ Sub-commands:
 - ``engage strategies`` -- the registered strategies, one line each;
 - ``engage simulate --strategy LABEL --days N --replicates R --seed S --out FILE.parquet``;
 - ``engage predict --log LOG --position P --time H [--preset …] [--engine …] --json`` -- what a
-  learner makes of a trial log (simulated or a real robot's) at one position and time.
+  learner makes of a trial log (simulated or a real robot's) at one position and time;
+- ``engage serve DIR [--host 127.0.0.1] [--port 8000]`` -- a robot's learner over HTTP, with its
+  operator page at ``/`` (:mod:`engage.robot.service`).
 
 A strategy (``--strategy`` of ``simulate`` and ``study``, ``--study`` of ``bench``) is a label of
 :mod:`engage.strategies.registry`: a registry name with optional ``key=value`` options,
@@ -162,7 +164,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--workers", type=_positive_int, default=None, help="study workers (default: one per core)"
     )
+
+    p = sub.add_parser("serve", help="serve a robot's learner over HTTP (and its operator page)")
+    p.add_argument("folder", help="a robot state folder (engage robot init)")
+    p.add_argument("--host", default="127.0.0.1", help="address (default 127.0.0.1)")
+    p.add_argument("--port", type=_port, default=8000, help="port (default 8000; 0: any free port)")
     return parser
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a port number in 0..65535")
+    return value
 
 
 def _learner_options(p: argparse.ArgumentParser) -> None:
@@ -396,12 +413,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     )
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from engage.robot.service import serve
+
+    serve(args.folder, host=args.host, port=args.port)
+    return 0
+
+
 _COMMANDS = {
     "bench": _cmd_bench,
     "scenario": _cmd_scenario,
     "strategies": _cmd_strategies,
     "simulate": _cmd_simulate,
     "predict": _cmd_predict,
+    "serve": _cmd_serve,
     "study": _cmd_study,
     "summary": _cmd_summary,
 }

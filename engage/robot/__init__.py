@@ -4,6 +4,9 @@
   ``abandon`` on a strategy living in a state folder (event log + snapshots, no pickle).
 * :mod:`engage.robot.core` -- the deterministic decision machine the learner persists.
 * :mod:`engage.robot.people` -- simulated people that drive a learner as the simulator would.
+* :mod:`engage.robot.service` -- ``engage serve``: the learner over HTTP (FastAPI), with the
+  operator page of :mod:`engage.robot.page` drawn from :mod:`engage.robot.views`;
+  :mod:`engage.robot.client` is its Python client.
 """
 
 from engage.robot.core import RobotCore
