@@ -8,6 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 SMOKE  ?= 0
 JOBS   ?= 2
+CHROMIUM ?= /usr/bin/chromium
 # One thread per process: torch (OpenMP/MKL) and NumPy/SciPy (OpenBLAS) pools fight over the cores
 # otherwise (measured: up to 14x slower, docs/performance.md); engage parallelises over replicates.
 export OMP_NUM_THREADS ?= 1
@@ -29,6 +30,19 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	@# The operator-page test drives Debian's chromium with Playwright (never `playwright install`).
+	@# As root, install the package if it is missing; otherwise, or if that fails, say so: the
+	@# test then skips, and the install goes on.
+	@test -x $(CHROMIUM) || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    export DEBIAN_FRONTEND=noninteractive; \
+	    echo "installing Debian's chromium (the operator-page test's browser)"; \
+	    apt-get install -y -q chromium >/dev/null 2>&1 \
+	      || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; } \
+	      || echo "note: could not install Debian's chromium; tests/robot/test_operator_page.py will be skipped"; \
+	  else \
+	    echo "note: $(CHROMIUM) is missing (as root, apt-get install chromium); tests/robot/test_operator_page.py will be skipped"; \
+	  fi; }
 	touch $(STAMP)
 
 ## Create the virtual environment .venv (torch 2.13.0 CPU, then engage[dev]); idempotent.
