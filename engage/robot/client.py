@@ -19,11 +19,14 @@ first answer, so a request whose answer was lost (the server killed after writin
 not decided twice. Outcomes and abandonments are idempotent by their decision id.
 
 Example:
-    >>> with RobotClient("http://127.0.0.1:8000") as robot:  # doctest: +SKIP
-    ...     where = robot.position(day=1, time_h=9.5)
-    ...     person = robot.approach(day=1, time_h=9.6)
-    ...     robot.outcome(person["decision_id"], success=True)["learned"]
-    True
+    With ``engage serve robot-1 --port 8000`` running::
+
+        with RobotClient("http://127.0.0.1:8000") as robot:
+            where = robot.position(day=1, time_h=9.5)  # {"decision_id": "pos-...", ...}
+            person = robot.approach(day=1, time_h=9.6)
+            robot.outcome(person["decision_id"], success=True)  # {"learned": True, ...}
+
+    or let simulated people drive it: ``SimulatedPeople(world, seed).run(robot, range(1, 8))``.
 """
 
 from __future__ import annotations

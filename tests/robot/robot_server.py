@@ -76,10 +76,10 @@ class Server:
         self.proc.wait(30)
         self._stderr.close()
 
-    def stop(self) -> int:
-        """SIGTERM, then the exit status (SIGKILL after 30 s)."""
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        """``sig`` (SIGTERM), then the exit status (SIGKILL after 30 s)."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
+            self.proc.send_signal(sig)
             try:
                 self.proc.wait(30)
             except subprocess.TimeoutExpired:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import signal
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -36,7 +37,8 @@ def server(tmp_path_factory):
     served = Server(root / "robot", free_port(), root / "server.log")
     served.wait_healthy()
     yield served
-    served.stop()
+    assert served.stop(signal.SIGINT) == 0  # Ctrl-C: a clean stop too
+    assert "stopped (SIGINT)" in served.stderr() and "Traceback" not in served.stderr()
 
 
 def test_the_page_shows_what_the_robot_learned_and_follows_outcomes(server, tmp_path):

@@ -316,3 +316,18 @@ def test_a_bug_is_a_json_500(tmp_path, monkeypatch):
         "error": "internal error: ZeroDivisionError: division by zero",
         "field": None,
     }
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--port", "70000"], "argument --port: '70000': must be a port number in 0..65535"),
+        (["--port", "http"], "argument --port: 'http' is not an integer"),
+        ([], "no such folder"),
+    ],
+)
+def test_serve_refuses_bad_arguments_in_one_line(tmp_path, capsys, argv, words):
+    assert main(["serve", str(tmp_path / "nowhere"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("engage: error: ") and err.count("\n") == 1 and words in err
+    assert not (tmp_path / "nowhere").exists()
