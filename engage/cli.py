@@ -166,6 +166,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--workers", type=_positive_int, default=None, help="study workers (default: one per core)"
     )
+    p.add_argument(
+        "--robot",
+        action="store_true",
+        help="instead: p50/p99 latency of engage serve with --robot-days of data behind it",
+    )
+    p.add_argument(
+        "--robot-strategy",
+        action="append",
+        metavar="LABEL",
+        help="a strategy for --robot (repeatable; default: paper-mixed on the fast and the exact "
+        "engine)",
+    )
+    p.add_argument(
+        "--robot-days", type=_positive_int, default=60, help="days behind --robot (default 60)"
+    )
 
     from engage.robot.commands import add_robot_parser
 
@@ -390,6 +405,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from engage.bench import DEFAULT_STUDIES
     from engage.bench import main as bench_main
     from engage.strategies import strategy_from_label
+
+    if args.robot:
+        from engage.robot.bench import DEFAULT_ROBOT_LABELS
+        from engage.robot.bench import main as robot_bench
+
+        labels = args.robot_strategy or list(DEFAULT_ROBOT_LABELS)
+        for label in labels:
+            try:
+                strategy_from_label(label)
+            except ConfigError as err:
+                raise ConfigError(f"--robot-strategy: {err}") from None
+        return robot_bench(labels, days=args.robot_days)
 
     studies: list[str] = []
     for label in args.study or []:

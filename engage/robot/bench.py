@@ -1,4 +1,4 @@
-"""``engage bench --robot``: request latency of the robot's HTTP service with weeks of data behind it.
+"""``engage bench --robot``: latency of the robot's HTTP service with weeks of data behind it.
 
 For each strategy label: build a state folder by playing ``days`` simulated days through a
 :class:`~engage.robot.learner.Learner` directly (the paper's ~80 approaches a day: 60 days is about

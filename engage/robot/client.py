@@ -63,14 +63,22 @@ class RobotClient:
         timeout: Seconds to wait for one answer.
         retry_for_s: Seconds to keep retrying an unreachable or unavailable server
             (0: try once).
+        longest_pause_s: The longest pause between two tries (they start at 50 ms and double).
 
     Use it as a context manager, or :meth:`close` it.
     """
 
-    def __init__(self, base_url: str, timeout: float = 5.0, retry_for_s: float = 30.0) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        timeout: float = 5.0,
+        retry_for_s: float = 30.0,
+        longest_pause_s: float = _LONGEST_PAUSE_S,
+    ) -> None:
         self.base_url = base_url.rstrip("/")
         self.timeout = timeout
         self.retry_for_s = retry_for_s
+        self.longest_pause_s = longest_pause_s
         self._http = httpx.Client(base_url=self.base_url, timeout=timeout)
 
     # -- the robot protocol ----------------------------------------------------------------
@@ -148,7 +156,7 @@ class RobotClient:
         params: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         deadline = time.monotonic() + self.retry_for_s
-        pause = _FIRST_PAUSE_S
+        pause = min(_FIRST_PAUSE_S, self.longest_pause_s)
         while True:
             try:
                 answer = self._http.request(method, path, json=body, params=params)
@@ -164,7 +172,7 @@ class RobotClient:
             if remaining <= 0:
                 break
             time.sleep(min(pause, remaining))  # the last try is at the deadline
-            pause = min(2 * pause, _LONGEST_PAUSE_S)
+            pause = min(2 * pause, self.longest_pause_s)
         where = f"{method} {self.base_url}{path}"
         if unavailable is not None and "error" in unavailable:
             retried = f"retried for {self.retry_for_s:g} s"

@@ -6,7 +6,9 @@ uninterrupted one would have made, bit for bit. :func:`encode` walks the object 
 
 * a JSON-compatible tree (strict JSON: no ``NaN`` literals), and
 * a mapping of array names to NumPy arrays (saved with :func:`numpy.savez`, read back with
-  ``allow_pickle=False``; no array may have the ``object`` dtype),
+  ``allow_pickle=False``; no array may have the ``object`` dtype): every array of the graph is
+  stored flat in one *pack* per dtype, and a tree node names its pack, offset, shape and dtype --
+  a learner holds thousands of small arrays, and one file entry each would make a snapshot slow,
 
 and :func:`decode` rebuilds an equal graph from them. Unlike :mod:`pickle`, decoding executes no
 code named by the data: the only classes it instantiates are classes *defined in engage*
@@ -112,10 +114,13 @@ class _Encoder:
         self.externals = {id(v): k for k, v in externals.items()}
         self.memo: dict[int, int] = {}
         self.keep: list[object] = []  # keeps encoded objects alive so ids stay unique
-        self.arrays: dict[str, np.ndarray] = {}
+        self.parts: dict[str, list[np.ndarray]] = {}  # flat arrays, one pack per dtype
+        self.sizes: dict[str, int] = {}
 
     def run(self, obj: object) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        return {"root": self.node(obj, "state")}, self.arrays
+        root = self.node(obj, "state")
+        packs = {name: np.concatenate(parts) for name, parts in self.parts.items()}
+        return {"root": root}, packs
 
     def _remember(self, obj: object) -> int:
         n = len(self.memo)
@@ -176,9 +181,11 @@ class _Encoder:
         if values.dtype.hasobject:
             raise SnapshotError(f"{path}: an array of Python objects is not storable")
         n = self._remember(obj)
-        name = f"a{len(self.arrays)}"
-        self.arrays[name] = np.array(values, copy=True)
-        return {"$id": n, tag: name}
+        pack = f"{values.dtype.kind}{values.dtype.itemsize}{values.dtype.byteorder.strip('=|')}"
+        offset = self.sizes.get(pack, 0)
+        self.parts.setdefault(pack, []).append(np.array(values, copy=True).reshape(-1))
+        self.sizes[pack] = offset + values.size
+        return {"$id": n, tag: [pack, offset, list(values.shape), values.dtype.str]}
 
     def _object(self, obj: object, path: str) -> dict[str, Any]:
         cls = type(obj)
@@ -257,13 +264,24 @@ class _Decoder:
                 out[key] = self.node(v, f"{path}[{key!r}]")
             return out
         if tag in ("$array", "$tensor"):
-            if value not in self.arrays:
-                raise SnapshotError(f"{path}: array {value!r} is missing from the array table")
-            array = np.array(self.arrays[value], copy=True)
+            array = self._array(value, path)
             out = torch.from_numpy(array) if tag == "$tensor" else array
             self.memo[n] = out
             return out
         return self._object(tree, n, path)
+
+    def _array(self, value: Any, path: str) -> np.ndarray:
+        try:
+            pack, offset, shape, dtype = value
+            size = math.prod(shape)
+            flat = self.arrays[pack]
+        except (TypeError, ValueError, KeyError):
+            raise SnapshotError(
+                f"{path}: array {value!r} is missing from the array table"
+            ) from None
+        if flat.dtype.str != dtype or not 0 <= offset <= offset + size <= flat.size:
+            raise SnapshotError(f"{path}: array {value!r} does not fit its pack {pack!r}")
+        return flat[offset : offset + size].reshape(shape).copy()
 
     def _object(self, tree: dict[str, Any], n: int, path: str) -> object:
         cls = _engage_class(tree["$object"], path)

@@ -276,6 +276,20 @@ class RobotCore:
             self.first_day = day
         self.day = day
         self.current_position = None
+        self._forget_before(day)
+
+    def _forget_before(self, day: int) -> None:
+        """Drop what a new day no longer needs, so memory and snapshots grow with trials only.
+
+        Position decisions of earlier days (outcomes refer to approaches) and request ids older
+        than yesterday (a retry comes within seconds, not days) are forgotten.
+        """
+        old = [d for d, r in self.decisions.items() if r["kind"] == "position" and r["day"] < day]
+        for decision_id in old:
+            del self.decisions[decision_id]
+        stale = [k for k, r in self.requests.items() if r["request"]["day"] < day - 1]
+        for request_id in stale:
+            del self.requests[request_id]
 
     def _day(self, request: dict[str, Any]) -> int:
         day = request["day"]
@@ -324,6 +338,8 @@ class RobotCore:
                 field="decision_id",
             )
         record = self.decisions.get(decision_id)
+        if record is None and decision_id.startswith("pos-"):
+            record = {"kind": "position"}  # of an earlier day: forgotten, but a position still
         if record is None:
             known = (
                 "no approach decided yet"

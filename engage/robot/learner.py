@@ -47,7 +47,7 @@ import numpy as np
 import pandas as pd
 
 import engage
-from engage.errors import ConfigError, EngageError, StateError
+from engage.errors import ConfigError, EngageError, RequestError, StateError
 from engage.robot.codec import SnapshotError, decode, encode
 from engage.robot.core import RobotCore
 from engage.robot.events import EventLog, canonical_json
@@ -314,7 +314,13 @@ class Learner:
         if self._lock is None:
             raise StateError(f"{self.folder}: opened read-only; requests need Learner.open()")
         days_ended = len(self.core.end_days)
-        answer = self.core.apply(kind, dict(request))
+        try:
+            answer = self.core.apply(kind, dict(request))
+        except RequestError:
+            raise  # refused before anything changed
+        except Exception:
+            self._reload()  # failed halfway: back to what the folder holds
+            raise
         if answer["repeat"]:
             return answer
         event = {"seq": self.core.seq, "kind": kind, "request": request, "answer": answer}

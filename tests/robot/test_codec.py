@@ -114,6 +114,7 @@ def test_encoding_refuses_what_it_cannot_restore(value, message):
         ({"root": {"$object": "engage.robot.codec:encode", "$id": 0, "state": {}}}, "not a class"),
         ({"root": {"$object": "engage.nowhere:Thing", "$id": 0, "state": {}}}, "does not exist"),
         ({"root": {"$array": "a7", "$id": 0}}, "array 'a7' is missing"),
+        ({"root": {"$array": ["f8", 0, [3], "<f8"], "$id": 0}}, "is missing from the array"),
         ({"root": {"$ref": 4}}, "reference to object 4"),
         ({"root": {"$pickle": "gASV"}}, "without a known tag"),
         ({"root": {"$external": "scenario"}}, "external object 'scenario' was not supplied"),
@@ -122,3 +123,15 @@ def test_encoding_refuses_what_it_cannot_restore(value, message):
 def test_decoding_refuses_anything_else(tree, message):
     with pytest.raises(SnapshotError, match=message):
         decode(tree, {})
+
+
+def test_arrays_are_packed_one_per_dtype_and_checked_against_their_pack():
+    value = [np.arange(k, dtype=float) for k in range(50)]
+    value += [np.arange(3), torch.ones(2, 2, dtype=torch.float64)]
+    tree, arrays = encode(value)
+    assert sorted(arrays) == ["f8", "i8"] and arrays["f8"].size == sum(range(50)) + 4
+    back = decode(tree, arrays)
+    assert all(np.array_equal(a, b) for a, b in zip(back[:51], value[:51], strict=True))
+    assert torch.equal(back[-1], value[-1])
+    with pytest.raises(SnapshotError, match="does not fit its pack"):
+        decode(tree, {"f8": arrays["f8"][:10], "i8": arrays["i8"]})

@@ -110,7 +110,9 @@ def test_sigkill_at_random_moments_changes_nothing(tmp_path):
     at = rng.choice(np.arange(2, n_requests), size=KILLS, replace=False)
     server = _Server(folder, port)
     try:
-        with RobotClient(f"http://127.0.0.1:{port}", retry_for_s=120) as client:
+        with RobotClient(
+            f"http://127.0.0.1:{port}", retry_for_s=120, longest_pause_s=0.02
+        ) as client:
             killing = _KillingRobot(client, server, at, rng)
             SimulatedPeople(scenario, seed=SEED).run(killing, range(1, DAYS + 1))
             for timer in killing.timers:
