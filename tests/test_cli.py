@@ -1,23 +1,16 @@
 import json
 import os
-import subprocess
 import sys
 
 import pandas as pd
 import pytest
+from engage_cli import run_cli
 
 from engage.cli import main
 
-ENGAGE = [sys.executable, "-m", "engage.cli"]
-
-
-def run_cli(*args):
-    env = os.environ | {"PYTHONWARNINGS": "ignore"}
-    return subprocess.run([*ENGAGE, *args], capture_output=True, text=True, env=env)
-
 
 def test_scenario_json_reports_the_anchors():
-    result = run_cli("scenario", "--json")
+    result = run_cli("scenario", "--json", in_process=False)
     assert result.returncode == 0, result.stderr
     info = json.loads(result.stdout)
     assert 0.12 <= info["random_expected"] <= 0.14

@@ -1,11 +1,9 @@
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
+from engage_cli import run_cli
 
 from engage.cli import main
 from engage.logs import write_log
@@ -20,13 +18,6 @@ def log_path(tmp_path_factory, paper_world):
         simulate(paper_world, RandomStrategy(), SimulationConfig(n_days=4, n_replicates=2)), path
     )
     return path
-
-
-def run_cli(*args):
-    env = os.environ | {"PYTHONWARNINGS": "ignore"}
-    return subprocess.run(
-        [sys.executable, "-m", "engage.cli", *args], capture_output=True, text=True, env=env
-    )
 
 
 @pytest.mark.parametrize(
@@ -119,7 +110,9 @@ def bad_log(tmp_path, column, value, suffix=".csv"):
 )
 def test_predict_bad_values(tmp_path, column, value, match):
     path = bad_log(tmp_path, column, value)
-    result = run_cli("predict", "--log", str(path), "--position", "1", "--time", "3", "--json")
+    args = ("predict", "--log", path, "--position", "1", "--time", "3", "--json")
+    # one case through the console entry for real, the others in this process
+    result = run_cli(*args, in_process=not (column == "time_h" and value == "nan"))
     assert result.returncode == 2 and result.stdout == ""
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and match in lines[0] and "Traceback" not in result.stderr

@@ -1,9 +1,7 @@
 import json
-import os
-import subprocess
-import sys
 
 import pytest
+from engage_cli import run_cli
 
 from engage.analysis import SUMMARY_KEYS
 
@@ -17,13 +15,6 @@ FIELDS = (
     "approaches_per_day",
     "cumulative_regret",
 )
-
-
-def run_cli(*args):
-    env = os.environ | {"PYTHONWARNINGS": "ignore"}
-    return subprocess.run(
-        [sys.executable, "-m", "engage.cli", *args], capture_output=True, text=True, env=env
-    )
 
 
 @pytest.fixture(scope="module")

@@ -188,9 +188,16 @@ BAD = [
     (
         "outcome",
         {"decision_id": "pos-000001", "success": True},
+        422,
+        "decision_id",
+        ["decision_id = 'pos-000001'", "a position decision"],
+    ),
+    (
+        "outcome",
+        {"decision_id": "app-000099", "success": True},
         404,
         "decision_id",
-        ["decision_id = 'pos-000001'", "unknown (approaches are"],
+        ["decision_id = 'app-000099'", "unknown (approaches are"],
     ),
     (
         "abandon",
