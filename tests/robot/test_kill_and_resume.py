@@ -5,7 +5,8 @@ The people of 3 simulated days are played through :class:`RobotClient` against `
 server with SIGKILL a random 0-4 ms after the request is sent -- before, during or after its fsync,
 mid-snapshot, between requests -- and starts a new one, which recovers from the newest snapshot
 and the event log while the client retries (with the same ``request_id``). Afterwards the
-folder's trial log, posterior and next decisions equal those of an uninterrupted run.
+folder's trial log, posterior and next decisions equal those of an uninterrupted run, although
+the operator page's data (``/surface``) was read every 97 requests along the way.
 
 Server processes come from a ``forkserver`` that has imported engage once, so a restart takes a
 fraction of a second instead of an interpreter start.
@@ -72,6 +73,8 @@ class _KillingRobot:
 
     def _call(self, kind, *args, **kwargs):
         self.count += 1
+        if self.count % 97 == 0:  # the operator page looks meanwhile: it must change nothing
+            assert self.client.surface()["status"]["events"] > 0
         if self.count in self.at:
             timer = threading.Timer(self.rng.uniform(0.0, 0.004), self.server.kill_and_restart)
             timer.start()
