@@ -12,6 +12,7 @@ replicates. The statistics behind them live elsewhere (:mod:`engage.analysis`,
   time constant, regret;
 - :mod:`engage.plots.fidelity` -- exact GP against the constant-cost engine (notebook 06);
 - :mod:`engage.plots.hyperparameters` -- fitted hyperparameters and paired regret (notebook 05);
+- :mod:`engage.plots.robot` -- a robot's week through ``engage serve`` (notebook 07);
 - :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explore.Explorer.show`;
 - :mod:`engage.plots.style` -- the shared colours.
 
@@ -34,6 +35,7 @@ from engage.paths import figures_dir
 from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
 from engage.plots.hyperparameters import plot_hyperparameter_trajectories, plot_paired_regret
+from engage.plots.robot import plot_robot_week
 from engage.plots.runs import (
     plot_approaches_per_day,
     plot_cumulative_regret,
@@ -76,6 +78,7 @@ __all__ = [
     "plot_paired_regret",
     "plot_position_decisions",
     "plot_posterior_error",
+    "plot_robot_week",
     "plot_surfaces",
     "plot_time_constant",
     "position_colour",
