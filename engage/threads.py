@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["single_threaded"]
+__all__ = ["one_torch_thread", "single_threaded"]
 
 
 @contextmanager
@@ -38,3 +38,22 @@ def single_threaded() -> Iterator[None]:
             yield
     finally:
         torch.set_num_threads(previous)
+
+
+@contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Limit torch to one thread; restore it on exit. Cheap enough to wrap every request.
+
+    :func:`single_threaded` also limits the BLAS pools, which costs milliseconds per call (it
+    enumerates the loaded libraries); a robot's learner takes this one around each request.
+    """
+    import torch
+
+    previous = torch.get_num_threads()
+    if previous != 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if previous != 1:
+            torch.set_num_threads(previous)

@@ -37,6 +37,7 @@ from engage.scenario import Scenario
 from engage.simulation import replicate_generators
 from engage.strategies.base import Strategy
 from engage.strategies.registry import strategy_from_label
+from engage.threads import one_torch_thread
 
 __all__ = ["OVERRIDE_BRANCH", "RobotCore", "json_float"]
 
@@ -132,7 +133,8 @@ class RobotCore:
         }
         if kind not in handlers:
             raise RequestError(f"unknown request {kind!r}; valid: {', '.join(handlers)}")
-        answer = handlers[kind](request)
+        with one_torch_thread():  # results depend on the thread count: replays must match
+            answer = handlers[kind](request)
         if not answer["repeat"]:
             self.seq += 1
         return answer

@@ -64,6 +64,7 @@ from engage.scenario_file import read_scenario_text, scenario_from_text
 from engage.simulation import LOG_COLUMNS
 from engage.strategies.base import Strategy
 from engage.strategies.registry import parse_label
+from engage.threads import single_threaded
 
 __all__ = ["DEFAULT_SNAPSHOT_EVERY", "Learner"]
 
@@ -213,8 +214,9 @@ class Learner:
             recovery["snapshot_seq"] = snapshot.seq
         else:
             core = RobotCore(manifest["strategy"], scenario, manifest["seed"])
-        for event in events[recovery["snapshot_seq"] :]:
-            cls._replay(core, event, folder)
+        with single_threaded():
+            for event in events[recovery["snapshot_seq"] :]:
+                cls._replay(core, event, folder)
         recovery["replayed"] = len(events) - recovery["snapshot_seq"]
         if contents.torn_bytes:
             recovery["torn_bytes"] = contents.torn_bytes

@@ -90,6 +90,7 @@ from engage.errors import ConfigError, RequestError, StateError
 from engage.robot import page, views
 from engage.robot.core import MAX_REQUEST_ID
 from engage.robot.learner import Learner
+from engage.threads import single_threaded
 
 __all__ = [
     "AbandonAnswer",
@@ -631,7 +632,8 @@ def serve(folder: str | Path, host: str = "127.0.0.1", port: int = 8000) -> None
             file=sys.stderr,
             flush=True,
         )
-        server.run(sockets=[sock])
+        with single_threaded():  # the learner's small linear algebra, on one thread
+            server.run(sockets=[sock])
         print(
             f"engage serve: stopped ({server.stopped_by or 'shut down'}); "
             f"{learner.core.seq} events in {folder}",

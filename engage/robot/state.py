@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 
 from engage.errors import StateError
-from engage.robot.events import canonical_json
 
 __all__ = [
     "FORMAT",
@@ -89,10 +88,19 @@ def fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def _sealed(body: dict[str, Any]) -> bytes:
-    """``body`` with a ``sha256`` of its canonical JSON, as indented JSON bytes."""
-    sealed = {**body, "sha256": sha256(canonical_json(body).encode())}
-    return (json.dumps(sealed, indent=1, allow_nan=False) + "\n").encode()
+def _compact(body: dict[str, Any]) -> str:
+    """``body`` as compact JSON, keys in their order (a snapshot's dicts keep their order)."""
+    return json.dumps(body, separators=(",", ":"), allow_nan=False)
+
+
+def _sealed(body: dict[str, Any], pretty: bool = False) -> bytes:
+    """``body`` plus the ``sha256`` of :func:`_compact` of it, as JSON (indented if ``pretty``)."""
+    text = _compact(body)  # encoded once unless pretty: a snapshot's tree is large
+    digest = sha256(text.encode())
+    if pretty:
+        return (json.dumps({**body, "sha256": digest}, indent=1, allow_nan=False) + "\n").encode()
+    sealed = f'{text[:-1]},"sha256":"{digest}"}}' if body else f'{{"sha256":"{digest}"}}'
+    return (sealed + "\n").encode()
 
 
 def _unseal(path: Path, what: str) -> dict[str, Any]:
@@ -105,7 +113,7 @@ def _unseal(path: Path, what: str) -> dict[str, Any]:
     if not isinstance(data, dict) or "sha256" not in data:
         raise StateError(f"{path}: no sha256 checksum; not written by engage")
     body = {k: v for k, v in data.items() if k != "sha256"}
-    if sha256(canonical_json(body).encode()) != data["sha256"]:
+    if sha256(_compact(body).encode()) != data["sha256"]:
         raise StateError(f"{path}: fails its sha256 checksum (the file is damaged)")
     return body
 
@@ -126,7 +134,8 @@ def _check_format(body: dict[str, Any], path: Path, expected: str) -> None:
 def write_manifest(folder: Path, body: dict[str, Any]) -> None:
     """Write ``robot.json`` (with ``format``, ``schema_version`` and a checksum)."""
     atomic_write(
-        folder / "robot.json", _sealed({"format": FORMAT, "schema_version": SCHEMA_VERSION, **body})
+        folder / "robot.json",
+        _sealed({"format": FORMAT, "schema_version": SCHEMA_VERSION, **body}, pretty=True),
     )
 
 

@@ -123,7 +123,7 @@ def test_a_damaged_snapshot_meta_is_refused(tmp_path, digest):
 
     def edit(folder):
         meta = sorted((folder / "snapshots").iterdir())[-1] / "meta.json"
-        meta.write_text(meta.read_text().replace('"seq": ', '"seq": 1', 1))
+        meta.write_text(meta.read_text().replace('"seq":', '"seq":1', 1))
 
     _damage_and_expect(folder, digest, edit, "meta.json: fails its sha256 checksum")
 
