@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import copy
 import math
+import shutil
 import uuid
 import warnings
 from datetime import datetime, timezone
@@ -191,6 +192,9 @@ class Learner:
     ) -> Learner:
         text = (folder / manifest["scenario_file"]).read_text()
         scenario = scenario_from_text(text, str(folder / manifest["scenario_file"]))
+        if not read_only:  # a snapshot being written when the process died: never renamed
+            for stale in (folder / "snapshots").glob(".tmp-*"):
+                shutil.rmtree(stale, ignore_errors=True)
         log = EventLog(folder / "events.jsonl")
         contents = log.read()
         events = contents.events
@@ -336,11 +340,16 @@ class Learner:
             self.snapshot()
         return answer
 
-    def snapshot(self) -> Path | None:
-        """Snapshot the learner now; a failure to write one is a warning, not an error."""
+    def snapshot(self) -> None:
+        """Snapshot the learner as it stands; a failure to write one is a warning, not an error.
+
+        Written in the request that triggers it (every ``snapshot_every`` events, and the first
+        request of each day): writing it in a background thread was measured slower, since
+        encoding holds the interpreter lock the next requests need (docs/performance.md).
+        """
         tree, arrays = encode(self.core, {"scenario": self.core.scenario})
         try:
-            path = write_snapshot(
+            write_snapshot(
                 self.folder,
                 self.manifest["state_id"],
                 self.core.seq,
@@ -352,9 +361,8 @@ class Learner:
             warnings.warn(
                 f"{self.folder}: could not write a snapshot ({err})", RuntimeWarning, stacklevel=2
             )
-            return None
+            return
         self._snapshot_seq = self.core.seq
-        return path
 
     def _reload(self) -> None:
         fresh = Learner._recover(self.folder, self.manifest, self._lock, read_only=True)
@@ -432,7 +440,7 @@ class Learner:
         return frame[list(LOG_COLUMNS)]
 
     def close(self) -> None:
-        """Release the lock and close the event log (idempotent)."""
+        """Close the event log and release the lock (idempotent)."""
         self._log.close()
         if self._lock is not None:
             self._lock.release()
