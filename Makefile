@@ -85,5 +85,5 @@ format: install
 
 ## Remove the report outputs and caches (keeps .venv).
 clean:
-	rm -rf reports/notebooks reports/html reports/figures reports/tables reports/index.md .pytest_cache .ruff_cache
+	rm -rf reports/notebooks reports/html reports/figures reports/tables reports/robot reports/index.md .pytest_cache .ruff_cache
 	find . -name __pycache__ -type d -prune -not -path './.venv/*' -exec rm -rf {} +
