@@ -39,7 +39,7 @@ from engage.strategies.base import Strategy
 from engage.strategies.registry import strategy_from_label
 from engage.threads import one_torch_thread
 
-__all__ = ["OVERRIDE_BRANCH", "RobotCore", "json_float"]
+__all__ = ["OVERRIDE_BRANCH", "RobotCore", "json_float", "position_answer"]
 
 #: ``position_branch`` of an approach at a position the operator chose instead of the suggestion.
 OVERRIDE_BRANCH = "override"
@@ -258,7 +258,7 @@ class RobotCore:
         }
         self.decisions[decision_id] = self.current_position
         self.n_position_decisions += 1
-        return _position_answer(self.current_position)
+        return position_answer(self.current_position)
 
     def _row_for_distance(self) -> np.ndarray:
         if not (self.row_fresh and self.row is not None):
@@ -394,7 +394,8 @@ class RobotCore:
         return [d for d in self.approach_order if self.decisions[d]["status"] == "pending"]
 
 
-def _position_answer(record: dict[str, Any]) -> dict[str, Any]:
+def position_answer(record: dict[str, Any]) -> dict[str, Any]:
+    """The JSON answer of a position decision ``record`` (also what the operator page shows)."""
     return {
         "decision_id": record["decision_id"],
         "day": record["day"],

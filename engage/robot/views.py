@@ -51,7 +51,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from engage.errors import ConfigError, RequestError
-from engage.robot.core import json_float
+from engage.robot.core import json_float, position_answer
 from engage.robot.learner import Learner
 from engage.strategies.grid import LearningStrategy
 from engage.surrogates.hilbert.bernoulli import BernoulliHilbertGP
@@ -174,7 +174,7 @@ def policy_through_day(learner: Learner, n: int = 49) -> dict[str, Any]:
         "distance_m": None,
         "mean": None,
         "now_h": current_time(learner),
-        "last_decision": None if last is None else _last_decision(last),
+        "last_decision": None if last is None else position_answer(last),
     }
     strategy = core.strategy
     if isinstance(strategy, LearningStrategy):
@@ -276,17 +276,6 @@ def _trials_per_position(learner: Learner) -> list[int]:
         if record["status"] in ("success", "failure"):
             counts[record["position"] - 1] += 1
     return counts
-
-
-def _last_decision(record: dict[str, Any]) -> dict[str, Any]:
-    return {
-        "decision_id": record["decision_id"],
-        "day": record["day"],
-        "time_h": record["time_h"],
-        "position": record["position"],
-        "probability": json_float(record["probability"]),
-        "branch": record["branch"],
-    }
 
 
 def _floats(values: np.ndarray) -> list[float | None]:
