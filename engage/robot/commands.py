@@ -46,6 +46,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from engage.argtypes import int_at_least
 from engage.errors import ConfigError, RequestError
 
 __all__ = ["add_robot_parser", "run_robot"]
@@ -66,19 +67,6 @@ _LOG_SUFFIXES = (".parquet", ".csv")
 
 
 # -- argument types -------------------------------------------------------------------------
-def _integer_at_least(minimum: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{text!r}: must be an integer >= {minimum}")
-        return value
-
-    return parse
-
-
 def _hours(text: str) -> float:
     try:
         return float(text)
@@ -115,7 +103,7 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
         description="A real robot's learner in a state folder: one request per command.",
     )
     commands = robot.add_subparsers(dest="robot_command", required=True, metavar="COMMAND")
-    day = {"type": _integer_at_least(1), "required": True, "metavar": "D", "help": "day, from 1"}
+    day = {"type": int_at_least(1), "required": True, "metavar": "D", "help": "day, from 1"}
     time = {"type": _hours, "required": True, "metavar": "H", "help": "time of day in hours"}
     request_id = {
         "default": None,
@@ -135,11 +123,11 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
         "--scenario", default="paper", metavar="S", help="built-in name or TOML file (copied)"
     )
     p.add_argument(
-        "--seed", type=_integer_at_least(0), default=0, metavar="N", help="root seed (default 0)"
+        "--seed", type=int_at_least(0), default=0, metavar="N", help="root seed (default 0)"
     )
     p.add_argument(
         "--snapshot-every",
-        type=_integer_at_least(1),
+        type=int_at_least(1),
         default=None,
         metavar="K",
         help="events between snapshots (default 500)",
@@ -155,7 +143,7 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     p.add_argument("--time", **time)
     p.add_argument(
         "--position",
-        type=_integer_at_least(1),
+        type=int_at_least(1),
         default=None,
         metavar="P",
         help="where the robot stands, from 1 (default: the last position decision of the day)",
