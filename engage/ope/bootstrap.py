@@ -1,0 +1,386 @@
+"""Intervals for off-policy estimates that resample whole days (a cluster bootstrap).
+
+The trials of one day are not independent: the same robot, with the same model, in the same
+crowd, so they succeed and fail together. A bootstrap that resamples trials (as Open Bandit
+Pipeline's ``estimate_confidence_interval_by_bootstrap`` does) treats them as independent and gives
+intervals that are too narrow -- far too narrow when days differ. Resample days instead: what to
+use when:
+
+* :func:`day_bootstrap` -- from the trial arrays and each trial's day: the point estimates
+  (``ips``, ``snips``, ``dr`` of :mod:`engage.ope.estimators`) with percentile intervals over
+  days resampled with replacement.
+* :func:`day_sums` and :func:`day_bootstrap_from_sums` -- the same in two steps, for sums kept
+  per day as a log grows (each day's sums are computed once; the bootstrap needs nothing else).
+
+Every estimator is a ratio of sums over trials -- ``IPS = sum w r / n``, ``SNIPS = sum w r /
+sum w``, ``DR = sum dr / n`` -- so a resample of days is a count per day, and all ``n_boot``
+resamples are one multinomial count matrix times the per-day sums. With fewer than two days there
+is nothing to resample: the intervals are NaN and a :class:`BootstrapWarning` says so.
+
+Example:
+    >>> import numpy as np
+    >>> day = np.repeat(np.arange(10), 20)
+    >>> reward = (np.arange(200) % 3 == 0).astype(float)
+    >>> out = day_bootstrap(day, reward, np.ones(200), estimators=("ips",), n_boot=200)
+    >>> round(out["ips"].value, 3), out["ips"].ci_low < out["ips"].value < out["ips"].ci_high
+    (0.335, True)
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import stats
+
+from engage.errors import ConfigError
+from engage.ope.estimators import _checked, _dr_terms
+
+__all__ = [
+    "ESTIMATORS",
+    "INTERVALS",
+    "BootstrapWarning",
+    "DaySums",
+    "Interval",
+    "day_bootstrap",
+    "day_bootstrap_from_sums",
+    "day_sums",
+]
+
+#: The kinds of interval: Hesterberg's expanded percentile (default) or the plain percentile.
+INTERVALS: tuple[str, ...] = ("expanded", "percentile")
+
+#: The estimators the day bootstrap knows, by name.
+ESTIMATORS: tuple[str, ...] = ("ips", "snips", "dr")
+
+
+class BootstrapWarning(UserWarning):
+    """A bootstrap interval could not be formed (fewer than two days, or too few resamples)."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A point estimate with its percentile bootstrap interval.
+
+    Args:
+        value: The estimate from all trials.
+        ci_low: Lower end, the ``(1 - level) / 2`` quantile of the resampled estimates.
+        ci_high: Upper end, the ``(1 + level) / 2`` quantile.
+        level: Nominal coverage.
+
+    Example:
+        >>> Interval(0.4, 0.3, 0.5).as_dict()
+        {'value': 0.4, 'ci_low': 0.3, 'ci_high': 0.5}
+    """
+
+    value: float
+    ci_low: float
+    ci_high: float
+    level: float = 0.95
+
+    def as_dict(self) -> dict[str, float]:
+        """``{"value": ..., "ci_low": ..., "ci_high": ...}``."""
+        return {"value": self.value, "ci_low": self.ci_low, "ci_high": self.ci_high}
+
+
+@dataclass(frozen=True, eq=False)
+class DaySums:
+    """Per-day sums of a trial log, from which every estimator of a day resample follows.
+
+    For days ``D`` (a resample, with repeats): ``IPS = sum_D sum_wr / sum_D n``, ``SNIPS =
+    sum_D sum_wr / sum_D sum_w``, ``DR = sum_D sum_dr / sum_D n``.
+
+    Args:
+        days: ``n_days`` distinct day labels, sorted.
+        n: ``n_days`` trial counts.
+        sum_w: ``n_days`` sums of the weights ``w_i``.
+        sum_wr: ``n_days`` sums of ``w_i r_i``.
+        sum_dr: ``n_days`` sums of the doubly robust terms ``q_target_i + w_i (r_i -
+            q_logged_i)``, or ``None`` when no reward model was given.
+
+    Example:
+        >>> s = day_sums([2, 1, 2], [1.0, 0.0, 1.0], [0.5, 2.0, 1.5])
+        >>> s.days.tolist(), s.n.tolist(), s.sum_w.tolist(), s.sum_wr.tolist(), s.sum_dr
+        ([1, 2], [1, 2], [2.0, 2.0], [0.0, 2.0], None)
+    """
+
+    days: NDArray
+    n: NDArray[np.int64]
+    sum_w: NDArray[np.float64]
+    sum_wr: NDArray[np.float64]
+    sum_dr: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        size = np.shape(self.days)
+        named = [("n", self.n), ("sum_w", self.sum_w), ("sum_wr", self.sum_wr)]
+        if self.sum_dr is not None:
+            named.append(("sum_dr", self.sum_dr))
+        if len(size) != 1:
+            raise ConfigError(f"days: has shape {size}; it must be 1-D, one label per day")
+        for name, values in named:
+            if np.shape(values) != size:
+                raise ConfigError(
+                    f"{name}: has shape {np.shape(values)}, days {size}; give one value per day"
+                )
+
+    @property
+    def n_days(self) -> int:
+        """The number of days."""
+        return int(np.shape(self.days)[0])
+
+
+def day_sums(
+    day: ArrayLike,
+    reward: ArrayLike,
+    weight: ArrayLike,
+    q_logged: ArrayLike | None = None,
+    q_target: ArrayLike | None = None,
+) -> DaySums:
+    """Per-day trial counts and sums of ``w``, ``w r`` and the doubly robust terms.
+
+    Args:
+        day: ``n`` day labels, one per trial (integers, strings, dates: anything sortable).
+        reward: ``n`` rewards ``r_i``.
+        weight: ``n`` importance weights ``w_i >= 0``.
+        q_logged: ``n`` reward-model values at the logged action, or ``None``.
+        q_target: ``n`` reward-model values averaged over the target, or ``None``; both or
+            neither.
+
+    Returns:
+        The sums of each distinct day, days sorted; ``sum_dr`` is ``None`` without ``q``.
+
+    Raises:
+        ConfigError: An array is not 1-D, not finite, of another length than ``reward``, a weight
+            is < 0, only one ``q`` array is given, or the day labels cannot be sorted.
+
+    Example:
+        >>> s = day_sums(["b", "a", "b"], [1, 1, 0], [1.0, 2.0, 3.0], [0.5] * 3, [0.5] * 3)
+        >>> s.days.tolist(), s.sum_dr.tolist()  # a: 0.5 + 2 * 0.5; b: 1 + (0.5 + 3 * -0.5)
+        (['a', 'b'], [1.5, 0.0])
+    """
+    r, w, ql, qt = _checked(reward, weight, q_logged, q_target)
+    labels = np.asarray(day)
+    if labels.ndim != 1:
+        raise ConfigError(f"day: has shape {labels.shape}; it must be 1-D, one label per trial")
+    if labels.size != r.size:
+        raise ConfigError(
+            f"day: has {labels.size} values, reward has {r.size}; give one day per trial"
+        )
+    if labels.dtype.kind in "fc" and not np.isfinite(labels).all():
+        first = int(np.argmax(~np.isfinite(labels)))
+        raise ConfigError(f"day: a non-finite label at index {first}; every trial needs a day")
+    try:
+        days, index = np.unique(labels, return_inverse=True)
+    except TypeError as err:
+        raise ConfigError(f"day: labels cannot be sorted ({err}); use one kind of label") from err
+    index = index.reshape(-1)
+    k = days.size
+    dr = None
+    if ql is not None and qt is not None:
+        dr = np.bincount(index, weights=_dr_terms(r, w, ql, qt), minlength=k)
+    return DaySums(
+        days=days,
+        n=np.bincount(index, minlength=k).astype(np.int64),
+        sum_w=np.bincount(index, weights=w, minlength=k),
+        sum_wr=np.bincount(index, weights=w * r, minlength=k),
+        sum_dr=dr,
+    )
+
+
+def _estimator_names(estimators: Sequence[str]) -> tuple[str, ...]:
+    names = (estimators,) if isinstance(estimators, str) else tuple(estimators)
+    if not names:
+        raise ConfigError(f"estimators: is empty; choose from {', '.join(ESTIMATORS)}")
+    for name in names:
+        if name not in ESTIMATORS:
+            raise ConfigError(
+                f"estimators: {name!r} is not an estimator; choose from {', '.join(ESTIMATORS)}"
+            )
+    return tuple(dict.fromkeys(names))
+
+
+def _ratios(numerators: NDArray, denominators: NDArray) -> NDArray[np.float64]:
+    """Element-wise ratios, NaN where the denominator is 0."""
+    num = np.asarray(numerators, dtype=np.float64)
+    den = np.asarray(denominators, dtype=np.float64)
+    out = np.full(np.broadcast(num, den).shape, np.nan)
+    np.divide(num, den, out=out, where=den != 0)
+    return out
+
+
+def day_bootstrap_from_sums(
+    sums: DaySums,
+    *,
+    estimators: Sequence[str] = ESTIMATORS,
+    n_boot: int = 2000,
+    level: float = 0.95,
+    seed: int | np.random.Generator = 0,
+    interval: str = "expanded",
+) -> dict[str, Interval]:
+    """Point estimates and percentile intervals over days resampled with replacement.
+
+    Each of ``n_boot`` resamples draws ``n_days`` days with replacement, i.e. a row of counts
+    ``c ~ Multinomial(n_days, 1 / n_days)`` (counted from uniform draws); its estimates are
+    ratios of count-weighted sums (``IPS* = c . sum_wr / c . n`` and so on), so all resamples
+    are one ``n_boot x n_days`` count matrix times the per-day sums. The interval is the
+    ``(1 - level) / 2`` and ``(1 + level) / 2`` percentiles of the resampled estimates; a
+    resample whose denominator is 0 (SNIPS over days whose weights are all 0) is left out, and
+    the interval is NaN when more than half are.
+
+    *Few days.* A percentile interval over ``G`` resampled clusters is too narrow when ``G`` is
+    small: the bootstrap's variance is ``(G - 1) / G`` of the unbiased one, and its quantiles are
+    normal where a ``t_{G-1}`` belongs. ``interval="expanded"`` (the default) takes Hesterberg's
+    *expanded percentile* interval instead (Hesterberg 2015, "What teachers should know about the
+    bootstrap", Sec. 5.2): the percentiles at ``alpha' / 2`` and ``1 - alpha' / 2`` with
+    ``Phi^-1(1 - alpha' / 2) = sqrt(G / (G - 1)) t_{G-1}(1 - alpha / 2)`` (with 10 days and
+    ``alpha = 0.05``: the 0.86% and 99.14% percentiles). ``interval="percentile"`` keeps the plain
+    one. Measured on simulated logs (``engage.ope.calibration``), the expanded interval brings the
+    coverage of 10-day evaluations from about 0.89 to the nominal 0.95.
+
+    Args:
+        sums: Per-day sums, from :func:`day_sums`.
+        estimators: Names among :data:`ESTIMATORS` (``"ips"``, ``"snips"``, ``"dr"``).
+        n_boot: Bootstrap resamples, >= 1.
+        level: Nominal coverage, in ``(0, 1)``.
+        seed: Seed or generator of the resampling; the same seed gives the same intervals.
+        interval: ``"expanded"`` (the small-sample correction above) or ``"percentile"``.
+
+    Returns:
+        ``{name: Interval}`` in the order asked; the values are the estimates from all trials
+        (equal to :func:`~engage.ope.estimators.ips` etc. up to float rounding).
+
+    Raises:
+        ConfigError: An unknown estimator, ``"dr"`` without reward-model sums, ``n_boot < 1``,
+            ``level`` outside ``(0, 1)`` or an unknown ``interval``.
+
+    Warns:
+        BootstrapWarning: Fewer than two days (the intervals are NaN), or too many undefined
+            resamples.
+
+    Example:
+        >>> s = day_sums([1, 1, 2, 2, 3, 3], [1, 0, 1, 1, 0, 0], [1.0] * 6)
+        >>> out = day_bootstrap_from_sums(s, estimators=("snips",), n_boot=500, seed=1)
+        >>> out["snips"].value, 0.0 <= out["snips"].ci_low <= 0.5 <= out["snips"].ci_high <= 1
+        (0.5, True)
+    """
+    names = _estimator_names(estimators)
+    if "dr" in names and sums.sum_dr is None:
+        raise ConfigError(
+            "estimators: 'dr' needs the reward model; give q_logged and q_target, or ask for "
+            "estimators=('ips', 'snips')"
+        )
+    if isinstance(n_boot, bool) or not isinstance(n_boot, numbers.Integral) or n_boot < 1:
+        raise ConfigError(f"n_boot = {n_boot!r} must be an integer >= 1")
+    if not (isinstance(level, numbers.Real) and 0.0 < float(level) < 1.0):
+        raise ConfigError(f"level = {level!r} must lie strictly between 0 and 1")
+    level = float(level)
+    if interval not in INTERVALS:
+        raise ConfigError(f"interval = {interval!r}: must be one of {', '.join(INTERVALS)}")
+    parts = {
+        "ips": (sums.sum_wr, sums.n),
+        "snips": (sums.sum_wr, sums.sum_w),
+        "dr": (sums.sum_dr, sums.n),
+    }
+    values = {
+        name: float(_ratios(np.sum(parts[name][0]), np.sum(parts[name][1]))) for name in names
+    }
+    nan = math.nan
+    k = sums.n_days
+    if k < 2:
+        warnings.warn(
+            f"day_bootstrap: {k} day{'' if k == 1 else 's'} cannot give an interval "
+            f"({'every resample is that day' if k == 1 else 'there is nothing to resample'}); "
+            "the intervals are NaN",
+            BootstrapWarning,
+            stacklevel=2,
+        )
+        return {name: Interval(values[name], nan, nan, level) for name in names}
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    # Row b counts how often each day is drawn in k uniform draws, which is Multinomial(k, 1 / k)
+    # without Generator.multinomial's one binomial draw per cell.
+    rows = int(n_boot)
+    picks = rng.integers(0, k, size=(rows, k)) + k * np.arange(rows)[:, None]
+    counts = np.bincount(picks.ravel(), minlength=rows * k).reshape(rows, k).astype(np.float64)
+    tail = (1.0 - level) / 2.0
+    if interval == "expanded":
+        tail = float(stats.norm.sf(math.sqrt(k / (k - 1)) * stats.t.isf(tail, k - 1)))
+    q = 100.0 * np.array([tail, 1.0 - tail])
+    out = {}
+    for name in names:
+        numerator, denominator = parts[name]
+        replicates = _ratios(counts @ numerator, counts @ denominator)
+        finite = replicates[np.isfinite(replicates)]
+        if 2 * finite.size < replicates.size:
+            warnings.warn(
+                f"day_bootstrap: {replicates.size - finite.size} of {replicates.size} resamples "
+                f"leave {name} undefined (no weight); its interval is NaN",
+                BootstrapWarning,
+                stacklevel=2,
+            )
+            low, high = nan, nan
+        else:
+            low, high = (float(v) for v in np.percentile(finite, q))
+        out[name] = Interval(values[name], low, high, level)
+    return out
+
+
+def day_bootstrap(
+    day: ArrayLike,
+    reward: ArrayLike,
+    weight: ArrayLike,
+    q_logged: ArrayLike | None = None,
+    q_target: ArrayLike | None = None,
+    *,
+    estimators: Sequence[str] = ESTIMATORS,
+    n_boot: int = 2000,
+    level: float = 0.95,
+    seed: int | np.random.Generator = 0,
+    interval: str = "expanded",
+) -> dict[str, Interval]:
+    """IPS, SNIPS and DR estimates with intervals over days resampled with replacement.
+
+    :func:`day_sums` followed by :func:`day_bootstrap_from_sums`; see there for the method.
+    Trials may come in any order: the result depends only on which trials each day holds.
+
+    Args:
+        day: ``n`` day labels, one per trial.
+        reward: ``n`` rewards ``r_i``.
+        weight: ``n`` importance weights ``w_i >= 0``.
+        q_logged: ``n`` reward-model values at the logged action (for ``"dr"``), or ``None``.
+        q_target: ``n`` reward-model values averaged over the target (for ``"dr"``), or ``None``.
+        estimators: Names among :data:`ESTIMATORS`; ask for ``("ips", "snips")`` without ``q``.
+        n_boot: Bootstrap resamples, >= 1.
+        level: Nominal coverage, in ``(0, 1)``.
+        seed: Seed or generator of the resampling.
+        interval: ``"expanded"`` (default) or ``"percentile"``; see
+            :func:`day_bootstrap_from_sums`.
+
+    Returns:
+        ``{name: Interval}`` in the order asked.
+
+    Raises:
+        ConfigError: As :func:`day_sums` and :func:`day_bootstrap_from_sums` do; in particular
+            ``"dr"`` asked for without ``q_logged`` and ``q_target``.
+
+    Warns:
+        BootstrapWarning: Fewer than two days (the intervals are NaN).
+
+    Example:
+        >>> day = [1, 1, 2, 2, 3, 3, 4, 4]
+        >>> reward = [1, 0, 1, 1, 0, 1, 1, 0]
+        >>> weight = [2.0, 0.5, 1.0, 1.0, 0.0, 2.0, 1.5, 1.0]
+        >>> out = day_bootstrap(day, reward, weight, [0.5] * 8, [0.5] * 8, n_boot=500)
+        >>> list(out), out["ips"].value  # 7.5 / 8
+        (['ips', 'snips', 'dr'], 0.9375)
+        >>> out["ips"].ci_low <= out["ips"].value <= out["ips"].ci_high
+        True
+    """
+    sums = day_sums(day, reward, weight, q_logged, q_target)
+    return day_bootstrap_from_sums(
+        sums, estimators=estimators, n_boot=n_boot, level=level, seed=seed, interval=interval
+    )
