@@ -19,6 +19,16 @@ def paper_world():
     return load_scenario("paper")
 
 
+@pytest.fixture(scope="session")
+def other_scenario():
+    """``tests/other_world.py``'s world as a :class:`~engage.scenario.Scenario`."""
+    from other_world import OTHER_WORLD_TOML
+
+    from engage.scenario_file import scenario_from_text
+
+    return scenario_from_text(OTHER_WORLD_TOML, "other.toml")
+
+
 @pytest.fixture()
 def reports_tmp(tmp_path, monkeypatch):
     """Send every report output of a test to a temporary folder."""

@@ -57,7 +57,7 @@ def test_simulate_writes_the_log(tmp_path, suffix, capsys):
     [
         (
             ["--strategy", "nope"],
-            "valid strategies: paper-mixed, decaying-mixed, ucb, thompson, random, oracle",
+            "valid strategies: paper-mixed, decaying-mixed, ucb, thompson, greedy, random, oracle",
         ),
         (["--strategy", "random", "--replicates", "0"], "--replicates"),
         (["--strategy", "random", "--days", "-3"], "--days"),

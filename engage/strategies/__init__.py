@@ -9,7 +9,9 @@ Every strategy implements :class:`Strategy`.
 from __future__ import annotations
 
 from engage.strategies.base import DISTANCE_COLUMNS, POSITION_COLUMNS, Decision, Strategy
+from engage.strategies.greedy import GreedyStrategy
 from engage.strategies.grid import DistanceGrid, LearningStrategy
+from engage.strategies.laws import DistanceLaw
 from engage.strategies.mixed import DecayingMixedStrategy, MixedPolicy, PaperMixedStrategy
 from engage.strategies.oracle import OracleStrategy
 from engage.strategies.random import RandomStrategy
@@ -34,6 +36,8 @@ __all__ = [
     "DecayingMixedStrategy",
     "Decision",
     "DistanceGrid",
+    "DistanceLaw",
+    "GreedyStrategy",
     "LearningStrategy",
     "MixedPolicy",
     "OracleStrategy",

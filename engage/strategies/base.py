@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from engage.scenario import Scenario
+from engage.strategies.laws import DistanceLaw
 
 __all__ = ["Decision", "Strategy", "POSITION_COLUMNS", "DISTANCE_COLUMNS"]
 
@@ -119,6 +120,23 @@ class Strategy(ABC):
         Returns:
             A :class:`Decision` with distances in the scenario's domain.
         """
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The probability of every position, ``B x P``, if the strategy decided at ``time_h``.
+
+        What :meth:`choose_position` draws from: its logged probability is this table at the
+        chosen position. Off-policy evaluation (:mod:`engage.ope`) weighs a log with it.
+        Strategies without a stated law raise ``NotImplementedError``.
+        """
+        raise NotImplementedError(f"strategy {self.name!r} states no position law")
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """The law of the distance :meth:`choose_distance` would draw at ``position``, ``time_h``.
+
+        One row per replicate (a :class:`~engage.strategies.laws.DistanceLaw`); its logged
+        density is this law's density at the choice (``inf`` for a point mass).
+        """
+        raise NotImplementedError(f"strategy {self.name!r} states no distance law")
 
     def observe(
         self,

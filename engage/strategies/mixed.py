@@ -32,6 +32,7 @@ from engage.strategies.grid import (
     at_position,
     best_position,
 )
+from engage.strategies.laws import DistanceLaw, _mass, one_hot, truncated_normal_pdf
 from engage.surrogates.base import Surrogate
 from engage.surrogates.presets import LearnerConfig
 
@@ -137,25 +138,6 @@ def truncated_normal_ppf(
     with np.errstate(invalid="ignore"):
         x = np.where(p < 0.5, ndtri(p), -ndtri(q))
     return np.clip(mu + sigma * x, lower, upper)
-
-
-def truncated_normal_pdf(
-    d: ArrayLike, mu: ArrayLike, sigma: ArrayLike, lower: float, upper: float
-) -> NDArray[np.float64]:
-    """Density of ``N(mu, sigma^2)`` truncated to ``[lower, upper]`` at ``d`` (0 outside).
-
-    ``phi((d - mu) / sigma) / (sigma (Phi(b) - Phi(a)))``. Arrays broadcast.
-    """
-    d, mu, sigma = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (d, mu, sigma)))
-    x = (d - mu) / sigma
-    density = np.exp(-0.5 * x * x) / (math.sqrt(2 * math.pi) * sigma)
-    density = density / _mass((lower - mu) / sigma, (upper - mu) / sigma)
-    return np.where((d >= lower) & (d <= upper), density, 0.0)
-
-
-def _mass(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``Phi(b) - Phi(a)`` for ``a <= b``, computed in the tail where it does not cancel."""
-    return np.where(a > 0, ndtr(-a) - ndtr(-b), ndtr(b) - ndtr(a))
 
 
 def _branch(r: NDArray[np.float64], p_mean: NDArray, p_ci: NDArray) -> NDArray[np.int64]:
@@ -269,6 +251,37 @@ class PaperMixedStrategy(LearningStrategy):
     def distance_variance(self, n_trials: ArrayLike) -> NDArray[np.float64]:
         """``sigma_d^2`` after ``n_trials`` trials (broadcast to its shape); constant here."""
         return np.full(np.shape(n_trials), float(self.policy.sigma_d2))
+
+    # -- the laws (what the decisions draw from) ------------------------------------------
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Eq. 9's law: ``P_mean 1[k = p_mean] + (P_ci - P_mean) 1[k = p_std] + (1 - P_ci)/|P|``."""
+        post = self.grid_posterior(time_h)
+        n_pos = post.mean.shape[1]
+        p_mean, p_ci = self.branch_probabilities(self.n_trials, "position")
+        return (
+            one_hot(best_position(post.mean), n_pos, p_mean)
+            + one_hot(best_position(post.upper(self.policy.z)), n_pos, p_ci - p_mean)
+            + ((1.0 - p_ci) / n_pos)[:, None]
+        )
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """Eq. 12's law: ``P_mean TN(d_mean) + (P_ci - P_mean) TN(d_std) + (1 - P_ci) U(D)``."""
+        post = self.grid_posterior(time_h)
+        grid = self.grid_.distances
+        mean = at_position(post.mean, position)
+        std = at_position(post.std, position)
+        d_mean = grid[np.argmax(mean, axis=-1)]  # Eq. 10
+        d_std = grid[np.argmax(mean + self.policy.z * std, axis=-1)]  # Eq. 11
+        n = self.n_trials
+        p_mean, p_ci = self.branch_probabilities(n, "distance")
+        sigma = np.sqrt(self.distance_variance(n))
+        return DistanceLaw.mixture(
+            self.grid_.bounds_m,
+            weights=np.stack([p_mean, p_ci - p_mean], axis=1),
+            centres=np.stack([d_mean, d_std], axis=1),
+            sigma=sigma,
+            uniform=1.0 - p_ci,
+        )
 
     # -- the decisions ---------------------------------------------------------------------
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from engage.strategies.base import Decision, Strategy
+from engage.strategies.laws import DistanceLaw, one_hot
 
 __all__ = ["OracleStrategy"]
 
@@ -31,6 +32,15 @@ class OracleStrategy(Strategy):
     description = (
         "Baseline: the ground-truth best position and distance at each time (Fig. 4, blue)."
     )
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Probability 1 at the true best position."""
+        return one_hot(self.scenario_.optimal_position(time_h), self.scenario_.n_positions)
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """A point mass at the true best distance."""
+        best = self.scenario_.best_distance(position, time_h)
+        return DistanceLaw.point(best, self.scenario_.distance_bounds_m)
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """The position whose best achievable probability at ``t`` is highest."""

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from engage.strategies.base import DISTANCE_COLUMNS, POSITION_COLUMNS, Decision, Strategy
+from engage.strategies.laws import DistanceLaw
 
 __all__ = ["RandomStrategy"]
 
@@ -34,6 +35,15 @@ class RandomStrategy(Strategy):
     description = (
         "Baseline: uniform position at every decision, uniform distance (paper Fig. 4, red)."
     )
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``1 / |P|`` for every position."""
+        n = self.scenario_.n_positions
+        return np.full((np.size(time_h), n), 1.0 / n)
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """The uniform law on ``D``."""
+        return DistanceLaw.uniform(np.size(position), self.scenario_.distance_bounds_m)
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``p = floor(u * |P|)``, each position with probability ``1/|P|``."""

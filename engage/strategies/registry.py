@@ -17,7 +17,10 @@ e.g. ``paper-mixed``, ``paper-mixed:likelihood=bernoulli``,
   ``sigma_d2``, ``z``;
 - **schedule** (``decaying-mixed``): ``n_half``, ``power``, ``decay_sigma_d`` (``true`` |
   ``false``);
-- **acquisition** (``ucb``): ``beta`` (a number or ``srinivas``), ``delta``.
+- **acquisition** (``ucb``): ``beta`` (a number or ``srinivas``), ``delta``;
+- **Monte Carlo** (``thompson``; integers): ``propensity_draws`` (the most posterior draws per
+  logged propensity, ``0`` to log ``NaN``), ``law_draws`` and ``law_seed`` (the draws and the
+  seed of its laws).
 
 The baselines (``random``, ``oracle``) take no keys. Every value is parsed to its type when the
 label is parsed, and checked (with the combinations of preset, engine and likelihood, by
@@ -51,6 +54,7 @@ from dataclasses import dataclass
 
 from engage.errors import ConfigError
 from engage.strategies.base import Strategy
+from engage.strategies.greedy import GreedyStrategy
 from engage.strategies.grid import LearningStrategy
 from engage.strategies.mixed import PAPER_POLICY, DecayingMixedStrategy, PaperMixedStrategy
 from engage.strategies.oracle import OracleStrategy
@@ -78,6 +82,7 @@ STRATEGIES: dict[str, type[Strategy]] = {
         DecayingMixedStrategy,
         UCBStrategy,
         ThompsonStrategy,
+        GreedyStrategy,
         RandomStrategy,
         OracleStrategy,
     )
@@ -171,6 +176,9 @@ _TYPES: dict[str, _Type] = {
     "decay_sigma_d": _BOOLEAN,
     "beta": _Type("a finite number or 'srinivas'", _beta),
     "delta": _NUMBER,
+    "propensity_draws": _INTEGER,
+    "law_draws": _INTEGER,
+    "law_seed": _INTEGER,
 }
 
 #: The keys of each learning strategy beyond the learner's (constructor arguments, and the
@@ -179,7 +187,7 @@ _STRATEGY_KEYS: dict[str, tuple[str, ...]] = {
     "paper-mixed": ("n_grid", *_POLICY_KEYS),
     "decaying-mixed": ("n_grid", *_POLICY_KEYS, "n_half", "power", "decay_sigma_d"),
     "ucb": ("n_grid", "beta", "delta"),
-    "thompson": ("n_grid",),
+    "thompson": ("n_grid", "propensity_draws", "law_draws", "law_seed"),
 }
 
 

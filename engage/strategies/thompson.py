@@ -6,6 +6,12 @@ best point, so a (position, distance) is chosen with the posterior probability t
 best one. Unlike the paper's policy it needs no exploration probabilities; unlike UCB it is
 randomised. It is BoTorch's :class:`~botorch.generation.sampling.MaxPosteriorSampling` on the
 candidate set ``P x x*``, computed in closed form from the surrogate's joint grid posterior.
+
+The probability of a choice has no closed form, so it is estimated by Monte Carlo: when a log
+is to be evaluated off-policy, give ``propensity_draws`` (the logged propensities, from the
+strategy's own random stream), and evaluate a frozen Thompson target with
+:meth:`ThompsonStrategy.position_law` and :meth:`ThompsonStrategy.distance_law` (from a fixed
+seed). :func:`argmax_counts` is the one count both rest on.
 """
 
 from __future__ import annotations
@@ -17,25 +23,47 @@ import torch
 from numpy.typing import NDArray
 from scipy.special import ndtri
 
+from engage.errors import ConfigError
 from engage.strategies.base import Decision
 from engage.strategies.grid import (
+    DEFAULT_GRID_POINTS,
     LearningStrategy,
     at_position,
     best_position,
 )
-from engage.surrogates.base import WeightSpaceSampler
+from engage.strategies.laws import DistanceLaw
+from engage.surrogates.base import Surrogate, WeightSpaceSampler
+from engage.surrogates.presets import LearnerConfig
 
-__all__ = ["SAMPLE_COLUMNS", "ThompsonStrategy", "robust_cholesky"]
+__all__ = [
+    "DEFAULT_LAW_DRAWS",
+    "MC_CHUNK",
+    "PROPENSITY_HITS",
+    "SAMPLE_COLUMNS",
+    "ThompsonStrategy",
+    "argmax_counts",
+    "robust_cholesky",
+]
 
 #: First column of the per-arrival uniforms that feeds the posterior draw.
 SAMPLE_COLUMNS_START = 4
-#: Columns ``4 .. 4 + P G`` of the uniforms: one standard normal per grid point and position.
+#: Columns ``4 ..`` of the uniforms: one standard normal per grid point (or weight) and
+#: position, ``P G`` (or ``P M``) of them, then the Monte Carlo seed when ``propensity_draws > 0``.
 SAMPLE_COLUMNS = slice(SAMPLE_COLUMNS_START, None)
 
 #: Jitter added to each covariance's diagonal, relative to its mean diagonal: the first try, then
 #: ten times more at each failure (GPyTorch's ``psd_safe_cholesky`` escalates the same way).
 JITTER = 1e-10
 MAX_JITTER = 1e-4
+
+#: Hits of the chosen action at which a Monte Carlo propensity stops drawing: its relative
+#: standard error ``sqrt((1 - p) / (S p))`` is then at most ``1 / sqrt(400) = 5%``.
+PROPENSITY_HITS = 400
+#: Posterior draws per Monte Carlo chunk, the step of the stopping rule (and of the laws' loop).
+MC_CHUNK = 256
+#: Default number of posterior draws behind :meth:`ThompsonStrategy.position_law` and
+#: :meth:`ThompsonStrategy.distance_law` (a probability ``p`` to within ``sqrt(p (1-p) / 4096)``).
+DEFAULT_LAW_DRAWS = 4096
 
 
 def robust_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -71,13 +99,103 @@ def robust_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     return root.reshape(cov.shape).numpy()
 
 
+def argmax_counts(
+    mean: NDArray[np.float64], root: NDArray[np.float64], z: NDArray[np.float64]
+) -> NDArray[np.int64]:
+    r"""How often each position and each grid point is the best of draws ``f = m + A z``.
+
+    For ``S`` draws ``f^(s)_p = m_p + A_p z^(s)_p`` of one replicate's ``P`` grid posteriors,
+
+    ``counts[j, k, g] = #{s : argmax_p max_h f^(s)_p[h] = j  and  argmax_h f^(s)_k[h] = g}``,
+
+    the number of draws whose best position is ``j`` and whose best grid point at position ``k``
+    is ``g`` (ties go to the first index, as in the decisions). Every Monte Carlo probability of
+    :class:`ThompsonStrategy` is a ratio of sums of these counts: ``P(k) = sum_g counts[k, 0, g]
+    / S`` and ``P(g | k) = counts[k, k, g] / sum_h counts[k, k, h]``.
+
+    Args:
+        mean: ``P x G`` posterior means ``m``.
+        root: ``P x G x r`` roots ``A`` of the covariances, ``A A^T = S_p``
+            (e.g. :func:`robust_cholesky`, ``r = G``).
+        z: ``S x P x r`` standard normals.
+
+    Returns:
+        ``P x P x G`` counts, summing to ``S`` over ``(j, g)`` for each ``k``.
+
+    Example:
+        >>> m = np.array([[0.0, 1.0], [0.5, 0.5]])  # no noise: position 0 and its point 1 win
+        >>> counts = argmax_counts(m, np.zeros((2, 2, 2)), np.zeros((3, 2, 2)))
+        >>> counts[0].tolist()  # best position 0; best point 1 at position 0, 0 at position 1
+        [[0, 3], [3, 0]]
+    """
+    n_pos, n_grid = mean.shape
+    f = np.matmul(z.transpose(1, 0, 2), root.transpose(0, 2, 1)) + mean[:, None, :]  # P x S x G
+    grid = f.argmax(axis=-1)  # P x S
+    top = np.take_along_axis(f, grid[..., None], axis=-1)[..., 0]
+    position = top.argmax(axis=0)  # S
+    cell = (position[None, :] * n_pos + np.arange(n_pos)[:, None]) * n_grid + grid
+    counts = np.bincount(cell.ravel(), minlength=n_pos * n_pos * n_grid)
+    return counts.reshape(n_pos, n_pos, n_grid)
+
+
+def _chunk_normals(entropy: int, chunk: int, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """The standard normals of chunk ``chunk`` of the stream ``entropy`` (its own generator)."""
+    seed = np.random.SeedSequence(entropy, spawn_key=(chunk,))
+    return np.random.Generator(np.random.PCG64(seed)).standard_normal(shape)
+
+
+def _check_count(key: str, value: object, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ConfigError(f"{key} = {value!r}: must be an integer >= {minimum}")
+
+
+class _RowDraws:
+    """One replicate's Monte Carlo draws at one (time, ``u``), as argmax counts per chunk.
+
+    Chunk ``j`` holds draws ``j C .. (j + 1) C - 1`` (``C = MC_CHUNK``; the last one is cut at
+    the cap) from its own generator, ``SeedSequence(entropy, spawn_key=(j,))``: a prefix of
+    chunks is the same however far the stream was drawn, and whatever the other replicates do.
+    """
+
+    def __init__(self, entropy: int, n_positions: int, n_grid: int):
+        self.entropy = entropy
+        self.sizes = np.zeros(0, dtype=np.int64)
+        self.counts = np.zeros((0, n_positions, n_positions, n_grid), dtype=np.int32)
+
+    def _extend(self, mean: NDArray, root: NDArray, cap: int) -> bool:
+        drawn = int(self.sizes.sum())
+        if drawn >= cap:
+            return False
+        size = min(MC_CHUNK, cap - drawn)
+        z = _chunk_normals(self.entropy, self.sizes.size, (size, *root.shape[::2]))
+        counts = argmax_counts(mean, root, z).astype(np.int32)
+        self.sizes = np.append(self.sizes, size)
+        self.counts = np.concatenate([self.counts, counts[None]])
+        return True
+
+    def until(
+        self, hit: NDArray[np.bool_], mean: NDArray, root: NDArray, cap: int
+    ) -> tuple[NDArray[np.int64], int]:
+        """Counts (``P x P x G``) and size of the shortest prefix with enough hits in ``hit``.
+
+        The prefix of chunks whose cells ``hit`` hold :data:`PROPENSITY_HITS` draws, drawing more
+        chunks as needed; all ``cap`` draws if none does.
+        """
+        while True:
+            hits = np.cumsum(self.counts[:, hit].sum(axis=1))
+            done = np.flatnonzero(hits >= PROPENSITY_HITS)
+            if done.size or not self._extend(mean, root, cap):
+                last = int(done[0]) + 1 if done.size else self.sizes.size
+                return self.counts[:last].sum(axis=0, dtype=np.int64), int(self.sizes[:last].sum())
+
+
 class ThompsonStrategy(LearningStrategy):
     r"""Choose the best point of one joint posterior draw on the grid.
 
     At time ``t`` the posterior of position ``p``'s GP on the test distances ``x*`` is
     ``N(m_p, S_p)`` (``G``-dimensional; positions are independent models). With ``L_p`` a Cholesky
     factor of ``S_p`` (plus jitter, :func:`robust_cholesky`) and standard normals
-    ``z = Phi^-1(u[:, 4:])`` reshaped ``P x G``, the draw is
+    ``z = Phi^-1(u[:, 4 : 4 + P G])`` reshaped ``P x G``, the draw is
 
     ``f_p = m_p + L_p z_p``,
 
@@ -90,20 +208,63 @@ class ThompsonStrategy(LearningStrategy):
     distribution on the grid (``Phi_g Sigma Phi_g^T`` is its joint covariance), without a ``G x G``
     Cholesky per decision; ``z`` then has ``P M`` entries instead of ``P G``.
 
-    The strategy uses ``n_uniforms = 4 + P G`` (or ``4 + P M``) uniforms per arrival (known after
-    :meth:`start`);
+    The strategy uses ``n_uniforms = 4 + P G`` (or ``4 + P M``) uniforms per arrival, plus one
+    with ``propensity_draws > 0`` (known after :meth:`start`);
     the position and distance decisions of one arrival share the same ``z``, so when both are made
     at the same time (the default simulation) they are the joint argmax ``(p, d)`` of one draw.
 
-    *Propensities.* The probability that a given point is a draw's argmax has no closed form for
-    correlated Gaussians (a ``P G``-dimensional orthant integral), so both are logged as ``NaN``;
-    estimate them by Monte Carlo if needed. Branch ``"thompson"``.
+    *Propensities.* The probability that a point is a draw's argmax has no closed form for
+    correlated Gaussians (a ``P G``-dimensional orthant integral). With ``propensity_draws = 0``
+    (the default) both are logged as ``NaN``. With ``propensity_draws = S_max > 0`` they are
+    estimated from fresh draws ``f^(s) = m + L z^(s)`` of the same posterior (on the grid, for
+    every engine), whose normals come from a generator seeded by the arrival's last uniform
+    (``SeedSequence(floor(2^53 u_last), spawn_key=(chunk,))``), so a log stays reproducible and
+    independent of batching. Draws are made in chunks of :data:`MC_CHUNK` until the chosen
+    action has ``H >= 400`` hits (:data:`PROPENSITY_HITS`) or ``S_max`` draws were made:
+
+    - position, from ``S`` draws at the decision time: ``p^ = H / S``, the fraction of draws
+      whose best position is the chosen ``k``;
+    - distance (branch ``"thompson"`` is in :data:`~engage.strategies.laws.MASS_BRANCHES`: the
+      logged ``distance_density`` is a *probability*): among the draws at the approach time
+      whose best position is ``k`` (event ``E``), the fraction ``q^`` whose best grid point at
+      ``k`` is the chosen one, ``g``; ``H`` counts the draws in ``E`` with best point ``g``.
+      When the position was chosen from this arrival's own draw at this time (the default
+      simulation), ``q^`` estimates ``P(k, g) / P(k)`` and ``p^ q^`` the joint probability of
+      the logged ``(k, g)``. An arrival that kept an earlier position decision (two arrivals in
+      one step, ``position_interval_minutes``) drew its distance from normals independent of
+      that decision; when its own draw does not pick ``k``, it is given the fraction among the
+      draws *not* in ``E`` -- in both cases the law of ``g`` given what the arrival's own draw
+      did, which keeps importance weights unbiased. Only a position decided at another time
+      than the approach (``position_interval_minutes``) makes ``q^`` approximate.
+
+    The relative standard error of a fraction ``p`` of ``S`` draws is ``sqrt((1 - p) / (S p))``,
+    about ``1 / sqrt(H)``: at most 5% once ``H = 400``; with fewer hits at ``S_max`` it is
+    ``sqrt((1 - p) / (S_max p))`` (for 5% at every ``p >= p_min`` take ``S_max >= 400 / p_min``).
+    The data-dependent stop biases ``p^`` by ``O(1 / H)``, about 0.25%. An action never drawn in
+    ``S_max`` draws is logged as ``0.0`` (a distance whose event was never drawn gets the
+    fraction of all draws with best point ``g`` at ``k``); off-policy evaluation refuses zero
+    propensities, row by row. The decisions are the same whatever ``propensity_draws``: the
+    columns before the last keep their meaning.
+
+    *Laws.* :meth:`position_law` and :meth:`distance_law` (what a frozen Thompson target is
+    evaluated with) are the same fractions over ``law_draws`` draws ``f = m + L z`` whose normals
+    come from ``law_seed`` alone: a deterministic function of the posterior and the time, with
+    common random numbers across times and replicates. The distance law is ``P(g | E)`` at the
+    same time, falling back to the marginal best point at ``k`` when no draw chose ``k``.
 
     Args:
         surrogate: The surrogate to learn (copied at each :meth:`start`).
         learner: Preset, engine and refit schedule of the surrogate built when ``surrogate`` is
             ``None`` (default: :attr:`default_preset` on the fast engine).
         n_grid: ``G``, the number of test distances.
+        propensity_draws: ``S_max``, the most posterior draws per logged propensity (``0``: log
+            ``NaN``, no Monte Carlo, one uniform fewer per arrival).
+        law_draws: The number of draws behind :meth:`position_law` and :meth:`distance_law`.
+        law_seed: The seed of the laws' normals.
+
+    Raises:
+        ConfigError: ``propensity_draws`` or ``law_seed`` is not an integer ``>= 0``, or
+            ``law_draws`` is not an integer ``>= 1``.
 
     Example:
         >>> import numpy as np
@@ -118,6 +279,12 @@ class ThompsonStrategy(LearningStrategy):
         >>> d = s.choose_distance(p.value, np.array([9.0, 9.0]), u)
         >>> p.value.tolist(), d.value.tolist(), d.branch.tolist()
         ([2, 1], [1.0, 0.0], ['thompson', 'thompson'])
+        >>> s = ThompsonStrategy(ExactIncrementalGP(), n_grid=11, propensity_draws=20000)
+        >>> s.start(load_scenario("paper"), n_replicates=1)
+        >>> u = np.random.default_rng(0).random((1, s.n_uniforms))  # one more column: 38
+        >>> p = s.choose_position(np.array([9.0]), u)  # the prior: each position 1/3, +- 5%
+        >>> bool(abs(p.probability[0] - 1 / 3) < 0.05), s.position_law(np.array([9.0])).shape
+        (True, (1, 3))
     """
 
     name = "thompson"
@@ -126,16 +293,41 @@ class ThompsonStrategy(LearningStrategy):
         "(BoTorch MaxPosteriorSampling on P x x*)."
     )
 
+    # Class-level defaults: a learner snapshot written before these options existed decodes
+    # with the behaviour it had (no Monte Carlo propensities).
+    propensity_draws: int = 0
+    law_draws: int = DEFAULT_LAW_DRAWS
+    law_seed: int = 0
+
+    def __init__(
+        self,
+        surrogate: Surrogate | None = None,
+        *,
+        learner: LearnerConfig | None = None,
+        n_grid: int = DEFAULT_GRID_POINTS,
+        propensity_draws: int = 0,
+        law_draws: int = DEFAULT_LAW_DRAWS,
+        law_seed: int = 0,
+    ):
+        super().__init__(surrogate, learner=learner, n_grid=n_grid)
+        _check_count("propensity_draws", propensity_draws, 0)
+        _check_count("law_draws", law_draws, 1)
+        _check_count("law_seed", law_seed, 0)
+        self.propensity_draws = propensity_draws
+        self.law_draws = law_draws
+        self.law_seed = law_seed
+
     @property
     def n_uniforms(self) -> int:
-        """``4 + P G`` (or ``4 + P M``): the base columns, then one per draw coordinate."""
+        """``4 + P G`` (or ``4 + P M``), then one more seeding the Monte Carlo propensities."""
         try:
             scenario, _ = self.scenario_, self.grid_
         except AttributeError:
             raise RuntimeError(
                 "ThompsonStrategy.n_uniforms depends on the scenario and the grid: call start()"
             ) from None
-        return SAMPLE_COLUMNS_START + scenario.n_positions * self._draw_size()
+        extra = 1 if self.propensity_draws else 0
+        return SAMPLE_COLUMNS_START + scenario.n_positions * self._draw_size() + extra
 
     def _weight_space(self) -> bool:
         return isinstance(self.surrogate_, WeightSpaceSampler)
@@ -154,6 +346,16 @@ class ThompsonStrategy(LearningStrategy):
         tiny = 2.0**-60
         return ndtri(np.clip(columns, tiny, 1.0 - 2.0**-53)).reshape(-1, n_pos, n_grid)
 
+    def grid_root(
+        self, time_h: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Posterior mean (``B x P x G``) and a root ``L`` of its covariance (``B x P x G x G``).
+
+        ``L L^T = S + jitter I`` (:func:`robust_cholesky`); kept until the strategy observes.
+        """
+        mean, cov = self.grid_joint(time_h)
+        return mean, self.cached("root", lambda: robust_cholesky(cov), time_h)
+
     def sample_grid(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray:
         """The posterior draw ``f`` on the grid at each replicate's time, ``B x P x G``.
 
@@ -164,15 +366,107 @@ class ThompsonStrategy(LearningStrategy):
     def _sample_grid(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray:
         if self._weight_space():
             return self.surrogate_.sample_grid(time_h, self.grid_.distances, self._normals(u))
-        mean, cov = self.grid_joint(time_h)
-        root = robust_cholesky(cov)
+        mean, root = self.grid_root(time_h)
         return mean + np.einsum("bpgh,bph->bpg", root, self._normals(u))
 
+    # -- the laws (Monte Carlo from a fixed seed) ------------------------------------------
+    def law_counts(self, time_h: NDArray[np.float64]) -> NDArray[np.int64]:
+        """:func:`argmax_counts` of ``law_draws`` draws at each replicate's time, ``B x P x P x G``.
+
+        The normals (chunk ``j``: ``SeedSequence(law_seed, spawn_key=(j,))``) are the same for
+        every replicate and time. Kept until the strategy observes.
+        """
+        return self.cached("law", lambda: self._law_counts(time_h), time_h)
+
+    def _law_counts(self, time_h: NDArray[np.float64]) -> NDArray[np.int64]:
+        mean, root = self.grid_root(time_h)
+        n_rep, n_pos, n_grid = mean.shape
+        counts = np.zeros((n_rep, n_pos, n_pos, n_grid), dtype=np.int64)
+        for chunk, start in enumerate(range(0, self.law_draws, MC_CHUNK)):
+            size = min(MC_CHUNK, self.law_draws - start)
+            z = _chunk_normals(self.law_seed, chunk, (size, n_pos, n_grid))
+            for b in range(n_rep):
+                counts[b] += argmax_counts(mean[b], root[b], z)
+        return counts
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``P(k) ~ #{s : argmax_p max_g f^(s)_p[g] = k} / law_draws``, ``B x P``."""
+        return self.law_counts(time_h)[:, :, 0, :].sum(axis=-1) / self.law_draws
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """Masses ``P(g | k)`` on ``x*``: the best point at ``k`` of the draws choosing ``k``.
+
+        The marginal best point at ``k`` (over all draws) where no draw chose ``k``.
+        """
+        rows = np.arange(len(position))
+        at_k = self.law_counts(time_h)[rows, :, position]  # B x P x G: best position j, point g
+        joint, marginal = at_k[rows, position], at_k.sum(axis=1)
+        chose = joint.sum(axis=1, keepdims=True)
+        masses = np.where(chose > 0, joint / np.maximum(chose, 1), marginal / self.law_draws)
+        grid = np.broadcast_to(self.grid_.distances, masses.shape)
+        return DistanceLaw.atoms(grid, masses, self.grid_.bounds_m)
+
+    # -- the propensities (Monte Carlo from the arrival's stream) ---------------------------
+    def _streams(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> list[_RowDraws]:
+        """Each replicate's Monte Carlo draws at ``time_h``, seeded by the last column of ``u``."""
+        if u.shape[1] < self.n_uniforms:
+            raise ValueError(
+                f"u has {u.shape[1]} columns; ThompsonStrategy needs n_uniforms = {self.n_uniforms}"
+            )
+        seeds = u[:, self.n_uniforms - 1]
+        n_pos, n_grid = self.scenario_.n_positions, self.grid_.n_points
+
+        def fresh() -> list[_RowDraws]:
+            return [_RowDraws(int(s * 2.0**53), n_pos, n_grid) for s in seeds]
+
+        return self.cached("propensity", fresh, time_h, u)
+
+    def _position_probability(
+        self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        n = len(position)
+        if not self.propensity_draws:
+            return np.full(n, np.nan)
+        mean, root = self.grid_root(time_h)
+        out = np.empty(n)
+        for b, (stream, k) in enumerate(zip(self._streams(time_h, u), position, strict=True)):
+            hit = np.zeros(stream.counts.shape[1:], dtype=bool)
+            hit[k, 0] = True  # the draws whose best position is k (at any one position's point)
+            counts, drawn = stream.until(hit, mean[b], root[b], self.propensity_draws)
+            out[b] = counts[hit].sum() / drawn
+        return out
+
+    def _distance_mass(
+        self,
+        position: NDArray[np.int64],
+        index: NDArray[np.int64],
+        time_h: NDArray[np.float64],
+        u: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        n = len(position)
+        if not self.propensity_draws:
+            return np.full(n, np.nan)
+        own = best_position(self.sample_grid(time_h, u)) == position
+        mean, root = self.grid_root(time_h)
+        out = np.empty(n)
+        streams = self._streams(time_h, u)
+        for b, (stream, k, g) in enumerate(zip(streams, position, index, strict=True)):
+            event = np.arange(stream.counts.shape[1]) == k
+            if not own[b]:
+                event = ~event
+            hit = np.zeros(stream.counts.shape[1:], dtype=bool)
+            hit[event, k, g] = True
+            counts, drawn = stream.until(hit, mean[b], root[b], self.propensity_draws)
+            given = counts[event, k].sum()
+            out[b] = counts[hit].sum() / given if given else counts[:, k, g].sum() / drawn
+        return out
+
+    # -- the decisions ---------------------------------------------------------------------
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``argmax_p max_g f_p[g]`` of one draw at the decision time."""
         position = best_position(self.sample_grid(time_h, u))
-        n = len(position)
-        return Decision(position, np.full(n, np.nan), np.full(n, "thompson"))
+        probability = self._position_probability(position, time_h, u)
+        return Decision(position, probability, np.full(len(position), "thompson"))
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
@@ -180,14 +474,11 @@ class ThompsonStrategy(LearningStrategy):
         """``x*[argmax_g f_p[g]]`` at the chosen position, from a draw at the approach time."""
         if self._weight_space():
             draw = at_position(self.sample_grid(time_h, u), position)
-            distance = self.grid_.distances[np.argmax(draw, axis=-1)]
-            return Decision(
-                distance, np.full(len(distance), np.nan), np.full(len(distance), "thompson")
-            )
-        mean, cov = self.grid_joint(time_h)
-        mean, cov = at_position(mean, position), at_position(cov, position)  # B x G (x G)
-        z = at_position(self._normals(u), position)
-        draw = mean + np.einsum("bgh,bh->bg", robust_cholesky(cov), z)
-        distance = self.grid_.distances[np.argmax(draw, axis=-1)]
-        n = len(distance)
-        return Decision(distance, np.full(n, np.nan), np.full(n, "thompson"))
+        else:
+            mean, cov = self.grid_joint(time_h)
+            mean, cov = at_position(mean, position), at_position(cov, position)  # B x G (x G)
+            z = at_position(self._normals(u), position)
+            draw = mean + np.einsum("bgh,bh->bg", robust_cholesky(cov), z)
+        index = np.argmax(draw, axis=-1)
+        mass = self._distance_mass(position, index, time_h, u)
+        return Decision(self.grid_.distances[index], mass, np.full(len(index), "thompson"))

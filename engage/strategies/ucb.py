@@ -31,6 +31,7 @@ from engage.strategies.grid import (
     at_position,
     best_position,
 )
+from engage.strategies.laws import DistanceLaw, one_hot
 from engage.surrogates.base import Surrogate
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.presets import LearnerConfig
@@ -194,6 +195,15 @@ class UCBStrategy(LearningStrategy):
         with torch.no_grad():
             ucb = UpperConfidenceBound(self.model_, beta=beta)(X)  # G x B x P
         return ucb.permute(1, 2, 0).numpy()
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Probability 1 at ``argmax_p max_d UCB(p, d)``."""
+        return one_hot(best_position(self.acquisition(time_h)), self.scenario_.n_positions)
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """A point mass at ``argmax_d UCB(p, d)``."""
+        ucb = at_position(self.acquisition(time_h), position)
+        return DistanceLaw.point(self.grid_.distances[np.argmax(ucb, axis=-1)], self.grid_.bounds_m)
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``argmax_p max_d UCB(p, d)`` at the decision time."""

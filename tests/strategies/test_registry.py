@@ -38,7 +38,7 @@ def test_public_names_are_the_registrys():
     assert strategies.STRATEGIES is registry.STRATEGIES
     assert strategies.make_strategy is registry.make_strategy
     assert list(STRATEGIES) == [
-        "paper-mixed", "decaying-mixed", "ucb", "thompson", "random", "oracle"
+        "paper-mixed", "decaying-mixed", "ucb", "thompson", "greedy", "random", "oracle"
     ]  # fmt: skip
     with pytest.raises(ConfigError, match="unknown strategy 'nope'; valid strategies: paper-mixed"):
         make_strategy("nope")
@@ -106,6 +106,9 @@ def _policy(attribute):
         ("ucb:refit_every_days=3", _learner("refit_every_days"), 3),
         ("ucb:min_trials_to_fit=25", _learner("min_trials_to_fit"), 25),
         ("thompson:n_grid=11", lambda s: s.n_grid, 11),
+        ("thompson:propensity_draws=2048", lambda s: s.propensity_draws, 2048),
+        ("thompson:law_draws=1000", lambda s: s.law_draws, 1000),
+        ("thompson:law_seed=3", lambda s: s.law_seed, 3),
         ("paper-mixed:p_mean=0.7", _policy("p_mean"), 0.7),
         ("paper-mixed:p_ci=0.95", _policy("p_ci"), 0.95),
         ("paper-mixed:p_mean_d=0.5", _policy("p_mean_d"), 0.5),
@@ -172,7 +175,7 @@ PAPER_KEYS = (
     ("label", "message"),
     [
         ("nope:preset=paper", "strategy 'nope:preset=paper': unknown strategy 'nope'; valid "
-         "strategies: paper-mixed, decaying-mixed, ucb, thompson, random, oracle"),
+         "strategies: paper-mixed, decaying-mixed, ucb, thompson, greedy, random, oracle"),
         ("paper-mixed:colour=red", "strategy 'paper-mixed:colour=red': unknown key 'colour'; "
          f"valid keys for 'paper-mixed': {PAPER_KEYS}"),
         ("ucb:p_mean=0.5", "strategy 'ucb:p_mean=0.5': unknown key 'p_mean'; valid keys for "
