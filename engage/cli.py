@@ -9,6 +9,8 @@ Sub-commands:
   learner makes of a trial log (simulated or a real robot's) at one position and time;
 - ``engage robot init|position|approach|outcome|abandon|status|export|verify DIR ...`` -- a real
   robot's learner in a state folder (:mod:`engage.robot.commands`).
+- ``engage ope --log LOG --target LABEL [--fit-days D] [--json]`` -- off-policy evaluation: how a
+  strategy frozen after day ``D`` would have done on the log's later days (:mod:`engage.ope`).
 - ``engage serve DIR [--host 127.0.0.1] [--port 8000]`` -- a robot's learner over HTTP, with its
   operator page at ``/`` (:mod:`engage.robot.service`).
 
@@ -171,6 +173,10 @@ def build_parser() -> argparse.ArgumentParser:
     from engage.robot.commands import add_robot_parser
 
     add_robot_parser(sub, label_help)
+
+    from engage.ope.commands import add_ope_parser
+
+    add_ope_parser(sub, label_help)
 
     p = sub.add_parser("serve", help="serve a robot's learner over HTTP (and its operator page)")
     p.add_argument("folder", help="a robot state folder (engage robot init)")
@@ -438,6 +444,12 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     return run_robot(args)
 
 
+def _cmd_ope(args: argparse.Namespace) -> int:
+    from engage.ope.commands import run_ope
+
+    return run_ope(args)
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from engage.robot.service import serve
 
@@ -447,6 +459,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 _COMMANDS = {
     "bench": _cmd_bench,
+    "ope": _cmd_ope,
     "robot": _cmd_robot,
     "scenario": _cmd_scenario,
     "strategies": _cmd_strategies,

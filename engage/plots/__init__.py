@@ -13,6 +13,7 @@ replicates. The statistics behind them live elsewhere (:mod:`engage.analysis`,
 - :mod:`engage.plots.fidelity` -- exact GP against the constant-cost engine (notebook 06);
 - :mod:`engage.plots.hyperparameters` -- fitted hyperparameters and paired regret (notebook 05);
 - :mod:`engage.plots.robot` -- a robot's week through ``engage serve`` (notebook 07);
+- :mod:`engage.plots.ope` -- off-policy estimates, their calibration and bandwidth (notebook 08);
 - :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explore.Explorer.show`;
 - :mod:`engage.plots.style` -- the shared colours.
 
@@ -35,6 +36,12 @@ from engage.paths import figures_dir
 from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
 from engage.plots.hyperparameters import plot_hyperparameter_trajectories, plot_paired_regret
+from engage.plots.ope import (
+    plot_bandwidth_bias,
+    plot_calibration,
+    plot_estimates,
+    plot_sharpening,
+)
 from engage.plots.robot import plot_robot_week
 from engage.plots.runs import (
     plot_approaches_per_day,
@@ -78,7 +85,11 @@ __all__ = [
     "plot_paired_regret",
     "plot_position_decisions",
     "plot_posterior_error",
+    "plot_bandwidth_bias",
+    "plot_calibration",
+    "plot_estimates",
     "plot_robot_week",
+    "plot_sharpening",
     "plot_surfaces",
     "plot_time_constant",
     "position_colour",

@@ -222,8 +222,8 @@ class ThompsonStrategy(LearningStrategy):
     independent of batching. Draws are made in chunks of :data:`MC_CHUNK` until the chosen
     action has ``H >= 400`` hits (:data:`PROPENSITY_HITS`) or ``S_max`` draws were made:
 
-    - position, from ``S`` draws at the decision time: ``p^ = H / S``, the fraction of draws
-      whose best position is the chosen ``k``;
+    - position, from ``S`` draws at the decision time: ``p^ = (H + 1) / (S + 1)``, with ``H``
+      the draws whose best position is the chosen ``k`` (the ``+ 1`` is the arrival's own draw);
     - distance (branch ``"thompson"`` is in :data:`~engage.strategies.laws.MASS_BRANCHES`: the
       logged ``distance_density`` is a *probability*): among the draws at the approach time
       whose best position is ``k`` (event ``E``), the fraction ``q^`` whose best grid point at
@@ -240,11 +240,12 @@ class ThompsonStrategy(LearningStrategy):
     The relative standard error of a fraction ``p`` of ``S`` draws is ``sqrt((1 - p) / (S p))``,
     about ``1 / sqrt(H)``: at most 5% once ``H = 400``; with fewer hits at ``S_max`` it is
     ``sqrt((1 - p) / (S_max p))`` (for 5% at every ``p >= p_min`` take ``S_max >= 400 / p_min``).
-    The data-dependent stop biases ``p^`` by ``O(1 / H)``, about 0.25%. An action never drawn in
-    ``S_max`` draws is logged as ``0.0`` (a distance whose event was never drawn gets the
-    fraction of all draws with best point ``g`` at ``k``); off-policy evaluation refuses zero
-    propensities, row by row. The decisions are the same whatever ``propensity_draws``: the
-    columns before the last keep their meaning.
+    The data-dependent stop biases ``p^`` by ``O(1 / H)``, about 0.25%. The arrival's own draw,
+    which made the logged choice, is counted as one more draw of the same posterior:
+    ``p^ = (H + 1) / (S + 1)`` (and ``q^`` likewise), so a logged propensity is never 0 -- an
+    action seldom drawn in ``S_max`` draws gets at least ``1 / (S_max + 1)`` -- at the price of
+    an upward bias of ``(1 - p) / (S + 1)``, below ``1 / H`` relatively. The decisions are the
+    same whatever ``propensity_draws``: the columns before the last keep their meaning.
 
     *Laws.* :meth:`position_law` and :meth:`distance_law` (what a frozen Thompson target is
     evaluated with) are the same fractions over ``law_draws`` draws ``f = m + L z`` whose normals
@@ -433,7 +434,7 @@ class ThompsonStrategy(LearningStrategy):
             hit = np.zeros(stream.counts.shape[1:], dtype=bool)
             hit[k, 0] = True  # the draws whose best position is k (at any one position's point)
             counts, drawn = stream.until(hit, mean[b], root[b], self.propensity_draws)
-            out[b] = counts[hit].sum() / drawn
+            out[b] = (counts[hit].sum() + 1) / (drawn + 1)  # the own draw is a hit
         return out
 
     def _distance_mass(
@@ -458,7 +459,7 @@ class ThompsonStrategy(LearningStrategy):
             hit[event, k, g] = True
             counts, drawn = stream.until(hit, mean[b], root[b], self.propensity_draws)
             given = counts[event, k].sum()
-            out[b] = counts[hit].sum() / given if given else counts[:, k, g].sum() / drawn
+            out[b] = (counts[hit].sum() + 1) / (given + 1)  # the own draw is in E, a hit
         return out
 
     # -- the decisions ---------------------------------------------------------------------

@@ -333,7 +333,7 @@ def test_argmax_counts_against_a_loop():
     np.testing.assert_array_equal(argmax_counts(mean, root, z), expected)
 
 
-def test_an_action_never_drawn_within_the_budget_is_logged_as_zero(paper_world, make_stub):
+def test_an_action_seldom_drawn_within_the_budget_is_never_logged_as_zero(paper_world, make_stub):
     # Position 1 wins with probability ~1.3e-3 (N(0, 1) against N(3, 0.01) at position 0).
     mean = np.array([[3.0, 3.0], [0.0, 0.0], [-100.0, -100.0]])
     cov = np.array([1e-2 * np.ones((2, 2)), np.ones((2, 2)), 1e-4 * np.eye(2)])
@@ -348,8 +348,10 @@ def test_an_action_never_drawn_within_the_budget_is_logged_as_zero(paper_world, 
     position = strategy.choose_position(np.zeros(len(rare)), u)
     distance = strategy.choose_distance(position.value, np.zeros(len(rare)), u)
     assert (position.value == 1).all()  # the same decisions with the extra column
-    assert (position.probability == 0.0).any() and (position.probability < 0.02).all()
-    assert ((distance.probability >= 0) & (distance.probability <= 1)).all()
+    # the own draw counts: never 0, at least 1 / (S_max + 1), and small where the action is rare
+    assert (position.probability >= 1 / 257).all() and (position.probability < 0.02).all()
+    assert (position.probability == 1 / 257).any()
+    assert ((distance.probability > 0) & (distance.probability <= 1)).all()
 
 
 def test_laws_are_deterministic_normalised_and_fall_back_to_the_marginal(paper_world, make_stub):

@@ -1,0 +1,267 @@
+"""Are the off-policy estimates right? Many simulated logs, each estimate beside its exact truth.
+
+Use :func:`calibration_runs` to check engage's estimators where the answer is known: it simulates
+``n_logs`` logs of each logging strategy, fits every target on each log's days ``<= D``, estimates
+its value on days ``> D`` (:func:`~engage.ope.evaluate.evaluate_target`) and computes its exact
+value by quadrature (:func:`~engage.ope.truth.true_value`). :func:`calibration_table` summarises
+the runs per (logging strategy, target, estimator): the bias with its Monte Carlo standard error,
+the root mean squared error, the share of 95% intervals that cover the truth (with its own 95%
+Wilson interval), the mean interval width and the mean effective sample size.
+:func:`bandwidth_bias` shows the kernel estimators' smoothing bias shrinking with the bandwidth,
+exactly (no sampling): ``smoothed_value(h) - true_value`` for a deterministic target.
+
+Example:
+    >>> from engage.scenario_file import load_scenario
+    >>> config = CalibrationConfig(logging=("random",), targets=("random",), n_logs=2, n_days=2,
+    ...                            fit_days=1, n_boot=100)
+    >>> runs = calibration_runs(load_scenario("paper"), config)
+    >>> sorted(runs.columns)[:4], len(runs)
+    (['bandwidth_m', 'dr', 'dr_high', 'dr_low'], 2)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import joblib
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from engage.errors import ConfigError
+from engage.logs import write_log
+from engage.ope.bootstrap import ESTIMATORS
+from engage.ope.evaluate import evaluate_target
+from engage.ope.logdata import ope_log
+from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
+from engage.ope.targets import FrozenTarget, fit_target
+from engage.ope.truth import TIME_PANELS, smoothed_value, true_value
+from engage.scenario import Scenario
+from engage.simulation import SimulationConfig, simulate
+from engage.strategies.registry import strategy_from_label
+
+__all__ = [
+    "CalibrationConfig",
+    "DEFAULT_TARGETS",
+    "bandwidth_bias",
+    "calibration_runs",
+    "calibration_table",
+    "wilson_interval",
+]
+
+#: The six frozen targets of the issue: greedy, the paper's mixed policy, UCB, Thompson sampling,
+#: random and the oracle. Thompson's law is estimated from 1,024 posterior draws per time (its
+#: default 4,096 costs four times as much); the target *is* that law, and its truth is computed
+#: from the same law, so this changes which policy is evaluated, not the check.
+DEFAULT_TARGETS = ("greedy", "paper-mixed", "ucb", "thompson:law_draws=1024", "random", "oracle")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """What to simulate and evaluate.
+
+    Args:
+        logging: Strategy labels that gather the logs.
+        targets: Strategy labels evaluated from each log.
+        n_logs: Logs per logging strategy (replicates of one simulation).
+        n_days: Days per log.
+        fit_days: ``D``: targets learn from days ``<= D``, are evaluated on the rest.
+        seed: Seed of the simulation (and of the bootstrap).
+        n_boot: Day-bootstrap resamples per estimate.
+        n_folds: Folds of the doubly robust reward model.
+    """
+
+    logging: tuple[str, ...] = ("paper-mixed", "decaying-mixed")
+    targets: tuple[str, ...] = DEFAULT_TARGETS
+    n_logs: int = 100
+    n_days: int = 20
+    fit_days: int = 10
+    seed: int = 0
+    n_boot: int = 1000
+    n_folds: int = DEFAULT_FOLDS
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.fit_days < self.n_days):
+            raise ConfigError(
+                f"fit_days = {self.fit_days!r}: must lie in 0..n_days - 1 = {self.n_days - 1}"
+            )
+
+
+def _rows(frozen: FrozenTarget, results, truth, logging: str) -> list[dict]:
+    rows = []
+    for result, value in zip(results, truth, strict=True):
+        row = {
+            "logging": logging,
+            "target": frozen.label,
+            "log": result.replicate,
+            "true_value": float(value),
+            "n_trials": result.n_trials,
+            "ess": result.ess,
+            "max_weight": result.max_weight,
+            "zero_share": result.zero_share,
+            "bandwidth_m": result.bandwidth,
+            "warned": bool(result.warnings),
+        }
+        for name, interval in result.estimates.items():
+            row[name] = interval.value
+            row[f"{name}_low"] = interval.ci_low
+            row[f"{name}_high"] = interval.ci_high
+        rows.append(row)
+    return rows
+
+
+def _unit(scenario: Scenario, config: CalibrationConfig, logging: str) -> pd.DataFrame:
+    """Every target on ``config.n_logs`` logs of one logging strategy."""
+    sim = SimulationConfig(n_days=config.n_days, n_replicates=config.n_logs, seed=config.seed)
+    data = ope_log(simulate(scenario, strategy_from_label(logging), sim), scenario)
+    model = CrossFitRewardModel(data, scenario, config.fit_days, config.n_folds)
+    rows: list[dict] = []
+    for target in config.targets:
+        frozen = fit_target(target, scenario, data, config.fit_days)
+        results = evaluate_target(
+            frozen, data, model, estimators=ESTIMATORS, n_boot=config.n_boot, seed=config.seed
+        )
+        rows += _rows(frozen, results, true_value(frozen), logging)
+    return pd.DataFrame(rows)
+
+
+def _unit_path(folder: Path, scenario: Scenario, config: CalibrationConfig, logging: str) -> Path:
+    """``<folder>/<logging>-<digest>.parquet``: the digest names the world and the settings."""
+    settings = {**dataclasses.asdict(config), "logging": logging, "scenario": repr(scenario)}
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    name = "".join(c if c.isalnum() or c in "-_" else "_" for c in logging)
+    return folder / f"{name}-{digest}.parquet"
+
+
+def calibration_runs(
+    scenario: Scenario,
+    config: CalibrationConfig = CalibrationConfig(),
+    folder: str | Path | None = None,
+    n_jobs: int = 1,
+    progress: bool = False,
+) -> pd.DataFrame:
+    """One row per (logging strategy, target, log): the truth, each estimate and its interval.
+
+    Columns ``logging``, ``target``, ``log``, ``true_value``, ``n_trials``, ``ess``,
+    ``max_weight``, ``zero_share``, ``bandwidth_m``, ``warned``, and for each estimator ``ips``,
+    ``ips_low``, ``ips_high`` (and ``snips``, ``dr``).
+
+    Args:
+        scenario: The world.
+        config: What to simulate and evaluate.
+        folder: Keep each logging strategy's rows there as Parquet (named by a digest of the
+            world and the settings) and reuse them on the next call: a rerun computes only
+            what is missing.
+        n_jobs: Logging strategies evaluated side by side (joblib processes).
+        progress: Show a progress bar (one step per logging strategy).
+    """
+    paths = {}
+    if folder is not None:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        paths = {lg: _unit_path(Path(folder), scenario, config, lg) for lg in config.logging}
+    done = {lg: pd.read_parquet(p) for lg, p in paths.items() if p.exists()}
+    todo = [lg for lg in config.logging if lg not in done]
+    bar = tqdm(total=len(config.logging), initial=len(done), desc="ope check", disable=not progress)
+    if todo:
+        results = joblib.Parallel(n_jobs=min(n_jobs, len(todo)), return_as="generator")(
+            joblib.delayed(_unit)(scenario, config, lg) for lg in todo
+        )
+        for logging, frame in zip(todo, results, strict=True):
+            if logging in paths:
+                write_log(frame, paths[logging])
+            done[logging] = frame
+            bar.update()
+    bar.close()
+    return pd.concat([done[lg] for lg in config.logging], ignore_index=True)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion.
+
+    Example:
+        >>> [round(x, 3) for x in wilson_interval(95, 100)]
+        [0.888, 0.978]
+    """
+    if n == 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(centre - half), float(centre + half)
+
+
+def calibration_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per (logging, target, estimator): bias +- its Monte Carlo error, RMSE, coverage, width.
+
+    Columns ``logging``, ``target``, ``estimator``, ``n_logs``, ``bias``, ``bias_se`` (the
+    standard error of the mean error over logs), ``bias_z`` (``bias / bias_se``), ``rmse``,
+    ``coverage`` (share of intervals holding the truth), ``coverage_low``/``coverage_high`` (its
+    Wilson 95% interval), ``width`` (mean interval width), ``ess`` (mean effective sample size),
+    ``bandwidth_m`` (mean bandwidth, NaN for targets with a density).
+    """
+    out = []
+    for (logging, target), group in runs.groupby(["logging", "target"], sort=False):
+        for name in ESTIMATORS:
+            if name not in group:
+                continue
+            error = (group[name] - group["true_value"]).to_numpy()
+            ok = np.isfinite(error)
+            error = error[ok]
+            covered = (
+                (group[f"{name}_low"] <= group["true_value"])
+                & (group["true_value"] <= group[f"{name}_high"])
+            ).to_numpy()[ok]
+            n = int(ok.sum())
+            se = float(error.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+            low, high = wilson_interval(int(covered.sum()), n)
+            out.append(
+                {
+                    "logging": logging,
+                    "target": target,
+                    "estimator": name,
+                    "n_logs": n,
+                    "bias": float(error.mean()) if n else float("nan"),
+                    "bias_se": se,
+                    "bias_z": float(error.mean() / se) if n > 1 and se > 0 else float("nan"),
+                    "rmse": float(np.sqrt(np.mean(error**2))) if n else float("nan"),
+                    "coverage": float(covered.mean()) if n else float("nan"),
+                    "coverage_low": low,
+                    "coverage_high": high,
+                    "width": float(
+                        (group[f"{name}_high"] - group[f"{name}_low"]).to_numpy()[ok].mean()
+                    ),
+                    "ess": float(group["ess"].mean()),
+                    "bandwidth_m": float(pd.to_numeric(group["bandwidth_m"]).mean()),
+                }
+            )
+    return pd.DataFrame(out)
+
+
+def bandwidth_bias(
+    frozen: FrozenTarget,
+    bandwidths: np.ndarray,
+    kernel: str = "gaussian",
+    time_panels: int = TIME_PANELS,
+) -> pd.DataFrame:
+    """The kernel estimators' exact smoothing bias at each bandwidth, averaged over the logs.
+
+    ``smoothed_value(h) - true_value`` per log (:mod:`engage.ope.truth`), with exact propensities:
+    the bias of kernel IPS in expectation. Columns ``bandwidth_m``, ``bias`` (mean over logs),
+    ``abs_bias`` (mean of its absolute value), and ``slope``: the local log-log slope of
+    ``abs_bias`` against ``h`` (2 for point masses inside ``D``, 1 for those at an end).
+    """
+    truth = true_value(frozen, time_panels)
+    rows = []
+    for h in np.asarray(bandwidths, dtype=float):
+        bias = smoothed_value(frozen, float(h), kernel, time_panels) - truth
+        rows.append(
+            {"bandwidth_m": h, "bias": float(bias.mean()), "abs_bias": float(np.abs(bias).mean())}
+        )
+    table = pd.DataFrame(rows)
+    log_h, log_b = np.log(table["bandwidth_m"]), np.log(table["abs_bias"].clip(lower=1e-300))
+    table["slope"] = np.gradient(log_b, log_h) if len(table) > 1 else np.nan
+    return table

@@ -1,0 +1,150 @@
+"""Target policies for off-policy evaluation: a strategy fitted on a log's first days, then frozen.
+
+Use :func:`fit_target` to answer "what would strategy X have done on the days after day ``D``, had
+it learned from this log until then?". The strategy named by a label (the grammar of
+:mod:`engage.strategies.registry`: ``greedy``, ``paper-mixed``, ``ucb``, ``thompson``, ``random``,
+``oracle``, with options) learns from the log's trials of days ``<= D`` exactly as it would have
+in a run -- the same ``observe`` calls in the log's order, the same end-of-day refits -- and is
+then held fixed: :class:`FrozenTarget` only asks it for its laws
+(``position_law``, ``distance_law``), never tells it an outcome again. Evaluated on days ``> D``
+only, the target never sees the data it is judged on (cross-fitting).
+
+Several logs (the replicates of a simulated log) are fitted at once, one batch row each.
+
+Example:
+    >>> from engage.scenario_file import load_scenario
+    >>> from engage.simulation import SimulationConfig, simulate
+    >>> from engage.strategies import RandomStrategy
+    >>> world = load_scenario("paper")
+    >>> log = simulate(world, RandomStrategy(), SimulationConfig(n_days=2, n_replicates=2))
+    >>> target = fit_target("greedy", world, ope_log(log, world), fit_days=1)
+    >>> target.replicates.tolist(), target.position_law(np.array([9.0, 9.0])).sum(axis=1).tolist()
+    ([0, 1], [1.0, 1.0])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from engage.errors import ConfigError
+from engage.ope.logdata import OPELog, ope_log  # noqa: F401  (ope_log: the doctest)
+from engage.scenario import Scenario
+from engage.strategies.base import Strategy
+from engage.strategies.laws import DistanceLaw
+from engage.strategies.registry import parse_label, strategy_from_label
+from engage.threads import single_threaded
+
+__all__ = ["FrozenTarget", "batch_columns", "fit_target"]
+
+
+def batch_columns(
+    data: OPELog, replicates: NDArray[np.int64], rows: NDArray[np.bool_]
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """The trials ``rows`` of each replicate as a padded ``B x W`` index table, in log order.
+
+    Returns:
+        ``(index, active)``: ``index[b, k]`` is the ``k``-th selected trial of replicate
+        ``replicates[b]`` (0 where ``active`` is false).
+    """
+    per = [np.flatnonzero(rows & (data.replicate == r)) for r in replicates]
+    width = max((p.size for p in per), default=0)
+    index = np.zeros((len(per), width), dtype=np.int64)
+    active = np.zeros((len(per), width), dtype=bool)
+    for b, p in enumerate(per):
+        index[b, : p.size] = p
+        active[b, : p.size] = True
+    return index, active
+
+
+def _columns(
+    index: NDArray[np.int64], active: NDArray[np.bool_]
+) -> Iterator[tuple[NDArray[np.int64], NDArray[np.bool_]]]:
+    for k in range(index.shape[1]):
+        yield index[:, k], active[:, k]
+
+
+@dataclass
+class FrozenTarget:
+    """A strategy fitted on days ``<= fit_days`` of each log, asked only for its laws from now on.
+
+    Call its laws inside :func:`engage.threads.single_threaded` when calling them many times
+    (as :func:`~engage.ope.evaluate.evaluate` and :func:`~engage.ope.truth.true_value` do).
+
+    Args:
+        label: The strategy label it was built from.
+        strategy: The fitted strategy (``B`` = the number of logs).
+        replicates: ``B`` replicate ids, in batch order.
+        fit_days: ``D``.
+        scenario: The world.
+    """
+
+    label: str
+    strategy: Strategy
+    replicates: NDArray[np.int64]
+    fit_days: int
+    scenario: Scenario
+
+    @property
+    def deterministic(self) -> bool:
+        """Whether the target's distance law is a point mass (it then needs a kernel)."""
+        law = self.distance_law(np.zeros(len(self.replicates), np.int64), self._t0())
+        return bool(law.is_deterministic.all())
+
+    def _t0(self) -> NDArray[np.float64]:
+        return np.full(len(self.replicates), float(self.scenario.time_bounds_h[0]))
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``B x P``: the target's probability of each position at each row's time."""
+        return np.asarray(self.strategy.position_law(np.asarray(time_h, dtype=float)))
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """The target's distance law at each row's position (0-based) and time."""
+        return self.strategy.distance_law(
+            np.asarray(position, dtype=np.int64), np.asarray(time_h, dtype=float)
+        )
+
+
+def fit_target(
+    label: str,
+    scenario: Scenario,
+    data: OPELog,
+    fit_days: int,
+    replicates: NDArray[np.int64] | None = None,
+    **defaults: object,
+) -> FrozenTarget:
+    """Build the strategy ``label`` and fit it on each log's trials of days ``1..fit_days``.
+
+    Args:
+        label: A strategy label (``engage strategies`` lists the names).
+        scenario: The world the logs come from.
+        data: The logs (:func:`~engage.ope.logdata.ope_log`).
+        fit_days: ``D``: the target learns from days ``<= D`` (0: from nothing, the prior).
+        replicates: Which logs (default: all, sorted).
+        **defaults: Learner defaults for the label (``preset``, ``engine``, ``likelihood``).
+
+    Raises:
+        ConfigError: An unknown label or option, or ``fit_days`` < 0.
+    """
+    if isinstance(fit_days, bool) or not isinstance(fit_days, int | np.integer) or fit_days < 0:
+        raise ConfigError(f"fit_days = {fit_days!r}: must be a whole number of days >= 0")
+    parsed = parse_label(label)
+    strategy = strategy_from_label(parsed, **defaults)
+    reps = data.replicates if replicates is None else np.asarray(replicates, dtype=np.int64)
+    with single_threaded():
+        strategy.start(scenario, len(reps))
+        for day in range(1, int(fit_days) + 1):
+            index, active = batch_columns(data, reps, data.day == day)
+            for k, on in _columns(index, active):
+                strategy.observe(
+                    data.position[k],
+                    data.time_h[k],
+                    data.distance_m[k],
+                    data.reward[k] > 0.5,
+                    on,
+                )
+            strategy.end_day(day)
+    return FrozenTarget(parsed.format(), strategy, reps, int(fit_days), scenario)

@@ -1,0 +1,163 @@
+"""Figures of off-policy evaluation (notebook 08): estimates beside the truth, and their checks.
+
+- :func:`plot_estimates` -- one log: every frozen target's estimates with their intervals, and
+  its exact value where it is known;
+- :func:`plot_sharpening` -- the estimates as evaluation days accumulate;
+- :func:`plot_calibration` -- many logs: coverage of the 95% intervals and bias in Monte Carlo
+  errors, per (logging strategy, target, estimator);
+- :func:`plot_bandwidth_bias` -- the kernel's smoothing bias against its bandwidth, log-log.
+
+Example:
+    >>> import pandas as pd
+    >>> table = pd.DataFrame({"target": ["a", "a"], "estimator": ["ips", "dr"],
+    ...                       "value": [0.3, 0.32], "ci_low": [0.2, 0.25],
+    ...                       "ci_high": [0.4, 0.38], "true_value": [0.31, 0.31]})
+    >>> plot_estimates(table).axes[0].get_xlabel()
+    'Success rate per approach'
+"""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+__all__ = ["plot_bandwidth_bias", "plot_calibration", "plot_estimates", "plot_sharpening"]
+
+#: One colour per estimator, the same in every figure.
+ESTIMATOR_COLOURS = {"ips": "#1f77b4", "snips": "#ff7f0e", "dr": "#2ca02c"}
+_TRUTH = "#222222"
+
+
+def plot_estimates(table: pd.DataFrame, title: str | None = None) -> Figure:
+    """Each target's estimates (one marker and 95% interval per estimator) and its truth.
+
+    Args:
+        table: Rows ``target``, ``estimator``, ``value``, ``ci_low``, ``ci_high``, and optionally
+            ``true_value`` (drawn as a black bar).
+        title: The axes' title.
+    """
+    targets = list(dict.fromkeys(table["target"]))
+    estimators = list(dict.fromkeys(table["estimator"]))
+    fig, ax = plt.subplots(figsize=(7.5, 0.55 * len(targets) + 1.4))
+    offsets = np.linspace(-0.22, 0.22, len(estimators))
+    for j, name in enumerate(estimators):
+        rows = table[table["estimator"] == name].set_index("target").reindex(targets)
+        y = np.arange(len(targets)) + offsets[j]
+        ax.errorbar(
+            rows["value"], y,
+            xerr=[rows["value"] - rows["ci_low"], rows["ci_high"] - rows["value"]],
+            fmt="o", ms=4, capsize=2, color=ESTIMATOR_COLOURS.get(name, "grey"), label=name,
+        )  # fmt: skip
+    if "true_value" in table:
+        truth = table.groupby("target", sort=False)["true_value"].first().reindex(targets)
+        for i, value in enumerate(truth):
+            if np.isfinite(value):
+                ax.plot([value, value], [i - 0.35, i + 0.35], color=_TRUTH, lw=2.5)
+        ax.plot([], [], color=_TRUTH, lw=2.5, label="true value")
+    ax.set_yticks(range(len(targets)), targets)
+    ax.invert_yaxis()
+    ax.set_xlabel("Success rate per approach")
+    ax.grid(axis="x", alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8, frameon=False)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_sharpening(frame: pd.DataFrame, estimator: str = "dr") -> Figure:
+    """Estimates and their intervals as the number of evaluation days grows, one panel per target.
+
+    Args:
+        frame: Rows ``target``, ``eval_days``, ``estimator``, ``value``, ``ci_low``, ``ci_high``
+            and optionally ``true_value``.
+        estimator: Which estimator to draw.
+    """
+    rows = frame[frame["estimator"] == estimator]
+    targets = list(dict.fromkeys(rows["target"]))
+    n = len(targets)
+    cols = min(3, n)
+    fig, axes = plt.subplots(
+        (n + cols - 1) // cols, cols, figsize=(3.3 * cols, 2.6 * ((n + cols - 1) // cols)),
+        sharex=True, sharey=True, squeeze=False,
+    )  # fmt: skip
+    colour = ESTIMATOR_COLOURS.get(estimator, "grey")
+    for ax, target in zip(axes.flat, targets, strict=False):
+        r = rows[rows["target"] == target].sort_values("eval_days")
+        ax.fill_between(r["eval_days"], r["ci_low"], r["ci_high"], color=colour, alpha=0.25)
+        ax.plot(r["eval_days"], r["value"], "o-", color=colour, ms=3, label=estimator)
+        if "true_value" in r and np.isfinite(r["true_value"]).any():
+            ax.axhline(float(r["true_value"].iloc[0]), color=_TRUTH, lw=1.2, ls="--", label="true")
+        ax.set_title(target, fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("Evaluation days")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("Success rate")
+    axes.flat[0].legend(fontsize=7, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def plot_calibration(table: pd.DataFrame, band: tuple[float, float] = (0.92, 0.98)) -> Figure:
+    """Coverage (with Wilson intervals) and bias in Monte Carlo errors, per pair and estimator.
+
+    Args:
+        table: :func:`engage.ope.calibration.calibration_table`'s rows.
+        band: The coverage band to shade (the issue's 92-98%).
+    """
+    pairs = list(dict.fromkeys(zip(table["logging"], table["target"], strict=True)))
+    estimators = list(dict.fromkeys(table["estimator"]))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 0.42 * len(pairs) + 1.6), sharey=True)
+    offsets = np.linspace(-0.25, 0.25, len(estimators))
+    for j, name in enumerate(estimators):
+        rows = table[table["estimator"] == name].set_index(["logging", "target"]).reindex(pairs)
+        y = np.arange(len(pairs)) + offsets[j]
+        colour = ESTIMATOR_COLOURS.get(name, "grey")
+        low = rows["coverage"] - rows["coverage_low"]
+        high = rows["coverage_high"] - rows["coverage"]
+        left.errorbar(
+            rows["coverage"], y, xerr=[low, high], fmt="o", ms=4, capsize=2, color=colour,
+            label=name,
+        )  # fmt: skip
+        right.plot(rows["bias_z"], y, "o", ms=4, color=colour, label=name)
+    left.axvspan(*band, color="#2ca02c", alpha=0.12, lw=0)
+    left.axvline(0.95, color=_TRUTH, lw=0.8, ls=":")
+    left.set_xlabel("Share of 95% intervals that hold the truth")
+    right.axvspan(-2, 2, color="#2ca02c", alpha=0.12, lw=0)
+    right.axvline(0, color=_TRUTH, lw=0.8, ls=":")
+    right.set_xlabel("Bias / its Monte Carlo error")
+    left.set_yticks(range(len(pairs)), [f"{lg} → {tg}" for lg, tg in pairs], fontsize=8)
+    left.invert_yaxis()
+    for ax in (left, right):
+        ax.grid(axis="x", alpha=0.3)
+    left.legend(fontsize=8, frameon=False, loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def plot_bandwidth_bias(table: pd.DataFrame) -> Figure:
+    """``|bias|`` of the kernel estimator against the bandwidth (log-log), with slopes 1 and 2.
+
+    Args:
+        table: Rows ``target``, ``bandwidth_m``, ``abs_bias`` (as
+            :func:`engage.ope.calibration.bandwidth_bias`, with a ``target`` column).
+    """
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for target, rows in table.groupby("target", sort=False):
+        ax.loglog(rows["bandwidth_m"], rows["abs_bias"], "o-", ms=4, label=target)
+    h = np.asarray(table["bandwidth_m"], dtype=float)
+    ref_h = np.array([h.min(), h.max()])
+    anchor = float(table["abs_bias"].max())
+    ax.loglog(ref_h, anchor * (ref_h / ref_h[1]) ** 2, color="grey", ls="--", lw=1, label="∝ h²")
+    ax.loglog(ref_h, anchor * (ref_h / ref_h[1]), color="grey", ls=":", lw=1, label="∝ h")
+    ax.set_xlabel("Bandwidth h (m)")
+    ax.set_ylabel("|smoothing bias| (success rate)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,64 @@
+"""The calibration study: runs beside the exact truth, and the summary table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from engage.errors import ConfigError
+from engage.ope.calibration import (
+    CalibrationConfig,
+    bandwidth_bias,
+    calibration_runs,
+    calibration_table,
+    wilson_interval,
+)
+from engage.ope.logdata import ope_log
+from engage.ope.targets import fit_target
+
+
+def test_ips_is_unbiased_with_exact_ratios_on_many_small_logs(paper_world):
+    """40 random logs, random and paper-mixed-from-prior targets: IPS within 3.5 MC errors."""
+    config = CalibrationConfig(logging=("random",), targets=("random", "paper-mixed"),
+                               n_logs=40, n_days=2, fit_days=1, n_boot=200)  # fmt: skip
+    runs = calibration_runs(paper_world, config)
+    table = calibration_table(runs).set_index(["target", "estimator"])
+    assert (table["n_logs"] == 40).all()
+    for target in ("random", "paper-mixed"):
+        assert abs(table.loc[(target, "ips"), "bias_z"]) < 3.5
+    assert table.loc[("random", "ips"), "rmse"] > 0
+    assert set(runs.columns) >= {"true_value", "ips", "ips_low", "ips_high", "dr", "ess"}
+
+
+def test_calibration_table_by_hand():
+    runs = pd.DataFrame(
+        {
+            "logging": "l", "target": "t", "true_value": [0.5, 0.5, 0.5, 0.5],
+            "ips": [0.4, 0.6, 0.5, 0.7], "ips_low": [0.3, 0.55, 0.4, 0.6],
+            "ips_high": [0.6, 0.7, 0.6, 0.8], "ess": 10.0, "bandwidth_m": np.nan,
+        }
+    )  # fmt: skip
+    row = calibration_table(runs).iloc[0]
+    assert row["bias"] == pytest.approx(0.05)
+    assert row["rmse"] == pytest.approx(np.sqrt((0.01 + 0.01 + 0 + 0.04) / 4))
+    assert row["coverage"] == 0.5 and row["width"] == pytest.approx(0.2125)
+    assert row["bias_se"] == pytest.approx(np.std([-0.1, 0.1, 0.0, 0.2], ddof=1) / 2)
+
+
+def test_wilson_interval():
+    low, high = wilson_interval(0, 10)
+    assert low == pytest.approx(0.0, abs=1e-12) and 0.25 < high < 0.35
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_bandwidth_bias_table(mixed_log, paper_world):
+    target = fit_target("greedy", paper_world, ope_log(mixed_log, paper_world), 2)
+    table = bandwidth_bias(target, np.array([0.05, 0.1, 0.2]), time_panels=12)
+    assert list(table.columns) == ["bandwidth_m", "bias", "abs_bias", "slope"]
+    assert (np.diff(table["abs_bias"]) > 0).all()
+
+
+def test_bad_config():
+    with pytest.raises(ConfigError, match="fit_days = 5"):
+        CalibrationConfig(n_days=5, fit_days=5)
