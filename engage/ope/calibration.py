@@ -103,6 +103,7 @@ def _rows(frozen: FrozenTarget, results, truth, logging: str) -> list[dict]:
             "ess": result.ess,
             "max_weight": result.max_weight,
             "zero_share": result.zero_share,
+            "pareto_k": result.pareto_k,
             "bandwidth_m": result.bandwidth,
             "warned": bool(result.warnings),
         }
@@ -147,8 +148,9 @@ def calibration_runs(
     """One row per (logging strategy, target, log): the truth, each estimate and its interval.
 
     Columns ``logging``, ``target``, ``log``, ``true_value``, ``n_trials``, ``ess``,
-    ``max_weight``, ``zero_share``, ``bandwidth_m``, ``warned``, and for each estimator ``ips``,
-    ``ips_low``, ``ips_high`` (and ``snips``, ``dr``).
+    ``max_weight``, ``zero_share``, ``pareto_k``, ``bandwidth_m``, ``warned`` (the evaluation
+    carried a warning), and for each estimator ``ips``, ``ips_low``, ``ips_high`` (and ``snips``,
+    ``dr``).
 
     Args:
         scenario: The world.
@@ -201,7 +203,8 @@ def calibration_table(runs: pd.DataFrame) -> pd.DataFrame:
     standard error of the mean error over logs), ``bias_z`` (``bias / bias_se``), ``rmse``,
     ``coverage`` (share of intervals holding the truth), ``coverage_low``/``coverage_high`` (its
     Wilson 95% interval), ``width`` (mean interval width), ``ess`` (mean effective sample size),
-    ``bandwidth_m`` (mean bandwidth, NaN for targets with a density).
+    ``bandwidth_m`` (mean bandwidth, NaN for targets with a density), ``warned`` (share of logs
+    whose evaluation carried a warning) and ``coverage_unwarned`` (coverage over the others).
     """
     out = []
     for (logging, target), group in runs.groupby(["logging", "target"], sort=False):
@@ -216,6 +219,11 @@ def calibration_table(runs: pd.DataFrame) -> pd.DataFrame:
                 & (group["true_value"] <= group[f"{name}_high"])
             ).to_numpy()[ok]
             n = int(ok.sum())
+            warned = (
+                group["warned"].to_numpy(dtype=bool)[ok]
+                if "warned" in group
+                else np.zeros(n, dtype=bool)
+            )
             se = float(error.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
             low, high = wilson_interval(int(covered.sum()), n)
             out.append(
@@ -236,6 +244,10 @@ def calibration_table(runs: pd.DataFrame) -> pd.DataFrame:
                     ),
                     "ess": float(group["ess"].mean()),
                     "bandwidth_m": float(pd.to_numeric(group["bandwidth_m"]).mean()),
+                    "warned": float(warned.mean()) if n else float("nan"),
+                    "coverage_unwarned": (
+                        float(covered[~warned].mean()) if (~warned).any() else float("nan")
+                    ),
                 }
             )
     return pd.DataFrame(out)

@@ -55,7 +55,7 @@ from engage.ope.bandwidth import (
     truncated_moments,
 )
 from engage.ope.bootstrap import ESTIMATORS, DaySums, Interval, day_bootstrap, day_sums
-from engage.ope.estimators import effective_sample_size
+from engage.ope.estimators import PARETO_K_LIMIT, effective_sample_size, pareto_k
 from engage.ope.kernels import KERNELS, smoothed_weight
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
@@ -167,6 +167,8 @@ class Evaluation:
         ess: Effective sample size ``(sum w)^2 / sum w^2``.
         max_weight: The largest importance weight.
         zero_share: The share of evaluation trials with weight 0.
+        pareto_k: The Pareto shape of the weights' tail
+            (:func:`~engage.ope.estimators.pareto_k`; above 0.7 the estimate is unreliable).
         bandwidth: The kernel bandwidth (metres), or ``None`` for a target with a density.
         kernel: The kernel's name.
         estimates: ``{estimator: Interval}``.
@@ -183,6 +185,7 @@ class Evaluation:
     ess: float
     max_weight: float
     zero_share: float
+    pareto_k: float
     bandwidth: float | None
     kernel: str
     estimates: dict[str, Interval]
@@ -200,6 +203,7 @@ class Evaluation:
             "ess": self.ess,
             "max_weight": self.max_weight,
             "zero_share": self.zero_share,
+            "pareto_k": self.pareto_k,
             "bandwidth_m": self.bandwidth,
             "kernel": self.kernel,
         }
@@ -520,6 +524,12 @@ def evaluate_target(
                 f"effective sample size {ess:.1f} of {n} trials (< {MIN_ESS:g}): the estimate "
                 "rests on a handful of trials"
             )
+        tail = pareto_k(weight)
+        if tail > PARETO_K_LIMIT:
+            warn.append(
+                f"the weights' tail is heavy (Pareto k = {tail:.2f} > {PARETO_K_LIMIT}): a few "
+                "rare trials decide the estimate, and neither it nor its interval can be trusted"
+            )
         warn += _support(sub, weight, scenario.n_positions)
         results.append(
             Evaluation(
@@ -531,6 +541,7 @@ def evaluate_target(
                 ess=float(ess),
                 max_weight=float(weight.max(initial=0.0)),
                 zero_share=float(np.mean(weight == 0)) if n else float("nan"),
+                pareto_k=tail,
                 bandwidth=h,
                 kernel=kernel,
                 estimates=intervals,

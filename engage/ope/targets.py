@@ -33,12 +33,12 @@ from numpy.typing import NDArray
 from engage.errors import ConfigError
 from engage.ope.logdata import OPELog, ope_log  # noqa: F401  (ope_log: the doctest)
 from engage.scenario import Scenario
-from engage.strategies.base import Strategy
+from engage.strategies.base import Decision, Strategy
 from engage.strategies.laws import DistanceLaw
 from engage.strategies.registry import parse_label, strategy_from_label
 from engage.threads import single_threaded
 
-__all__ = ["FrozenTarget", "batch_columns", "fit_target"]
+__all__ = ["FrozenStrategy", "FrozenTarget", "batch_columns", "fit_target"]
 
 
 def batch_columns(
@@ -97,6 +97,10 @@ class FrozenTarget:
     def _t0(self) -> NDArray[np.float64]:
         return np.full(len(self.replicates), float(self.scenario.time_bounds_h[0]))
 
+    def as_strategy(self) -> FrozenStrategy:
+        """The target as a strategy that decides but never learns (to simulate it)."""
+        return FrozenStrategy(self.strategy)
+
     def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
         """``B x P``: the target's probability of each position at each row's time."""
         return np.asarray(self.strategy.position_law(np.asarray(time_h, dtype=float)))
@@ -106,6 +110,58 @@ class FrozenTarget:
         return self.strategy.distance_law(
             np.asarray(position, dtype=np.int64), np.asarray(time_h, dtype=float)
         )
+
+
+class FrozenStrategy(Strategy):
+    """A fitted strategy run without ever being taught again: the frozen policy, deployed.
+
+    Use it to simulate what a :class:`FrozenTarget` *does* (e.g. to check
+    :func:`~engage.ope.truth.true_value` by simulation, or to gather a log whose logging policy is
+    the target itself). :meth:`start` keeps the fitted state; the replicate count must be the
+    target's.
+
+    Args:
+        inner: The fitted strategy (``FrozenTarget.strategy``).
+    """
+
+    name = "frozen"
+    description = "a fitted strategy held fixed (it observes nothing)"
+
+    def __init__(self, inner: Strategy):
+        self.inner = inner
+
+    def start(self, scenario: Scenario, n_replicates: int) -> None:
+        """Keep the fitted state; only check that the batch matches it."""
+        expected = getattr(self.inner, "n_replicates_", n_replicates)
+        if n_replicates != expected:
+            raise ConfigError(
+                f"n_replicates = {n_replicates}: the frozen strategy was fitted for {expected}"
+            )
+        self.scenario_ = scenario
+        self.n_replicates_ = n_replicates
+
+    @property
+    def n_uniforms(self) -> int:
+        """The fitted strategy's."""
+        return self.inner.n_uniforms
+
+    def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
+        """The fitted strategy's position decision."""
+        return self.inner.choose_position(time_h, u)
+
+    def choose_distance(
+        self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> Decision:
+        """The fitted strategy's distance decision."""
+        return self.inner.choose_distance(position, time_h, u)
+
+    def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The fitted strategy's position law."""
+        return self.inner.position_law(time_h)
+
+    def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
+        """The fitted strategy's distance law."""
+        return self.inner.distance_law(position, time_h)
 
 
 def fit_target(

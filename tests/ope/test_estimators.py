@@ -291,3 +291,15 @@ def test_bad_inputs_raise_config_errors_naming_the_argument(call, match):
 def test_adding_something_else_is_a_type_error():
     with pytest.raises(TypeError):
         OPESums.empty() + 1.0  # noqa: B018
+
+
+def test_pareto_k_reads_the_tail_shape():
+    """Weights with a generalised Pareto tail of shape k: k recovered within its noise."""
+    from engage.ope.estimators import PARETO_K_LIMIT, pareto_k
+
+    rng = np.random.default_rng(3)
+    light = pareto_k(np.exp(0.3 * rng.normal(size=2000)))
+    heavy = pareto_k((1 - rng.random(5000)) ** -1.0)
+    assert light < 0.3 < PARETO_K_LIMIT < heavy
+    assert abs(pareto_k((1 - rng.random(20000)) ** -0.5) - 0.5) < 0.15
+    assert np.isnan(pareto_k(np.ones(100))) and np.isnan(pareto_k(np.ones(10)))

@@ -80,7 +80,7 @@ class _TrueModel:
     def __init__(self, world, n_rep):
         self.world, self.n_rep = world, n_rep
 
-    def mean(self, time_h, day, distances_m):
+    def mean(self, time_h, day, distances_m, clip=True):
         k = np.arange(self.world.n_positions)[None, :, None]
         return self.world.probability(k, np.asarray(time_h)[:, None, None], distances_m[None, None])
 
@@ -140,3 +140,18 @@ def test_thompson_logs_support_grid_targets_only(mixed_log, paper_world):
     log["distance_density"] = 0.5
     with pytest.raises(ConfigError, match="chooses distances with a density"):
         evaluate(log, paper_world, "paper-mixed", 2, estimators="ips,snips", bandwidth=0.1)
+
+
+def test_a_log_of_the_frozen_target_itself_gives_weights_one(paper_world):
+    """Days 1-2 by paper-mixed, then the target fitted on them runs frozen: weights are all 1."""
+    import pandas as pd
+
+    from engage.simulation import SimulationConfig, simulate
+    from engage.strategies import strategy_from_label
+
+    first = simulate(paper_world, strategy_from_label("paper-mixed"), SimulationConfig(n_days=2))
+    target = fit_target("paper-mixed", paper_world, ope_log(first, paper_world), 2)
+    later = simulate(paper_world, target.as_strategy(), SimulationConfig(n_days=1, seed=5))
+    log = pd.concat([first, later.assign(day=3)], ignore_index=True)
+    terms = trial_terms(target, ope_log(log, paper_world), None)
+    np.testing.assert_allclose(terms.weights(1.0, (0.0, 5.0), "gaussian"), 1.0, rtol=1e-12)

@@ -59,3 +59,15 @@ def test_bad_arguments(mixed_log, paper_world):
         fit_target("greedy", paper_world, data, fit_days=-1)
     with pytest.raises(ConfigError, match="unknown strategy 'nope'"):
         fit_target("nope", paper_world, data, fit_days=1)
+
+
+def test_as_strategy_decides_like_the_target_and_keeps_its_batch(mixed_log, paper_world):
+    target = fit_target("paper-mixed", paper_world, ope_log(mixed_log, paper_world), 2)
+    frozen = target.as_strategy()
+    frozen.start(paper_world, 3)  # keeps the fitted state
+    t = np.full(3, 8.0)
+    np.testing.assert_array_equal(frozen.position_law(t), target.position_law(t))
+    u = np.random.default_rng(0).random((3, frozen.n_uniforms))
+    assert frozen.choose_position(t, u).value.shape == (3,)
+    with pytest.raises(ConfigError, match="fitted for 3"):
+        frozen.start(paper_world, 2)

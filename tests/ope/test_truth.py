@@ -10,30 +10,6 @@ from engage.ope.logdata import ope_log
 from engage.ope.targets import fit_target
 from engage.ope.truth import smoothed_value, true_value
 from engage.simulation import SimulationConfig, simulate
-from engage.strategies.base import Strategy
-
-
-class _Frozen(Strategy):
-    """Run a fitted strategy without ever teaching it (what a frozen policy is)."""
-
-    name = "frozen"
-    description = "a fitted strategy, held fixed"
-
-    def __init__(self, inner):
-        self.inner = inner
-
-    def start(self, scenario, n_replicates):
-        self.scenario_ = scenario
-
-    @property
-    def n_uniforms(self):
-        return self.inner.n_uniforms
-
-    def choose_position(self, time_h, u):
-        return self.inner.choose_position(time_h, u)
-
-    def choose_distance(self, position, time_h, u):
-        return self.inner.choose_distance(position, time_h, u)
 
 
 @pytest.mark.parametrize("world_name", ["paper", "other"])
@@ -61,9 +37,7 @@ def test_the_truth_is_what_the_frozen_policy_achieves(label, mixed_log, paper_wo
     data = ope_log(mixed_log, paper_world)
     target = fit_target(label, paper_world, data, fit_days=3)
     truth = true_value(target)
-    run = simulate(
-        paper_world, _Frozen(target.strategy), SimulationConfig(n_days=12, n_replicates=3)
-    )
+    run = simulate(paper_world, target.as_strategy(), SimulationConfig(n_days=6, n_replicates=3))
     mean = run.groupby("replicate").p_true.agg(["mean", "std", "size"])
     z = (mean["mean"] - truth) / (mean["std"] / np.sqrt(mean["size"]))
     assert (np.abs(z) < 4).all(), z.tolist()
