@@ -104,6 +104,9 @@ def _rows(frozen: FrozenTarget, results, truth, logging: str) -> list[dict]:
             "max_weight": result.max_weight,
             "zero_share": result.zero_share,
             "pareto_k": result.pareto_k,
+            "mean_weight": result.mean_weight.value,
+            "mean_weight_low": result.mean_weight.ci_low,
+            "mean_weight_high": result.mean_weight.ci_high,
             "bandwidth_m": result.bandwidth,
             "warned": bool(result.warnings),
         }

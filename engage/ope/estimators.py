@@ -16,8 +16,7 @@ logging one's, both recorded in the trial log. What to use when:
   worth. Report it beside every estimate; a small ``n_eff`` means the log says little about the
   target.
 * :func:`pareto_k` -- the shape of the weights' upper tail (Pareto-smoothed importance
-  sampling's diagnostic): above 0.7 the tail is so heavy that neither the estimate nor its
-  interval can be trusted, whatever the effective sample size says.
+  sampling's diagnostic; above 0.7 PSIS calls the tail too heavy to trust).
 * :class:`OPESums` -- all of the above from running sums, for a log read in pieces (days, files,
   workers) and merged afterwards.
 
@@ -283,10 +282,10 @@ def pareto_k(weight: ArrayLike) -> float:
     A generalised Pareto law is fitted (Zhang & Stephens 2009) to the excesses of the largest
     ``M = min(n / 5, 3 sqrt(n))`` weights over the next one, as Pareto-smoothed importance
     sampling does (Vehtari et al. 2024). ``k < 0.5``: the weights have a finite variance;
-    ``0.5 <= k < 0.7``: the estimate is still usable; ``k >= 0.7``
-    (:data:`PARETO_K_LIMIT`): so heavy a tail that the estimate is dominated by weights that
-    were, or were not, drawn -- on 100 simulated logs such estimates were biased by several
-    Monte Carlo errors while their effective sample size looked comfortable.
+    ``0.5 <= k < 0.7``: PSIS still trusts the estimate; ``k >= 0.7`` (:data:`PARETO_K_LIMIT`):
+    too heavy a tail. (On engage's simulated logs it did not separate the estimates whose
+    intervals held the truth from those whose did not -- the mean weight did -- so
+    :func:`engage.ope.evaluate.evaluate` reports it without warning on it.)
 
     Args:
         weight: ``n`` importance weights ``w_i >= 0``.

@@ -23,8 +23,8 @@ With these weights :mod:`engage.ope.estimators` gives IPS, self-normalised IPS a
 estimates (the reward model ``q_hat`` cross-fitted by :mod:`engage.ope.reward_model`), and
 :mod:`engage.ope.bootstrap` their intervals, resampling whole days. Each result carries the
 diagnostics that say whether to believe it: the effective sample size ``(sum w)^2 / sum w^2``,
-the largest weight, the share of trials with weight 0, and warnings when the log cannot support
-the target.
+the largest weight, the share of trials with weight 0, the mean weight (1 in expectation), and
+warnings when the log cannot support the target.
 
 Example:
     >>> from engage.scenario_file import load_scenario
@@ -55,7 +55,7 @@ from engage.ope.bandwidth import (
     truncated_moments,
 )
 from engage.ope.bootstrap import ESTIMATORS, DaySums, Interval, day_bootstrap, day_sums
-from engage.ope.estimators import PARETO_K_LIMIT, effective_sample_size, pareto_k
+from engage.ope.estimators import effective_sample_size, pareto_k
 from engage.ope.kernels import KERNELS, smoothed_weight
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
@@ -167,8 +167,12 @@ class Evaluation:
         ess: Effective sample size ``(sum w)^2 / sum w^2``.
         max_weight: The largest importance weight.
         zero_share: The share of evaluation trials with weight 0.
-        pareto_k: The Pareto shape of the weights' tail
-            (:func:`~engage.ope.estimators.pareto_k`; above 0.7 the estimate is unreliable).
+        mean_weight: The mean importance weight with its day-bootstrap interval. It is 1 in
+            expectation for any target the log supports (the kernels integrate to 1 over ``D``),
+            so an interval without 1 says the log has missed part of what the target does.
+        pareto_k: The Pareto shape of the weights' tail (:func:`~engage.ope.estimators.pareto_k`),
+            reported, not warned on: on simulated logs it did not tell covering intervals from
+            failing ones, the mean weight did.
         bandwidth: The kernel bandwidth (metres), or ``None`` for a target with a density.
         kernel: The kernel's name.
         estimates: ``{estimator: Interval}``.
@@ -185,6 +189,7 @@ class Evaluation:
     ess: float
     max_weight: float
     zero_share: float
+    mean_weight: Interval
     pareto_k: float
     bandwidth: float | None
     kernel: str
@@ -203,6 +208,7 @@ class Evaluation:
             "ess": self.ess,
             "max_weight": self.max_weight,
             "zero_share": self.zero_share,
+            "mean_weight": self.mean_weight.as_dict(),
             "pareto_k": self.pareto_k,
             "bandwidth_m": self.bandwidth,
             "kernel": self.kernel,
@@ -525,10 +531,16 @@ def evaluate_target(
                 "rests on a handful of trials"
             )
         tail = pareto_k(weight)
-        if tail > PARETO_K_LIMIT:
+        mean_weight = day_bootstrap(
+            sub.day, np.ones(n), weight, estimators=("ips",), n_boot=n_boot, level=level,
+            seed=rng,
+        )["ips"]  # fmt: skip
+        if not mean_weight.ci_low <= 1.0 <= mean_weight.ci_high:
             warn.append(
-                f"the weights' tail is heavy (Pareto k = {tail:.2f} > {PARETO_K_LIMIT}): a few "
-                "rare trials decide the estimate, and neither it nor its interval can be trusted"
+                f"the mean importance weight is {mean_weight.value:.2f} "
+                f"[{mean_weight.ci_low:.2f}, {mean_weight.ci_high:.2f}], not 1 as it is in "
+                "expectation: the log has seen too little of what the target does, and IPS and DR "
+                "are off (SNIPS divides by the mean weight)"
             )
         warn += _support(sub, weight, scenario.n_positions)
         results.append(
@@ -541,6 +553,7 @@ def evaluate_target(
                 ess=float(ess),
                 max_weight=float(weight.max(initial=0.0)),
                 zero_share=float(np.mean(weight == 0)) if n else float("nan"),
+                mean_weight=mean_weight,
                 pareto_k=tail,
                 bandwidth=h,
                 kernel=kernel,

@@ -155,3 +155,18 @@ def test_a_log_of_the_frozen_target_itself_gives_weights_one(paper_world):
     log = pd.concat([first, later.assign(day=3)], ignore_index=True)
     terms = trial_terms(target, ope_log(log, paper_world), None)
     np.testing.assert_allclose(terms.weights(1.0, (0.0, 5.0), "gaussian"), 1.0, rtol=1e-12)
+
+
+def test_a_mean_weight_far_from_one_warns(mixed_log, paper_world):
+    """Dropping the rarely chosen trials (the large weights) leaves a mean weight well below 1."""
+    late = mixed_log.day > 2
+    keep = ~late | (mixed_log.position_prob > 0.5)
+    [full] = evaluate(mixed_log, paper_world, "paper-mixed", 2, n_boot=300, replicates=[0],
+                      estimators="ips", bandwidth=0.2)  # fmt: skip
+    [cut] = evaluate(mixed_log[keep], paper_world, "random", 2, n_boot=300, replicates=[0],
+                     estimators="ips", bandwidth=0.2)  # fmt: skip
+    assert cut.mean_weight.ci_high < 1.0
+    assert full.mean_weight.ci_low <= 1.0 <= full.mean_weight.ci_high
+    assert any("mean importance weight" in w for w in cut.warnings)
+    assert not any("mean importance weight" in w for w in full.warnings)
+    assert set(cut.as_dict()["mean_weight"]) == {"value", "ci_low", "ci_high"}
