@@ -21,7 +21,7 @@ def explorer(paper_world):
 
 
 def test_learning_strategies_are_the_ones_with_a_model():
-    assert LEARNING_STRATEGIES == ("paper-mixed", "decaying-mixed", "ucb", "thompson")
+    assert LEARNING_STRATEGIES == ("paper-mixed", "decaying-mixed", "ucb", "thompson", "greedy")
 
 
 @pytest.mark.parametrize(("day", "time_h"), [(0, 1.0), (N_DAYS, 8.5)])

@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
 
 __all__ = ["plot_bandwidth_bias", "plot_calibration", "plot_estimates", "plot_sharpening"]
 
@@ -40,7 +41,7 @@ def plot_estimates(table: pd.DataFrame, title: str | None = None) -> Figure:
     """
     targets = list(dict.fromkeys(table["target"]))
     estimators = list(dict.fromkeys(table["estimator"]))
-    fig, ax = plt.subplots(figsize=(7.5, 0.55 * len(targets) + 1.4))
+    fig, ax = plt.subplots(figsize=(8.5, 0.55 * len(targets) + 1.4))
     offsets = np.linspace(-0.22, 0.22, len(estimators))
     for j, name in enumerate(estimators):
         rows = table[table["estimator"] == name].set_index("target").reindex(targets)
@@ -60,7 +61,7 @@ def plot_estimates(table: pd.DataFrame, title: str | None = None) -> Figure:
     ax.invert_yaxis()
     ax.set_xlabel("Success rate per approach")
     ax.grid(axis="x", alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8, frameon=False)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     if title:
         ax.set_title(title, fontsize=10)
     fig.tight_layout()
@@ -157,6 +158,9 @@ def plot_bandwidth_bias(table: pd.DataFrame) -> Figure:
     ax.loglog(ref_h, anchor * (ref_h / ref_h[1]), color="grey", ls=":", lw=1, label="∝ h")
     ax.set_xlabel("Bandwidth h (m)")
     ax.set_ylabel("|smoothing bias| (success rate)")
+    ax.xaxis.set_major_locator(FixedLocator(np.unique(np.round(h, 2))))
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, frameon=False)
     fig.tight_layout()

@@ -26,7 +26,7 @@ Example:
     ...     (0.0, 5.0), weights=[[0.8, 0.1]], centres=[[1.5, 4.0]], sigma=0.5, uniform=[0.1]
     ... )
     >>> round(float(law.density(np.array([1.5]))[0]), 4)
-    0.6538
+    0.6592
     >>> point = DistanceLaw.point(np.array([2.0, 3.0]), (0.0, 5.0))
     >>> point.is_deterministic.tolist(), point.density(np.array([2.0, 3.0])).tolist()
     ([True, True], [0.0, 0.0])

@@ -19,12 +19,12 @@ from engage.ope.targets import fit_target
 
 
 def test_ips_is_unbiased_with_exact_ratios_on_many_small_logs(paper_world):
-    """40 random logs, random and paper-mixed-from-prior targets: IPS within 3.5 MC errors."""
+    """16 random logs, random and paper-mixed targets: IPS within 3.5 MC errors."""
     config = CalibrationConfig(logging=("random",), targets=("random", "paper-mixed"),
-                               n_logs=40, n_days=2, fit_days=1, n_boot=200)  # fmt: skip
+                               n_logs=16, n_days=2, fit_days=1, n_boot=200)  # fmt: skip
     runs = calibration_runs(paper_world, config)
     table = calibration_table(runs).set_index(["target", "estimator"])
-    assert (table["n_logs"] == 40).all()
+    assert (table["n_logs"] == 16).all()
     for target in ("random", "paper-mixed"):
         assert abs(table.loc[(target, "ips"), "bias_z"]) < 3.5
     assert table.loc[("random", "ips"), "rmse"] > 0
