@@ -50,6 +50,7 @@ __all__ = [
     "day_bootstrap",
     "day_bootstrap_from_sums",
     "day_sums",
+    "resample_counts",
 ]
 
 #: The kinds of interval: Hesterberg's expanded percentile (default) or the plain percentile.
@@ -213,6 +214,24 @@ def _ratios(numerators: NDArray, denominators: NDArray) -> NDArray[np.float64]:
     return out
 
 
+def resample_counts(n_days: int, n_boot: int, rng: np.random.Generator) -> NDArray[np.float64]:
+    """How often each day is drawn in each of ``n_boot`` resamples of ``n_days`` days.
+
+    An ``n_boot x n_days`` matrix whose rows are ``Multinomial(n_days, 1 / n_days)``, counted
+    from uniform draws (without ``Generator.multinomial``'s one binomial draw per cell). The same
+    matrix applied to several targets' day sums resamples the same days for all of them
+    (:mod:`engage.ope.compare`).
+
+    Example:
+        >>> c = resample_counts(4, 3, np.random.default_rng(0))
+        >>> c.shape, c.sum(axis=1).tolist()
+        ((3, 4), [4.0, 4.0, 4.0])
+    """
+    picks = rng.integers(0, n_days, size=(n_boot, n_days)) + n_days * np.arange(n_boot)[:, None]
+    counts = np.bincount(picks.ravel(), minlength=n_boot * n_days)
+    return counts.reshape(n_boot, n_days).astype(np.float64)
+
+
 def day_bootstrap_from_sums(
     sums: DaySums,
     *,
@@ -303,9 +322,7 @@ def day_bootstrap_from_sums(
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     # Row b counts how often each day is drawn in k uniform draws, which is Multinomial(k, 1 / k)
     # without Generator.multinomial's one binomial draw per cell.
-    rows = int(n_boot)
-    picks = rng.integers(0, k, size=(rows, k)) + k * np.arange(rows)[:, None]
-    counts = np.bincount(picks.ravel(), minlength=rows * k).reshape(rows, k).astype(np.float64)
+    counts = resample_counts(k, int(n_boot), rng)
     tail = (1.0 - level) / 2.0
     if interval == "expanded":
         tail = float(stats.norm.sf(math.sqrt(k / (k - 1)) * stats.t.isf(tail, k - 1)))

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from engage.errors import ConfigError
-from engage.ope.bootstrap import Interval
+from engage.ope.bootstrap import Interval, resample_counts
 from engage.ope.evaluate import evaluate_target
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
@@ -92,9 +92,7 @@ def compare_targets(
     days, inverse = np.unique(evaluation.day, return_inverse=True)
     counts_per_day = np.bincount(inverse, minlength=days.size).astype(float)
     success_per_day = np.bincount(inverse, weights=evaluation.reward, minlength=days.size)
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, days.size, size=(n_boot, days.size))
-    counts = np.stack([np.bincount(p, minlength=days.size) for p in picks]).astype(float)
+    counts = resample_counts(days.size, n_boot, np.random.default_rng(seed))
     logging_boot = (counts @ success_per_day) / (counts @ counts_per_day)
     logging_mean = float(success_per_day.sum() / counts_per_day.sum())
     rows, boots = [], []
