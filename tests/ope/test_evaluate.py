@@ -10,6 +10,7 @@ from engage.ope.evaluate import evaluate, evaluate_target, parse_estimators, tri
 from engage.ope.logdata import ope_log
 from engage.ope.reward_model import CrossFitRewardModel
 from engage.ope.targets import fit_target
+from engage.ope.truth import true_value
 
 
 def test_target_equal_to_the_logging_policy_gives_weights_one(random_log, paper_world):
@@ -170,3 +171,14 @@ def test_a_mean_weight_far_from_one_warns(mixed_log, paper_world):
     assert any("mean importance weight" in w for w in cut.warnings)
     assert not any("mean importance weight" in w for w in full.warnings)
     assert set(cut.as_dict()["mean_weight"]) == {"value", "ci_low", "ci_high"}
+
+
+def test_another_world_four_positions_and_a_shorter_distance_range(other_mixed_log, other_scenario):
+    """The same promises on the 4-position, 6-22 h, 0.5-4 m world: laws over P = 4, kernels on D."""
+    data = ope_log(other_mixed_log, other_scenario)
+    [result] = evaluate(data, other_scenario, "greedy", 2, n_boot=200, replicates=[1])
+    truth = true_value(fit_target("greedy", other_scenario, data, 2, np.array([1])), 24)[0]
+    for interval in result.estimates.values():
+        assert interval.ci_low <= interval.value <= interval.ci_high
+        assert abs(interval.value - truth) < 0.35
+    assert 0.035 <= result.bandwidth <= 0.7  # the candidates on D = [0.5, 4]: |D| / 100 to |D| / 5
