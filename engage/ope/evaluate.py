@@ -313,8 +313,8 @@ def trial_terms(
         q_target = np.zeros(k.size)
         smoothing = np.zeros((k.size, grid.size))
         for j in range(n_pos):
-            law_j = law if np.array_equal(k, np.full(k.size, j)) else None
-            law_j = law_j or target.distance_law(np.full(k.size, j, dtype=np.int64), t)
+            at_j = np.full(k.size, j, dtype=np.int64)
+            law_j = law if np.array_equal(k, at_j) else target.distance_law(at_j, t)
             q_atoms = _interp_rows(q_fine[:, j], fine, law_j.atom_value)
             expected = law_j.expectation(q_nodes[:, j], nodes, node_weights, q_atoms)
             q_target += position_law[:, j] * expected
