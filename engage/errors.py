@@ -23,6 +23,10 @@ __all__ = [
     "ModelFittingError",
     "RequestError",
     "StateError",
+    "StorageError",
+    "StudyIntegrityError",
+    "StudyIntegrityWarning",
+    "StudyInterruptedError",
 ]
 
 
@@ -51,6 +55,42 @@ class StateError(EngageError, RuntimeError):
 
     Nothing on disk is changed when it is raised.
     """
+
+
+class StorageError(EngageError, OSError):
+    """The operating system refused a write: a full disk, a file-size limit, no permission.
+
+    The message names the path and the reason; the file that was to be replaced is unchanged.
+    """
+
+
+class StudyIntegrityError(EngageError):
+    """A study folder's unit files do not match its manifest.
+
+    A unit file that is truncated, altered, missing or not listed: loading refuses the folder;
+    rerunning the study recomputes the damaged units.
+    """
+
+
+class StudyIntegrityWarning(UserWarning):
+    """A study folder's unit file was damaged, missing or unrecorded, and is being recomputed.
+
+    The command line prints it as one line ``engage: warning: ...``.
+    """
+
+
+class StudyInterruptedError(EngageError):
+    """A study stopped by SIGINT or SIGTERM; every finished unit was kept.
+
+    Args:
+        message: What is done and how to resume.
+        signal_number: The signal (``signal.SIGINT`` or ``signal.SIGTERM``); the command line
+            exits with ``128 + signal_number`` (130 or 143).
+    """
+
+    def __init__(self, message: str, signal_number: int) -> None:
+        super().__init__(message)
+        self.signal_number = signal_number
 
 
 class RequestError(EngageError, ValueError):

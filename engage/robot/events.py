@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from engage.errors import StateError
+from engage.files import fsync_folder
 
 __all__ = ["EventLog", "LogContents", "canonical_json", "checksum"]
 
@@ -94,7 +95,7 @@ class EventLog:
         try:
             if self._fd is None:
                 self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-                _fsync_folder(self.path.parent)
+                fsync_folder(self.path.parent)
             start = os.lseek(self._fd, 0, os.SEEK_END)
             try:
                 written = os.write(self._fd, line)
@@ -168,14 +169,6 @@ class EventLog:
         with open(self.path, "r+b") as f:
             f.truncate(contents.good_bytes)
             os.fsync(f.fileno())
-        _fsync_folder(self.path.parent)
+        fsync_folder(self.path.parent)
         return aside
 
-
-def _fsync_folder(folder: Path) -> None:
-    """Make a file's creation or rename in ``folder`` durable."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -49,15 +49,14 @@ import pandas as pd
 
 import engage
 from engage.errors import ConfigError, EngageError, RequestError, StateError
+from engage.files import atomic_write, sha256
 from engage.robot.codec import SnapshotError, decode, encode
 from engage.robot.core import RobotCore
 from engage.robot.events import EventLog, canonical_json
 from engage.robot.state import (
     FolderLock,
-    atomic_write,
     latest_snapshot,
     read_manifest,
-    sha256,
     write_manifest,
     write_snapshot,
 )

@@ -20,7 +20,6 @@ that ties snapshots to their folder, SHA-256 checksums. Nothing here repairs any
 from __future__ import annotations
 
 import fcntl
-import hashlib
 import io
 import json
 import os
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from engage.errors import StateError
+from engage.files import atomic_write, fsync_folder, sha256
 
 __all__ = [
     "FORMAT",
@@ -41,10 +41,8 @@ __all__ = [
     "SNAPSHOT_FORMAT",
     "FolderLock",
     "Snapshot",
-    "atomic_write",
     "latest_snapshot",
     "read_manifest",
-    "sha256",
     "write_manifest",
     "write_snapshot",
 ]
@@ -57,35 +55,6 @@ SNAPSHOT_FORMAT = "engage-robot-snapshot"
 SCHEMA_VERSION = 1
 #: Snapshots kept; older ones are removed after a new one is written.
 KEEP_SNAPSHOTS = 3
-
-
-def sha256(data: bytes) -> str:
-    """Hex SHA-256 of ``data``."""
-    return hashlib.sha256(data).hexdigest()
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a fsync'd temporary file and a rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        fsync_folder(path.parent)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def fsync_folder(folder: Path) -> None:
-    """Make creations and renames in ``folder`` durable."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _compact(body: dict[str, Any]) -> str:
