@@ -1,12 +1,17 @@
 """Trial logs on disk: writing atomically, reading with validation.
 
 A trial log is a table with one row per approach (see :data:`engage.simulation.LOG_COLUMNS`),
-stored as Parquet (preferred) or CSV. A real robot's log needs only the columns a learner uses --
-:data:`REQUIRED_COLUMNS` -- so it can be inspected with the same tools as a simulated one.
+stored as Parquet (preferred) or CSV, plain or compressed: the file ending says which
+(:data:`LOG_SUFFIXES`; ``log.csv.gz`` is a gzip'd CSV). A CSV header may have spaces after its
+commas (``time_h, position, distance_m, success``, as the README lists the columns). A real
+robot's log needs only the columns a learner uses -- :data:`REQUIRED_COLUMNS` -- so it can be
+inspected with the same tools as a simulated one.
 
-:func:`write_log` writes to a temporary file beside the target and renames it, so an interrupted
-write never leaves a half-written log. :func:`read_log` raises
-:class:`~engage.errors.LogFormatError` naming the first offending row and column.
+:func:`write_log` writes to a temporary file beside the target and renames it
+(:func:`engage.files.atomic_write`), so an interrupted write never leaves a half-written log;
+:func:`check_log_destination` refuses a bad destination before any work is done.
+:func:`read_log` raises :class:`~engage.errors.LogFormatError` naming the first offending row and
+column.
 
 Example:
     >>> import pandas as pd, tempfile, pathlib
@@ -21,36 +26,98 @@ Example:
 
 from __future__ import annotations
 
+import io
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from engage.errors import LogFormatError
+from engage.errors import ConfigError, LogFormatError
+from engage.files import atomic_write
 
-__all__ = ["REQUIRED_COLUMNS", "read_log", "validate_log", "write_log"]
+__all__ = [
+    "CATEGORICAL_COLUMNS",
+    "LOG_SUFFIXES",
+    "REQUIRED_COLUMNS",
+    "check_log_destination",
+    "log_format",
+    "read_log",
+    "validate_log",
+    "write_log",
+]
 
 #: Columns every trial log must have: what a learner needs.
 REQUIRED_COLUMNS = ("time_h", "position", "distance_m", "success")
+#: Columns a simulated log holds as categoricals (restored when a CSV log is read).
+CATEGORICAL_COLUMNS = ("strategy", "position_branch", "distance_branch")
+#: The file endings of a trial log: ``(format, compression)`` for each.
+LOG_SUFFIXES: dict[str, tuple[str, str | None]] = {
+    ".parquet": ("parquet", None),
+    ".csv": ("csv", None),
+    ".csv.gz": ("csv", "gzip"),
+    ".csv.bz2": ("csv", "bz2"),
+    ".csv.xz": ("csv", "xz"),
+}
+
+
+def log_format(path: str | Path) -> tuple[str, str | None]:
+    """``(format, compression)`` of a trial log, from its file ending (:data:`LOG_SUFFIXES`).
+
+    Raises:
+        LogFormatError: An ending that is not a trial log's, naming the valid ones.
+
+    Example:
+        >>> log_format("day1.csv.gz")
+        ('csv', 'gzip')
+    """
+    name = Path(path).name.lower()
+    for suffix in sorted(LOG_SUFFIXES, key=len, reverse=True):
+        if name.endswith(suffix) and len(name) > len(suffix):
+            return LOG_SUFFIXES[suffix]
+    raise LogFormatError(
+        f"{path}: not a trial log's file name; it must end in {', '.join(LOG_SUFFIXES)}"
+    )
+
+
+def check_log_destination(out: str | Path, option: str = "--out") -> Path:
+    """Refuse, before any work, a destination :func:`write_log` could not write.
+
+    Raises:
+        ConfigError: An empty name, a folder, an ending not in :data:`LOG_SUFFIXES`, or a
+            parent folder that does not exist -- naming ``option`` and the value.
+    """
+    text = str(out)
+    if not text.strip():
+        raise ConfigError(f"{option} {text!r}: empty; give a file name ending in .parquet or .csv")
+    path = Path(out)
+    endings = ", ".join(LOG_SUFFIXES)
+    if path.is_dir():
+        raise ConfigError(f"{option} {text!r}: is a folder; give a file name ending in {endings}")
+    try:
+        log_format(path)
+    except LogFormatError:
+        raise ConfigError(f"{option} {text!r}: the file name must end in {endings}") from None
+    if not path.parent.is_dir():
+        raise ConfigError(f"{option} {text!r}: folder {str(path.parent)!r} does not exist")
+    return path
 
 
 def write_log(log: pd.DataFrame, path: str | Path) -> None:
-    """Write ``log`` to ``path`` (``.parquet`` or ``.csv``) atomically: temp file, then rename."""
+    """Write ``log`` to ``path`` atomically (temporary file, then rename), in its ending's format.
+
+    Raises:
+        LogFormatError: ``path`` does not end in one of :data:`LOG_SUFFIXES`.
+        StorageError: The operating system refused the write (``path`` is unchanged).
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        if path.suffix == ".csv":
-            log.to_csv(tmp, index=False)
-        else:
-            log.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    kind, compression = log_format(path)
+    buffer = io.BytesIO()
+    if kind == "csv":
+        log.to_csv(buffer, index=False, compression=compression)
+    else:
+        log.to_parquet(buffer, index=False)
+    atomic_write(path, buffer.getvalue())
 
 
 def read_log(
@@ -62,7 +129,7 @@ def read_log(
     """Read and validate a trial log.
 
     Args:
-        path: A ``.parquet`` or ``.csv`` file.
+        path: A trial log file; its ending (:data:`LOG_SUFFIXES`) says its format.
         n_positions: If given, positions must be integers in ``1..n_positions``.
         time_bounds_h: If given, every ``time_h`` must lie in it.
         distance_bounds_m: If given, every ``distance_m`` must lie in it.
@@ -71,22 +138,33 @@ def read_log(
         The log, with ``position`` as int and ``success`` as bool.
 
     Raises:
-        LogFormatError: Missing, empty or non-table file, missing columns, or a bad value.
+        LogFormatError: Missing, empty or non-table file, an unknown file ending, missing
+            columns, or a bad value.
     """
+    if not str(path).strip():
+        raise LogFormatError(f"{str(path)!r}: empty file name; give a trial log's path")
     path = Path(path)
     if not path.exists():
         raise LogFormatError(f"{path}: no such file")
     if not path.is_file() or path.stat().st_size == 0:
         raise LogFormatError(f"{path}: empty or not a file")
+    kind, compression = log_format(path)
     try:
-        if path.suffix == ".csv":
-            log = pd.read_csv(path)
+        if kind == "csv":
+            # pandas >= 3 parses floats exactly (round trip) by default
+            log = pd.read_csv(path, compression=compression, skipinitialspace=True)
+            log.columns = [str(c).strip() for c in log.columns]
+            for column in CATEGORICAL_COLUMNS:  # CSV has no dtypes; Parquet keeps these
+                if column in log.columns and pd.api.types.is_string_dtype(log[column]):
+                    log[column] = log[column].astype("category")
         else:
             log = pd.read_parquet(path)
     except Exception as err:  # pyarrow and pandas raise many types for non-table files
-        kind = "CSV" if path.suffix == ".csv" else "Parquet"
+        shown = "CSV" if kind == "csv" else "Parquet"
+        shown += f" ({compression})" if compression else ""
         raise LogFormatError(
-            f"{path}: not a readable {kind} table ({type(err).__name__})"
+            f"{path}: not a readable {shown} table ({type(err).__name__}); its file ending says "
+            f"it is {shown}"
         ) from None
     return validate_log(log, str(path), n_positions, time_bounds_h, distance_bounds_m)
 
@@ -103,8 +181,10 @@ def validate_log(
         raise LogFormatError(f"{label}: the log has no rows")
     missing = [c for c in REQUIRED_COLUMNS if c not in log.columns]
     if missing:
+        found = [str(c) for c in log.columns][:12]
         raise LogFormatError(
-            f"{label}: missing column(s) {missing}; a trial log needs {list(REQUIRED_COLUMNS)}"
+            f"{label}: missing column(s) {missing}; a trial log needs {list(REQUIRED_COLUMNS)} "
+            f"(found {found}{' …' if len(log.columns) > 12 else ''})"
         )
     out = log.copy()
     for column, bounds in (("time_h", time_bounds_h), ("distance_m", distance_bounds_m)):

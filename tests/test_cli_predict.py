@@ -152,3 +152,30 @@ def test_predict_bad_options(log_path, args, match):
     flat = [x for kv in base.items() for x in kv]
     result = run_cli("predict", "--log", str(log_path), *flat)
     assert result.returncode == 2 and match in result.stderr
+
+
+def _gzipped_csv(log, folder):
+    log.to_csv(folder / "log.csv.gz", index=False)
+    return folder / "log.csv.gz"
+
+
+def _spaced_header_csv(log, folder):
+    (folder / "log.csv").write_text(log.to_csv(index=False).replace(",", ", "))
+    return folder / "log.csv"
+
+
+@pytest.mark.parametrize(
+    "write",
+    [_gzipped_csv, _spaced_header_csv],
+    ids=["a gzip'd CSV", "a header with spaces after the commas"],
+)
+def test_predict_reads_the_logs_it_used_to_refuse(log_path, tmp_path, capsys, write):
+    """Issue 14: both were refused ("not a readable Parquet table", "missing column(s)")."""
+    args = ["--position", "2", "--time", "5", "--engine", "fast", "--preset", "paper", "--json"]
+    assert main(["predict", "--log", str(log_path), *args]) == 0
+    expected = json.loads(capsys.readouterr().out)
+    path = write(pd.read_parquet(log_path), tmp_path)
+    assert main(["predict", "--log", str(path), *args]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["n_observations"] == expected["n_observations"] > 0
+    np.testing.assert_allclose(got["mean"], expected["mean"], rtol=0, atol=1e-12)

@@ -64,3 +64,48 @@ def test_header_only(tmp_path):
     path.write_text("time_h,position,distance_m,success\n")
     with pytest.raises(LogFormatError, match="no rows"):
         read_log(path)
+
+
+def test_a_gzipped_csv_log_is_read(tmp_path):
+    """Issue 14: `engage predict --log log.csv.gz` said "not a readable Parquet table"."""
+    path = tmp_path / "log.csv.gz"
+    GOOD.to_csv(path, index=False, compression="gzip")
+    pd.testing.assert_frame_equal(read_log(path), GOOD)
+
+
+def test_a_csv_header_with_spaces_after_the_commas_is_read(tmp_path):
+    """Issue 14: the README's column list, pasted as a header, gave "missing column(s)"."""
+    path = tmp_path / "log.csv"
+    path.write_text("time_h, position, distance_m, success\n1.0, 1, 0.5, 1\n2.0, 3, 4.0, 0\n")
+    pd.testing.assert_frame_equal(read_log(path), GOOD)
+
+
+def test_a_missing_column_message_shows_what_was_found(tmp_path):
+    path = tmp_path / "log.csv"
+    path.write_text("time;position;distance;success\n1;1;0.5;1\n")
+    with pytest.raises(LogFormatError, match=r"found \['time;position;distance;success'\]"):
+        read_log(path)
+
+
+@pytest.mark.parametrize("name", ["log.txt", "log.gz", "log", ".csv"])
+def test_an_unknown_file_ending_names_the_valid_ones(tmp_path, name):
+    path = tmp_path / name
+    GOOD.to_csv(path, index=False)
+    with pytest.raises(
+        LogFormatError, match=r"must end in \.parquet, \.csv, \.csv\.gz, \.csv\.bz2, \.csv\.xz"
+    ):
+        read_log(path)
+    with pytest.raises(LogFormatError, match="must end in"):
+        write_log(GOOD, path)
+
+
+def test_a_parquet_named_file_that_is_a_gzip_says_what_its_ending_claims(tmp_path):
+    path = tmp_path / "log.parquet"
+    GOOD.to_csv(path, index=False, compression="gzip")
+    with pytest.raises(LogFormatError, match="not a readable Parquet table .*ending says"):
+        read_log(path)
+
+
+def test_an_empty_file_name_is_refused(tmp_path):
+    with pytest.raises(LogFormatError, match="empty file name"):
+        read_log("")

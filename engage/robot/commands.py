@@ -62,8 +62,6 @@ _OPTIONS = {
 }
 #: ``--success`` values.
 _OUTCOMES = {"1": True, "0": False, "true": True, "false": False}
-#: Trial log suffixes ``export`` writes.
-_LOG_SUFFIXES = (".parquet", ".csv")
 
 
 # -- argument types -------------------------------------------------------------------------
@@ -307,16 +305,10 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from engage.logs import write_log
+    from engage.logs import check_log_destination, log_format, write_log
     from engage.robot.learner import Learner
 
-    out, suffixes = Path(args.out), " or ".join(_LOG_SUFFIXES)
-    if out.is_dir():
-        raise ConfigError(f"--out {args.out!r}: is a folder; give a file name ending in {suffixes}")
-    if out.suffix not in _LOG_SUFFIXES:
-        raise ConfigError(f"--out {args.out!r}: the file name must end in {suffixes}")
-    if not out.parent.is_dir():
-        raise ConfigError(f"--out {args.out!r}: folder {str(out.parent)!r} does not exist")
+    out = check_log_destination(args.out)
     folder = Path(args.folder)
     if folder.is_dir() and out.parent.resolve().is_relative_to(folder.resolve()):
         raise ConfigError(f"--out {args.out!r}: inside the state folder; write the log elsewhere")
@@ -326,7 +318,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     write_log(log, out)
     report = {
         "out": str(out),
-        "format": out.suffix[1:],
+        "format": log_format(out)[0],
         "trials": len(log),
         "successes": int(log["success"].sum()),
         "strategy": status["strategy"],

@@ -361,7 +361,7 @@ def test_a_refused_request_changes_nothing(paper_robot, capsys, args, match):
 @pytest.mark.parametrize(
     ("out", "match"),
     [
-        ("log.txt", "--out '{tmp}/log.txt': the file name must end in .parquet or .csv"),
+        ("log.txt", "--out '{tmp}/log.txt': the file name must end in .parquet, .csv, .csv.gz"),
         ("folder.parquet", "--out '{tmp}/folder.parquet': is a folder; give a file name ending"),
         ("missing/log.csv", "--out '{tmp}/missing/log.csv': folder '{tmp}/missing' does not exist"),
         ("robot/log.csv", "--out '{tmp}/robot/log.csv': inside the state folder"),
