@@ -33,8 +33,8 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from collections.abc import Sequence
-from pathlib import Path
 
 from engage.argtypes import int_at_least
 from engage.errors import ConfigError, EngageError
@@ -96,12 +96,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output trial log (.parquet or .csv)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("study", help="replicates x strategies into a resumable Parquet folder")
-    p.add_argument("--strategy", action="append", required=True, help=f"{label_help} (repeatable)")
+    p = sub.add_parser(
+        "study",
+        help="replicates x strategies into a resumable folder (study verify DIR: check one)",
+        usage="engage study --strategy LABEL [--strategy LABEL ...] --out DIR [options]\n"
+        "       engage study verify DIR [--json]",
+    )
+    p.add_argument(
+        "action", nargs="?", choices=["verify"], help="verify: check DIR's unit files, run nothing"
+    )
+    p.add_argument("folder", nargs="?", help="the study folder to verify")
+    p.add_argument("--strategy", action="append", help=f"{label_help} (repeatable)")
     p.add_argument("--replicates", type=_positive_int, default=300, help="robots per strategy")
     p.add_argument("--days", type=_positive_int, default=60, help="days per robot (default 60)")
     p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
-    p.add_argument("--out", required=True, help="study folder (created; rerun to resume)")
+    p.add_argument("--out", help="study folder (created; rerun to resume)")
+    p.add_argument("--json", action="store_true", help="verify: print one JSON object")
     p.add_argument("--scenario", default="paper", help="built-in name or TOML file")
     _learner_options(p)
     p.add_argument(
@@ -260,15 +270,11 @@ def _cmd_strategies(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from engage.logs import write_log
+    from engage.logs import check_log_destination, write_log
     from engage.scenario_file import load_scenario
     from engage.simulation import SimulationConfig, simulate
 
-    out = Path(args.out)
-    if out.suffix not in {".parquet", ".csv"}:
-        raise ConfigError(f"--out {args.out!r}: the file name must end in .parquet or .csv")
-    if not out.parent.exists():
-        raise ConfigError(f"--out {args.out!r}: folder {str(out.parent)!r} does not exist")
+    out = check_log_destination(args.out)  # before the work: a folder, a bad ending, no parent
     strategy = strategy_from_args(args.strategy, args)
     world = load_scenario(args.scenario)
     config = SimulationConfig(
@@ -285,9 +291,44 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_study(args: argparse.Namespace) -> int:
-    from engage.study import StudyConfig, run_study
+def _cmd_study_verify(args: argparse.Namespace) -> int:
+    from engage.errors import StudyIntegrityError
+    from engage.study import verify_study
 
+    if args.folder is None:
+        raise ConfigError("study verify: give the study folder, engage study verify DIR")
+    given = [f"--{k}" for k in ("strategy", "out") if getattr(args, k) is not None]
+    if given:
+        raise ConfigError(f"study verify: {', '.join(given)} not allowed; it only reads DIR")
+    try:
+        report = verify_study(args.folder)
+    except StudyIntegrityError as err:  # a damaged manifest: the check failed, not the usage
+        if args.json:
+            print(json.dumps({"folder": args.folder, "ok": False, "error": str(err)}))
+        else:
+            print(f"engage: verify failed: {err}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        print("\n".join(report.lines()))
+    return 0 if report.ok else 1
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from engage.study import StudyConfig, check_study_folder, run_study
+
+    if args.action == "verify":
+        return _cmd_study_verify(args)
+    if args.folder is not None:
+        raise ConfigError(f"study: unexpected argument {args.folder!r} (did you mean --out?)")
+    if not args.strategy:
+        raise ConfigError("study: --strategy is required (repeatable), e.g. --strategy paper-mixed")
+    if args.out is None:
+        raise ConfigError("study: --out is required: the study folder")
+    if args.json:
+        raise ConfigError("study: --json is only for engage study verify")
+    check_study_folder(args.out, "--out")
     config = StudyConfig(
         strategies=tuple(args.strategy),
         n_replicates=args.replicates,
@@ -473,16 +514,37 @@ _COMMANDS = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``engage`` console script; returns the exit status."""
+    from engage.errors import StudyInterruptedError
+
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        args = build_parser().parse_args(argv)
-        return _COMMANDS[args.command](args)
-    except EngageError as err:
-        print(f"engage: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("engage: interrupted", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            args = build_parser().parse_args(argv)
+            return _COMMANDS[args.command](args)
+        except StudyInterruptedError as err:
+            print(f"engage: {err}", file=sys.stderr)
+            return 128 + err.signal_number
+        except EngageError as err:
+            print(f"engage: error: {err}", file=sys.stderr)
+            return 2
+        except OSError as err:  # an I/O fault outside engage's own writes: one line, the path
+            where = f"{err.filename}: " if err.filename else ""
+            print(f"engage: error: {where}{err.strerror or err}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("engage: interrupted", file=sys.stderr)
+            return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Print engage's warnings as one line ``engage: warning: ...``, others as Python does."""
+    from engage.errors import StudyIntegrityWarning
+
+    if issubclass(category, StudyIntegrityWarning):
+        print(f"engage: warning: {message}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 if __name__ == "__main__":  # pragma: no cover

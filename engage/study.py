@@ -39,19 +39,33 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
-import tempfile
 import time
-from collections.abc import Iterator, Sequence
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 from tqdm.auto import tqdm
 
-from engage.errors import ConfigError
-from engage.logs import write_log
+from engage.errors import (
+    ConfigError,
+    StudyIntegrityError,
+    StudyIntegrityWarning,
+    StudyInterruptedError,
+)
+from engage.files import atomic_write, check_writable, remove_temporaries, sha256, storage_error
+from engage.interrupts import Interrupt, stop_on_signals
 from engage.simulation import SimulationConfig, simulate
+from engage.study_manifest import (
+    MANIFEST,
+    TRIALS,
+    UnitProblem,
+    check_units,
+    read_manifest,
+    unit_files,
+    write_manifest,
+)
 from engage.surrogates.presets import LearnerConfig
 
 __all__ = [
@@ -59,15 +73,18 @@ __all__ = [
     "FAST_BLOCK_SIZE",
     "StudyConfig",
     "StudyResult",
+    "StudyVerification",
     "Unit",
+    "UnitOutcome",
+    "check_study_folder",
+    "load_manifest",
     "load_study",
     "plan_units",
     "run_study",
     "run_unit",
+    "verify_study",
 ]
 
-_MANIFEST = "manifest.json"
-_TRIALS = "trials"
 #: Fields that may differ between runs into the same folder: more replicates or strategies extend
 #: a study, and the block size only changes how replicates are grouped, never their results.
 _EXTENSIBLE = ("n_replicates", "block_size", "strategies")
@@ -240,6 +257,10 @@ class StudyResult:
         units_skipped: Units found on disk and skipped.
         seconds: Wall time of this call.
         trials: Approaches simulated by this call.
+        success_rate: Successes per approach over this call's trials.
+        per_strategy_seconds: Worker seconds per strategy label.
+        recomputed: The unit files found damaged, missing or unrecorded, and recomputed (one
+            line each: the file and why).
     """
 
     folder: Path
@@ -249,25 +270,34 @@ class StudyResult:
     trials: int = 0
     success_rate: float = float("nan")
     per_strategy_seconds: dict[str, float] = field(default_factory=dict)
+    recomputed: list[str] = field(default_factory=list)
 
 
-def _done_replicates(folder: Path, strategy: str) -> set[int]:
+def _done_replicates(records: Iterable[str], strategy: str) -> set[int]:
+    """Replicates of ``strategy`` covered by the unit files named in ``records``."""
+    prefix = _folder_name(strategy) + "/"
     done: set[int] = set()
-    for path in (folder / _TRIALS / _folder_name(strategy)).glob("replicates-*.parquet"):
-        unit = Unit.from_path(path)
-        if unit is not None:
-            done.update(range(unit.start, unit.stop))
+    for name in records:
+        if name.startswith(prefix):
+            unit = Unit.from_path(Path(name))
+            if unit is not None:
+                done.update(range(unit.start, unit.stop))
     return done
 
 
 def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Unit]:
-    """The units still to run: every missing replicate, in blocks of ``block_size_for(label)``.
+    """The units still to run: every replicate not in a recorded unit, in blocks.
 
-    Blocks are aligned to multiples of the block size so that reruns find the same units.
+    A replicate counts as done when a unit file covering it is recorded in ``folder``'s
+    manifest (checksums are verified by :func:`run_study` before it plans). Blocks of
+    ``block_size_for(label)`` are aligned to multiples of the block size so that reruns find the
+    same units.
     """
+    manifest = read_manifest(folder) if folder is not None else None
+    records = list((manifest or {}).get("units", {}))
     units = []
     for strategy in config.strategies:
-        done = _done_replicates(Path(folder), strategy) if folder is not None else set()
+        done = _done_replicates(records, strategy)
         size = config.block_size_for(strategy)
         for start in range(0, config.n_replicates, size):
             stop = min(start + size, config.n_replicates)
@@ -284,11 +314,34 @@ def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Un
     return units
 
 
-def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> tuple[Unit, int, int, float]:
-    """Simulate one unit and write its trials atomically; returns (unit, trials, successes, s).
+@dataclass(frozen=True)
+class UnitOutcome:
+    """What :func:`run_unit` did.
+
+    Args:
+        unit: The unit.
+        trials: Approaches simulated.
+        successes: Approaches that succeeded.
+        seconds: Wall time in the worker.
+        record: The written file's ``{"size", "sha256"}``, for the manifest.
+    """
+
+    unit: Unit
+    trials: int
+    successes: int
+    seconds: float
+    record: dict
+
+
+def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> UnitOutcome:
+    """Simulate one unit and write its trials atomically, with the file's size and SHA-256.
 
     Runs in a worker process: it limits torch to one thread, because the study parallelises over
-    processes and a thread pool per process would oversubscribe the cores.
+    processes and a thread pool per process would oversubscribe the cores. The checksum is of the
+    bytes written, computed before the rename, so the manifest records what the unit produced.
+
+    Raises:
+        StorageError: The unit file could not be written (nothing is left behind).
     """
     import torch
 
@@ -305,22 +358,54 @@ def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> tuple[Unit,
         replicates=range(unit.start, unit.stop),
     )
     log["strategy"] = pd.Categorical([unit.strategy] * len(log))
-    path = Path(folder) / _TRIALS / unit.filename
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_log(log, path)
-    return unit, len(log), int(log["success"].sum()), time.perf_counter() - start
-
-
-def _check_manifest(config: StudyConfig, folder: Path) -> None:
-    path = folder / _MANIFEST
-    if not path.exists():
-        if any((folder / _TRIALS).glob("*/replicates-*.parquet")):
-            raise ConfigError(f"{folder}: holds trial files but no {_MANIFEST}; refusing to mix")
-        return
+    path = Path(folder) / TRIALS / unit.filename
     try:
-        old = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{path}: unreadable manifest ({err})") from None
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise storage_error(path.parent, err, "cannot create folder") from None
+    data = log.to_parquet(index=False)
+    atomic_write(path, data)
+    return UnitOutcome(
+        unit=unit,
+        trials=len(log),
+        successes=int(log["success"].sum()),
+        seconds=time.perf_counter() - start,
+        record={"size": len(data), "sha256": sha256(data)},
+    )
+
+
+def check_study_folder(folder: str | Path, name: str = "study folder") -> Path:
+    """``folder`` as a path, refusing an empty name (an unset shell variable) and a file.
+
+    Args:
+        folder: The study folder.
+        name: What to call it in the message (the command line: ``"--out"``).
+
+    Raises:
+        ConfigError: Naming ``name`` and the value.
+    """
+    if not str(folder).strip():
+        raise ConfigError(f"{name} {str(folder)!r}: empty (an unset variable?); give a folder name")
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{name} {str(folder)!r}: is a file, not a folder; give a folder")
+    return path
+
+
+def _nearest_existing(path: Path) -> Path:
+    """The nearest folder above ``path`` that exists (where ``path`` would be created)."""
+    for parent in path.absolute().parents:
+        if parent.exists():
+            return parent
+    return Path("/")
+
+
+def _check_same_study(config: StudyConfig, folder: Path, old: dict | None) -> None:
+    """Refuse a folder that holds another study's results (or unlisted trial files)."""
+    if old is None:
+        if unit_files(folder):
+            raise ConfigError(f"{folder}: holds trial files but no {MANIFEST}; refusing to mix")
+        return
     if old.get("config_hash") != config.hash():
         old_identity = old.get("identity", {})
         new_identity = config.identity()
@@ -335,53 +420,45 @@ def _check_manifest(config: StudyConfig, folder: Path) -> None:
         )
 
 
-def _write_manifest(config: StudyConfig, folder: Path, result: StudyResult | None) -> None:
-    from engage.report import run_provenance
+def _connect(scheduler: str):
+    """A Dask client of ``scheduler``, connected before anything is written."""
+    from dask.distributed import Client
 
-    path = folder / _MANIFEST
-    old = json.loads(path.read_text()) if path.exists() else {}
-    manifest = {
-        "config": config.to_dict(),
-        "strategies": list(dict.fromkeys([*old.get("strategies", []), *config.strategies])),
-        "identity": config.identity(),
-        "config_hash": config.hash(),
-        "provenance": run_provenance(),
-        "created": old.get("created", time.strftime("%Y-%m-%dT%H:%M:%S")),
-        "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "complete": result is not None,
-        "runs": old.get("runs", []),
-    }
-    if result is not None:
-        manifest["runs"] = manifest["runs"] + [
-            {
-                "finished": manifest["updated"],
-                "units_run": result.units_run,
-                "units_skipped": result.units_skipped,
-                "seconds": round(result.seconds, 2),
-                "n_replicates": config.n_replicates,
-            }
-        ]
-    fd, tmp = tempfile.mkstemp(prefix=".manifest.", dir=folder)
-    with os.fdopen(fd, "w") as handle:
-        json.dump(manifest, handle, indent=2)
-    os.replace(tmp, path)
+    try:
+        return Client(scheduler, timeout="10s")
+    except (ValueError, TypeError, OSError, TimeoutError) as err:
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ConfigError(
+            f"scheduler {scheduler!r}: cannot connect to a Dask scheduler there ({reason}); give "
+            "its address, e.g. tcp://10.0.0.5:8786"
+        ) from None
 
 
-def _execute(
-    config: StudyConfig,
-    units: Sequence[Unit],
-    folder: Path,
-    workers: int,
-    scheduler: str | None,
-) -> Iterator[tuple[Unit, int, int, float]]:
-    if scheduler is not None:
-        from dask.distributed import Client, as_completed
+def _dask_outcomes(
+    client, config: StudyConfig, units: Sequence[Unit], folder: Path
+) -> Iterator[UnitOutcome]:
+    """Run ``units`` on a Dask cluster; a worker that dies has its tasks rerun by the scheduler.
 
-        with Client(scheduler) as client:
-            futures = [client.submit(run_unit, config, u, str(folder), pure=False) for u in units]
-            for future in as_completed(futures):
-                yield future.result()
-        return
+    Stopping early (an interrupt) cancels the tasks not yet finished.
+    """
+    from dask.distributed import as_completed
+
+    futures = [client.submit(run_unit, config, u, str(folder), pure=False) for u in units]
+    try:
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        client.cancel(futures)
+
+
+def _local_outcomes(
+    config: StudyConfig, units: Sequence[Unit], folder: Path, workers: int
+) -> Iterator[UnitOutcome]:
+    """Run ``units`` here (``workers == 1``) or in joblib worker processes.
+
+    Stopping early (an interrupt) terminates the worker processes: joblib aborts when its
+    generator is closed.
+    """
     if workers == 1:
         for unit in units:
             yield run_unit(config, unit, folder)
@@ -389,7 +466,24 @@ def _execute(
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered", backend="loky")
-    yield from parallel(delayed(run_unit)(config, u, str(folder)) for u in units)
+    outcomes = parallel(delayed(run_unit)(config, u, str(folder)) for u in units)
+    try:
+        yield from outcomes
+    finally:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # joblib warns that its generator exited early
+            outcomes.close()
+
+
+def _recompute(folder: Path, problems: Sequence[UnitProblem]) -> None:
+    """Report each damaged unit (a :class:`~engage.errors.StudyIntegrityWarning`) and remove it."""
+    for problem in problems:
+        warnings.warn(f"{folder}/{problem}; recomputing it", StudyIntegrityWarning, stacklevel=4)
+        path = folder / TRIALS / problem.name
+        try:
+            path.unlink(missing_ok=True)
+        except OSError as err:
+            raise storage_error(path, err, "cannot remove a damaged unit") from None
 
 
 def run_study(
@@ -401,50 +495,139 @@ def run_study(
 ) -> StudyResult:
     """Run (or resume) a study into ``folder``.
 
+    Before any work, everything that can be checked is: the folder name (not empty, not a
+    file), that it holds this study or nothing, that it and its manifest are writable, and the
+    scheduler (connected to). Then every unit file already there is checked against the
+    manifest's size and SHA-256: a damaged, missing or unrecorded one is reported (a
+    :class:`~engage.errors.StudyIntegrityWarning`) and recomputed. Each finished unit is
+    recorded in the manifest as it lands.
+
+    SIGINT or SIGTERM stops the workers, removes partial files, keeps (and has recorded) every
+    finished unit, and raises :class:`~engage.errors.StudyInterruptedError`; running the study
+    again resumes it.
+
     Args:
         config: The study.
         folder: Output folder (created if missing). A folder holding a different study's results
             is refused.
         workers: Local worker processes (joblib); ignored with ``scheduler``.
-        scheduler: Address of a Dask distributed scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
+        scheduler: Address of a Dask distributed scheduler, e.g. ``"tcp://10.0.0.5:8786"``. A
+            worker lost mid-study has its units rerun by the scheduler; results are unchanged.
         progress: Show a tqdm bar (units, ETA, running success rate).
 
     Returns:
         A :class:`StudyResult`.
 
     Raises:
-        ConfigError: Invalid workers, or ``folder`` holds a different study.
+        ConfigError: Invalid workers, folder or scheduler, or ``folder`` holds a different study.
+        StudyIntegrityError: The manifest is damaged (not valid JSON).
+        StorageError: The folder or its manifest is read-only, or a write failed (a full disk);
+            everything written before stays intact and recorded.
+        StudyInterruptedError: SIGINT or SIGTERM arrived.
     """
     if isinstance(workers, bool) or not (isinstance(workers, int) and workers >= 1):
         raise ConfigError(f"workers = {workers!r}: must be an integer >= 1")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    _check_manifest(config, folder)
-    for stale in (folder / _TRIALS).glob("*/.*.tmp"):
-        stale.unlink()  # temporaries of units that were in flight when a run was killed
-    _write_manifest(config, folder, None)
+    folder = check_study_folder(folder)
+    old = read_manifest(folder) if folder.is_dir() else None
+    _check_same_study(config, folder, old)
+    check_writable(folder if folder.exists() else _nearest_existing(folder), "folder")
+    check_writable(folder / MANIFEST, "study's manifest")
+    check_writable(folder / TRIALS, "study's trials folder")
+    client = _connect(scheduler) if scheduler is not None else None
+    try:
+        return _run(config, folder, old, workers, client, progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run(
+    config: StudyConfig, folder: Path, old: dict | None, workers: int, client, progress: bool
+) -> StudyResult:
+    from engage.report import run_provenance
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise storage_error(folder, err, "cannot create folder") from None
+    remove_temporaries(folder / TRIALS)  # left by units in flight when a run was killed
+    folders = [_folder_name(label) for label in config.strategies]
+    good, problems = check_units(folder, old or {}, folders)
+    _recompute(folder, problems)
+    others = {
+        name: record
+        for name, record in (old or {}).get("units", {}).items()
+        if name.split("/", 1)[0] not in folders
+    }
+    now = time.strftime("%Y-%m-%dT%H:%M:%S")
+    manifest = {
+        "config": config.to_dict(),
+        "strategies": list(dict.fromkeys([*(old or {}).get("strategies", []), *config.strategies])),
+        "identity": config.identity(),
+        "config_hash": config.hash(),
+        "provenance": run_provenance(),
+        "created": (old or {}).get("created", now),
+        "updated": now,
+        "complete": False,
+        "runs": (old or {}).get("runs", []),
+        "units": {**others, **good},
+    }
+    write_manifest(folder, manifest)
     units = plan_units(config, folder)
-    total_units = sum(
-        len(range(0, config.n_replicates, config.block_size_for(label)))
-        for label in config.strategies
+    total_units = len(good) + len(units)
+    result = StudyResult(
+        folder=folder, units_skipped=len(good), recomputed=[str(p) for p in problems]
     )
-    result = StudyResult(folder=folder, units_skipped=max(total_units - len(units), 0))
     start = time.perf_counter()
     successes = 0
     bar = tqdm(total=len(units), desc="study", unit="unit", disable=not progress)
-    for unit, trials, ok, seconds in _execute(config, units, folder, workers, scheduler):
-        result.units_run += 1
-        result.trials += trials
-        successes += ok
-        result.per_strategy_seconds[unit.strategy] = (
-            result.per_strategy_seconds.get(unit.strategy, 0.0) + seconds
-        )
-        bar.update(1)
-        bar.set_postfix(success=f"{successes / max(result.trials, 1):.3f}", last=unit.strategy)
-    bar.close()
+    outcomes = (
+        _dask_outcomes(client, config, units, folder)
+        if client is not None
+        else _local_outcomes(config, units, folder, workers)
+    )
+    try:
+        with stop_on_signals():
+            for outcome in outcomes:
+                manifest["units"][outcome.unit.filename] = outcome.record
+                manifest["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+                write_manifest(folder, manifest)
+                result.units_run += 1
+                result.trials += outcome.trials
+                successes += outcome.successes
+                label = outcome.unit.strategy
+                result.per_strategy_seconds[label] = (
+                    result.per_strategy_seconds.get(label, 0.0) + outcome.seconds
+                )
+                bar.update(1)
+                bar.set_postfix(success=f"{successes / max(result.trials, 1):.3f}", last=label)
+    except Interrupt as stop:
+        outcomes.close()  # stops the workers before their partial files are removed
+        remove_temporaries(folder / TRIALS)
+        done = len(good) + result.units_run
+        raise StudyInterruptedError(
+            f"interrupted by {stop.name}: {done} of {total_units} units done and kept in "
+            f"{folder}; run the study again (the same command) to resume",
+            stop.signal_number,
+        ) from None
+    finally:
+        outcomes.close()
+        bar.close()
+    remove_temporaries(folder / TRIALS)  # a lost Dask worker's partial file
     result.seconds = time.perf_counter() - start
     result.success_rate = successes / result.trials if result.trials else float("nan")
-    _write_manifest(config, folder, result)
+    manifest["complete"] = True
+    manifest["runs"] = manifest["runs"] + [
+        {
+            "finished": manifest["updated"],
+            "units_run": result.units_run,
+            "units_skipped": result.units_skipped,
+            "units_recomputed": len(problems),
+            "seconds": round(result.seconds, 2),
+            "n_replicates": config.n_replicates,
+        }
+    ]
+    write_manifest(folder, manifest)
     return result
 
 
@@ -453,18 +636,23 @@ def load_manifest(folder: str | Path) -> dict:
 
     Raises:
         ConfigError: No manifest (not a study folder).
+        StudyIntegrityError: The manifest is damaged.
     """
-    path = Path(folder) / _MANIFEST
-    if not path.exists():
-        raise ConfigError(f"{folder}: not a study folder (no {_MANIFEST})")
-    return json.loads(path.read_text())
+    manifest = read_manifest(folder)
+    if manifest is None:
+        raise ConfigError(f"{folder}: not a study folder (no {MANIFEST})")
+    return manifest
 
 
 def load_study(folder: str | Path, strategies: Sequence[str] | None = None) -> pd.DataFrame:
     """All trials of a study, sorted by strategy (in the study's order), replicate and trial.
 
+    Every unit file read is first checked against the manifest's size and SHA-256.
+
     Raises:
         ConfigError: ``folder`` is not a study folder or holds no trials.
+        StudyIntegrityError: A unit file is truncated, altered, missing or not in the manifest
+            (each named); rerunning the study recomputes them.
     """
     manifest = load_manifest(folder)
     order = list(manifest.get("strategies", manifest["config"]["strategies"]))
@@ -472,14 +660,122 @@ def load_study(folder: str | Path, strategies: Sequence[str] | None = None) -> p
     unknown = [s for s in wanted if s not in order]
     if unknown:
         raise ConfigError(f"{folder}: no strategy {unknown[0]!r} (the study has {order})")
-    paths = sorted(
-        p
-        for name in wanted
-        for p in (Path(folder) / _TRIALS / _folder_name(name)).glob("replicates-*.parquet")
-        if Unit.from_path(p) is not None
-    )
-    if not paths:
+    good, problems = check_units(folder, manifest, [_folder_name(name) for name in wanted])
+    if problems:
+        shown = "; ".join(str(p) for p in problems[:3])
+        more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+        raise StudyIntegrityError(
+            f"{folder}: {len(problems)} unit file(s) cannot be used: {shown}{more}; run the "
+            f"study again to recompute them (engage study verify {folder} lists them all)"
+        )
+    if not good:
         raise ConfigError(f"{folder}: no trial files yet (run the study first)")
-    log = pd.concat([pd.read_parquet(p) for p in paths], ignore_index=True)
+    root = Path(folder) / TRIALS
+    log = pd.concat([pd.read_parquet(root / name) for name in sorted(good)], ignore_index=True)
     log["strategy"] = pd.Categorical(log["strategy"].astype(str), categories=wanted)
     return log.sort_values(["strategy", "replicate", "trial"], kind="stable").reset_index(drop=True)
+
+
+@dataclass
+class StudyVerification:
+    """What :func:`verify_study` found in a study folder.
+
+    Args:
+        folder: The study folder.
+        strategies: Its strategy labels, in the study's order.
+        n_replicates: Replicates per strategy in its latest configuration.
+        good: Unit files matching the manifest (name relative to ``trials/`` -> record).
+        problems: Unit files that cannot be used, each with why.
+        temporaries: Partial files left by a killed run (removed by the next run; harmless).
+        done: Replicates per strategy covered by good units.
+    """
+
+    folder: Path
+    strategies: list[str]
+    n_replicates: int
+    good: dict[str, dict]
+    problems: list[UnitProblem]
+    temporaries: list[str]
+    done: dict[str, int]
+
+    @property
+    def ok(self) -> bool:
+        """No unit file is damaged, missing or unrecorded."""
+        return not self.problems
+
+    def to_dict(self) -> dict:
+        """A JSON-serialisable summary."""
+        return {
+            "folder": str(self.folder),
+            "ok": self.ok,
+            "units_ok": len(self.good),
+            "problems": [{"file": f"{TRIALS}/{p.name}", "reason": p.reason} for p in self.problems],
+            "temporaries": self.temporaries,
+            "replicates_done": self.done,
+            "n_replicates": self.n_replicates,
+        }
+
+    def lines(self) -> list[str]:
+        """A human-readable report, one line per strategy and per problem."""
+        out = [f"{self.folder}: {len(self.strategies)} strategies, {self.n_replicates} replicates"]
+        for label in self.strategies:
+            prefix = _folder_name(label) + "/"
+            units = sum(name.startswith(prefix) for name in self.good)
+            bad = [p for p in self.problems if p.name.startswith(prefix)]
+            done = self.done[label]
+            state = "complete" if done >= self.n_replicates else "incomplete"
+            out.append(
+                f"  {label}: {units} unit(s) ok, {len(bad)} damaged; replicates done "
+                f"{done} of {self.n_replicates} ({state})"
+            )
+            out.extend(f"    {p}" for p in bad)
+        if self.temporaries:
+            out.append(f"  {len(self.temporaries)} partial file(s) of a killed run (harmless)")
+        if self.ok:
+            out.append("ok: every unit file matches the manifest's size and SHA-256")
+        else:
+            out.append(
+                f"{len(self.problems)} unit file(s) cannot be used; run the study again (the same "
+                "command) to recompute them"
+            )
+        return out
+
+
+def verify_study(folder: str | Path) -> StudyVerification:
+    """Check every unit file of a study folder against its manifest, without running anything.
+
+    Example:
+        >>> import tempfile
+        >>> folder = tempfile.mkdtemp()
+        >>> config = StudyConfig(strategies=("random",), n_replicates=2, n_days=1)
+        >>> _ = run_study(config, folder, progress=False)
+        >>> verify_study(folder).ok
+        True
+
+    Raises:
+        ConfigError: ``folder`` is not a study folder.
+        StudyIntegrityError: Its manifest is damaged.
+    """
+    folder = Path(folder)
+    manifest = load_manifest(folder)
+    strategies = list(manifest.get("strategies", manifest["config"].get("strategies", [])))
+    good, problems = check_units(folder, manifest)
+    known = {_folder_name(label) for label in strategies}
+    problems += [  # a unit recorded for a strategy the manifest does not list
+        UnitProblem(name, "recorded for a strategy the study does not have")
+        for name in good
+        if name.split("/", 1)[0] not in known
+    ]
+    good = {name: r for name, r in good.items() if name.split("/", 1)[0] in known}
+    temporaries = sorted(
+        p.relative_to(folder).as_posix() for p in (folder / TRIALS).glob("*/.*.tmp")
+    )
+    return StudyVerification(
+        folder=folder,
+        strategies=strategies,
+        n_replicates=int(manifest["config"].get("n_replicates", 0)),
+        good=good,
+        problems=sorted(problems, key=lambda p: p.name),
+        temporaries=temporaries,
+        done={label: len(_done_replicates(good, label)) for label in strategies},
+    )

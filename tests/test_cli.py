@@ -97,7 +97,43 @@ def test_bad_scenario_file_exit_2(tmp_path, content, match):
 
 def test_bad_output_suffix(tmp_path):
     result = run_cli("simulate", "--strategy", "random", "--out", str(tmp_path / "log.txt"))
-    assert result.returncode == 2 and ".parquet or .csv" in result.stderr
+    assert result.returncode == 2 and "must end in .parquet, .csv, .csv.gz" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("out", "match"),
+    [
+        ("run.parquet", "--out '{tmp}/run.parquet': is a folder; give a file name ending in"),
+        ("missing/run.parquet", "folder '{tmp}/missing' does not exist"),
+        ("", "--out '': empty; give a file name"),
+    ],
+    ids=["an existing folder", "no parent folder", "empty"],
+)
+def test_simulate_checks_its_destination_before_simulating(tmp_path, monkeypatch, out, match):
+    """Issue 14: `--out run.parquet` naming a folder simulated first, then a traceback."""
+    import engage.simulation
+
+    (tmp_path / "run.parquet").mkdir()
+    calls = []
+    monkeypatch.setattr(engage.simulation, "simulate", lambda *a, **k: calls.append(a))
+    target = str(tmp_path / out) if out else ""
+    result = run_cli("simulate", "--strategy", "random", "--days", "1", "--out", target)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and match.format(tmp=tmp_path) in result.stderr
+    assert calls == [], "the destination must be refused before any simulation"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.parquet"]
+    assert list((tmp_path / "run.parquet").iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix", [".csv.gz", ".csv.bz2", ".csv.xz"])
+def test_simulate_writes_a_compressed_csv_that_reads_back(tmp_path, suffix):
+    from engage.logs import read_log
+
+    out = tmp_path / f"log{suffix}"
+    result = run_cli("simulate", "--strategy", "random", "--days", "1", "--out", out, "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert out.read_bytes()[:2] in (b"\x1f\x8b", b"BZ", b"\xfd7")  # gzip, bzip2, xz magic
+    assert len(read_log(out)) > 10
 
 
 def test_console_script_is_installed():

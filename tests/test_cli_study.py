@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 from engage_cli import run_cli
@@ -113,3 +114,61 @@ def test_bad_study_values(tmp_path, args, match):
 def test_summary_of_a_non_study(tmp_path):
     result = run_cli("summary", str(tmp_path))
     assert result.returncode == 2 and "not a study folder" in result.stderr
+
+
+def _listing(folder):
+    return sorted((p.relative_to(folder), p.read_bytes()) for p in folder.rglob("*") if p.is_file())
+
+
+def test_study_out_an_existing_file_is_refused_and_left_alone(tmp_path):
+    """Issue 14: a FileExistsError traceback."""
+    notes = tmp_path / "notes"
+    notes.write_text("my notes\n")
+    result = run_cli("study", "--strategy", "random", "--out", notes, "--quiet")
+    assert result.returncode == 2
+    assert (
+        result.stderr == f"engage: error: --out '{notes}': is a file, not a folder; give a folder\n"
+    )
+    assert notes.read_text() == "my notes\n" and _listing(tmp_path) == [
+        (Path("notes"), b"my notes\n")
+    ]
+
+
+def test_study_out_empty_is_refused_and_writes_nothing(tmp_path, monkeypatch):
+    """Issue 14: `--out ''` (an unset variable) exited 0 and wrote into the current folder."""
+    monkeypatch.chdir(tmp_path)
+    result = run_cli(
+        "study", "--strategy", "random", "--replicates", "1", "--days", "1", "--out", ""
+    )
+    assert result.returncode == 2
+    assert result.stderr == (
+        "engage: error: --out '': empty (an unset variable?); give a folder name\n"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_study_with_a_bad_scheduler_writes_nothing(tmp_path):
+    """Issue 14: a ValueError traceback after the --out folder and its manifest were written."""
+    out = tmp_path / "s"
+    result = run_cli("study", "--strategy", "random", "--scheduler", "nonsense", "--out", out)
+    assert result.returncode == 2
+    assert result.stderr.startswith("engage: error: scheduler 'nonsense': cannot connect")
+    assert result.stderr.count("\n") == 1 and "tcp://" in result.stderr
+    assert not out.exists()
+
+
+def test_summary_of_a_truncated_manifest_is_one_line(study, tmp_path):
+    """Issue 14: a JSONDecodeError traceback (engage study on the same folder was clean)."""
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(study, copy)
+    manifest = copy / "manifest.json"
+    manifest.write_bytes(manifest.read_bytes()[:200])
+    before = _listing(copy)
+    for args in (("summary", copy), ("summary", copy, "--json")):
+        result = run_cli(*args)
+        assert result.returncode == 2 and result.stdout == ""
+        assert result.stderr.startswith(f"engage: error: {manifest}: damaged, not valid JSON")
+        assert result.stderr.count("\n") == 1
+    assert _listing(copy) == before

@@ -126,11 +126,13 @@ def test_sigkill_then_resume_gives_identical_results(tmp_path):
     killed = tmp_path / "killed"
     command = [sys.executable, "-m", "engage.cli", "study", *args, "--out", str(killed)]
     env = os.environ | {"PYTHONWARNINGS": "ignore"}
-    process = subprocess.Popen(command, env=env)
+    # its own session, so that the kill reaches its worker processes too, as a batch system's
+    # kill of a job does (a SIGKILL'd parent cannot stop its workers)
+    process = subprocess.Popen(command, env=env, start_new_session=True)
     deadline = time.time() + 120
     while time.time() < deadline and len(list(killed.glob("trials/*/replicates-*.parquet"))) < 2:
         time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
+    os.killpg(process.pid, signal.SIGKILL)
     process.wait()
     done = len(list(killed.glob("trials/*/replicates-*.parquet")))
     assert 2 <= done < 16, f"the kill should land mid-study ({done} of 16 units done)"
