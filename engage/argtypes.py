@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-__all__ = ["int_at_least"]
+__all__ = ["int_at_least", "scenario_option"]
 
 
 def int_at_least(minimum: int) -> Callable[[str], int]:
@@ -33,3 +33,23 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
         return value
 
     return parse
+
+
+def scenario_option(text: str, option: str = "--scenario"):
+    """The :class:`~engage.scenario.Scenario` a command-line option names, errors prefixed.
+
+    Raises:
+        ConfigError: ``"--scenario: <what load_scenario says>"``, so the one line names the option
+            as well as the value.
+
+    Example:
+        >>> scenario_option("paper").n_positions
+        3
+    """
+    from engage.errors import ConfigError
+    from engage.scenario_file import load_scenario
+
+    try:
+        return load_scenario(text)
+    except ConfigError as err:
+        raise ConfigError(f"{option}: {err}") from None

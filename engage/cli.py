@@ -36,7 +36,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from engage.argtypes import int_at_least
+from engage.argtypes import int_at_least, scenario_option
 from engage.errors import ConfigError, EngageError
 
 __all__ = ["main"]
@@ -234,9 +234,8 @@ def strategy_from_args(label: str, args: argparse.Namespace):
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
     from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
-    from engage.scenario_file import load_scenario
 
-    world = load_scenario(args.scenario)
+    world = scenario_option(args.scenario)
     info = {
         "name": world.name,
         "description": world.description,
@@ -271,12 +270,11 @@ def _cmd_strategies(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from engage.logs import check_log_destination, write_log
-    from engage.scenario_file import load_scenario
     from engage.simulation import SimulationConfig, simulate
 
     out = check_log_destination(args.out)  # before the work: a folder, a bad ending, no parent
     strategy = strategy_from_args(args.strategy, args)
-    world = load_scenario(args.scenario)
+    world = scenario_option(args.scenario)
     config = SimulationConfig(
         n_days=args.days,
         n_replicates=args.replicates,
@@ -340,9 +338,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
         likelihood=args.likelihood or "gaussian",
         block_size=args.block_size,
     )
-    from engage.scenario_file import load_scenario
 
-    load_scenario(args.scenario)  # fail early, before any folder is created
+    scenario_option(args.scenario)  # fail early, before any folder is created
     result = run_study(
         config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet
     )
@@ -391,11 +388,10 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
     from engage.inspection import surrogate_from_log
     from engage.logs import read_log
-    from engage.scenario_file import load_scenario
     from engage.surrogates import LearnerConfig
 
     learner = LearnerConfig(preset=args.preset, engine=args.engine)
-    world = load_scenario(args.scenario)
+    world = scenario_option(args.scenario)
     if args.position > world.n_positions:
         raise ConfigError(f"--position {args.position}: valid positions are 1..{world.n_positions}")
     lo, hi = world.time_bounds_h

@@ -90,15 +90,15 @@ def add_ope_parser(sub: argparse._SubParsersAction, label_help: str) -> None:
 
 def run_ope(args: argparse.Namespace) -> int:
     """Run ``engage ope``; returns the exit status."""
+    from engage.argtypes import scenario_option
     from engage.logs import read_log
     from engage.ope.evaluate import evaluate, parse_estimators
     from engage.ope.logdata import ope_log
-    from engage.scenario_file import load_scenario
     from engage.strategies import parse_label
 
     names = parse_estimators(args.estimators)
     parse_label(args.target)  # a bad label is refused before the log is read
-    world = load_scenario(args.scenario)
+    world = scenario_option(args.scenario)
     log = read_log(args.log, world.n_positions, world.time_bounds_h, world.distance_bounds_m)
     data = ope_log(log, world, str(args.log))
     replicates = data.replicates.tolist()
