@@ -513,6 +513,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from engage.errors import StudyInterruptedError
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # multiprocessing's resource tracker (a helper process that inherits these options) warns of
+    # "leaked semaphore objects" when an interrupted study's workers are killed, then cleans them
+    # up itself: noise after the one line that says what was kept
+    sys.warnoptions.append("ignore:resource_tracker:UserWarning")
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:

@@ -91,7 +91,7 @@ def test_a_signal_stops_the_workers_keeps_the_units_and_exits_128_plus_n(
     folder = tmp_path / "s"
     process = subprocess.Popen(
         _study_command(folder, *SLOW_ARGS, "--workers", "2"),
-        env=ENV,
+        env=os.environ | {"PYTHONDONTWRITEBYTECODE": "1"},  # warnings shown: stderr is one line
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
@@ -106,7 +106,8 @@ def test_a_signal_stops_the_workers_keeps_the_units_and_exits_128_plus_n(
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == status, stderr
     name = signal.Signals(signal_number).name
-    line = next(x for x in stderr.splitlines() if x.startswith("engage:"))
+    assert stderr.count("\n") == 1, stderr  # no traceback, no warning from the killed workers
+    line = stderr.strip()
     assert line.startswith(f"engage: interrupted by {name}: ")
     assert "units done and kept in" in line and "to resume" in line
     gone, alive = psutil.wait_procs(workers, timeout=10)
