@@ -209,3 +209,37 @@ def test_a_bad_label_exits_2_with_one_line_and_writes_nothing(tmp_path, args, me
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(message), lines
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_onto_a_full_disk_is_one_line_and_leaves_no_file(tmp_path):
+    """RLIMIT_FSIZE below the log's size: the write gets EFBIG, as on a full disk."""
+    import resource
+    import subprocess
+
+    out = tmp_path / "run.parquet"
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4000, 4000))
+
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "engage.cli",
+            "simulate",
+            "--strategy",
+            "random",
+            "--days",
+            "2",
+            "--out",
+            str(out),
+            "--quiet",
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=os.environ | {"PYTHONWARNINGS": "ignore", "PYTHONDONTWRITEBYTECODE": "1"},
+        preexec_fn=limit,
+    )
+    assert done.returncode == 2
+    assert done.stderr == f"engage: error: {out}: cannot write: File too large (EFBIG)\n"
+    assert list(tmp_path.iterdir()) == []

@@ -172,3 +172,16 @@ def test_summary_of_a_truncated_manifest_is_one_line(study, tmp_path):
         assert result.stderr.startswith(f"engage: error: {manifest}: damaged, not valid JSON")
         assert result.stderr.count("\n") == 1
     assert _listing(copy) == before
+
+
+def test_summary_of_a_study_with_a_damaged_unit_names_it(study, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(study, copy)
+    unit = sorted((copy / "trials" / "random").glob("*.parquet"))[0]
+    unit.write_bytes(unit.read_bytes()[:-10])
+    result = run_cli("summary", copy)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1
+    assert f"trials/random/{unit.name}: truncated: " in result.stderr
+    assert f"engage study verify {copy}" in result.stderr

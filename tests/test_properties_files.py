@@ -12,9 +12,9 @@
   dtypes :func:`engage.simulation.simulate` gives them (integers, bools, floats -- any finite
   ``time_h`` and ``distance_m``; any float, ``nan`` and ``inf`` included, in ``p_true``,
   ``position_prob`` and ``distance_density`` -- and categorical strategy and branch names),
-  ``write_log`` then ``read_log`` gives an identical frame for ``.parquet``; for ``.csv`` every
-  value comes back exactly (floats bit for bit) but the three categorical columns come back as
-  strings (an expected failure, strict: ``read_log`` does not restore them).
+  ``write_log`` then ``read_log`` gives an identical frame for ``.parquet``; for ``.csv`` (plain
+  and gzip'd) every value comes back exactly (floats bit for bit) and ``read_log`` restores the
+  three categorical columns.
 """
 
 from __future__ import annotations

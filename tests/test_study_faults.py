@@ -194,7 +194,7 @@ def test_a_read_only_study_is_refused_before_any_work_and_left_as_it_is(quick, p
     protect(quick)
     extended = StudyConfig(strategies=("random",), n_replicates=4, n_days=2, block_size=1)
     try:
-        with pytest.raises(StorageError, match=rf"the {what} is read-only \(mode 0[45]55|444"):
+        with pytest.raises(StorageError, match=rf"the {what} is read-only \(mode 0(555|444)\)"):
             run_study(extended, quick, progress=False)
         assert _snapshot(quick) == before
         pd.testing.assert_frame_equal(load_study(quick), load_study(quick))  # still readable

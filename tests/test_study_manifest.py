@@ -2,6 +2,7 @@
 recomputed on resume, and listed by ``engage study verify``."""
 
 import json
+import re
 import shutil
 
 import pandas as pd
@@ -144,7 +145,7 @@ def test_a_damaged_manifest_is_refused_everywhere_in_one_line(study, content, ma
     for args in (("summary", study), ("study", "--strategy", "random", "--out", study)):
         result = run_cli(*args, "--quiet" if args[0] == "study" else "--json")
         assert result.returncode == 2
-        assert result.stderr.count("\n") == 1 and match.split(" ")[0] in result.stderr
+        assert result.stderr.count("\n") == 1 and re.search(match, result.stderr)
     assert sorted((p, p.read_bytes()) for p in study.rglob("*") if p.is_file()) == before
 
 
@@ -183,7 +184,7 @@ def test_verify_reports_a_damaged_manifest_and_partial_files(study):
         (("study", "verify"), "study verify: give the study folder"),
         (("study", "verify", "{d}", "--strategy", "random"), "--strategy not allowed"),
         (("study", "verify", "{d}/nothing"), "not a study folder"),
-        (("study", "{d}"), "invalid choice"),
+        (("study", "{d}"), "invalid choice: "),  # a folder where verify would go
     ],
 )
 def test_verify_usage_errors_exit_2(study, args, match):

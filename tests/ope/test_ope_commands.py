@@ -70,7 +70,7 @@ def test_a_robot_log_exported_by_engage_robot(tmp_path, paper_world):
 def test_refusals_exit_2_with_one_line(one_log, args, match):
     done = run_cli("ope", "--log", one_log, *args)
     assert done.returncode == 2
-    assert match in done.stderr and len(done.stderr.strip().splitlines()) <= 3
+    assert match in done.stderr and done.stderr.count("\n") == 1, done.stderr
 
 
 def test_a_log_without_propensities_and_a_multi_robot_log(one_log, tmp_path, mixed_log):
