@@ -18,6 +18,7 @@ from engage.study import (
     load_study,
     plan_units,
     run_study,
+    verify_study,
 )
 from engage.surrogates.presets import LearnerConfig
 
@@ -118,9 +119,11 @@ def test_sigkill_then_resume_gives_identical_results(tmp_path):
         "--replicates",
         "8",
         "--days",
-        "8",
+        "3",
         "--block-size",
         "1",
+        "--workers",
+        "1",  # the worker processes' stop is tested with SIGINT/SIGTERM (test_study_faults.py)
         "--quiet",
     ]
     killed = tmp_path / "killed"
@@ -137,9 +140,12 @@ def test_sigkill_then_resume_gives_identical_results(tmp_path):
     done = len(list(killed.glob("trials/*/replicates-*.parquet")))
     assert 2 <= done < 16, f"the kill should land mid-study ({done} of 16 units done)"
     subprocess.run(command, env=env, check=True)
-    clean = tmp_path / "clean"
-    subprocess.run([*command[:-1], str(clean)], env=env, check=True)
-    pd.testing.assert_frame_equal(load_study(killed), load_study(clean))
+    assert verify_study(killed).ok
+    clean = StudyConfig(
+        strategies=("paper-mixed", "random"), n_replicates=8, n_days=3, block_size=1
+    )  # the same study as the command's, run undisturbed in this process
+    run_study(clean, tmp_path / "clean", progress=False)
+    pd.testing.assert_frame_equal(load_study(killed), load_study(tmp_path / "clean"))
 
 
 def test_variants_and_added_strategies_share_a_folder(tmp_path):
