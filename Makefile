@@ -19,7 +19,7 @@ ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
 
-.PHONY: help install test test-fast report lab bench lint format clean
+.PHONY: help install test test-soak test-fast report lab bench lint format clean
 
 ## Show this help.
 help:
@@ -50,7 +50,12 @@ install: $(STAMP)
 
 ## Run the whole test suite (notebooks in smoke mode, slow tests included), on both cores.
 test: install
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 -m "not soak"
+
+## Run the soak tests: the longest runs (memory over 300 full paper days, 5,000 trials on a
+## second world...), left out of `make test` to keep it inside 10 minutes.
+test-soak: install
+	$(BIN)/python -m pytest -q -n 2 -m soak
 
 ## Run the test suite without the tests marked slow.
 test-fast: install

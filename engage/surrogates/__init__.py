@@ -7,9 +7,11 @@ Which to use:
   for single runs, for validation, and wherever exactness matters more than speed.
 - :class:`HilbertGP` -- the constant-cost engine: a reduced-rank Hilbert-space GP whose cost per
   trial does not grow with n, batched over replicates (torch). Matches the exact GP within 1e-4 on
-  the scenario's domain for lengthscales in its basis' range: the presets size the basis for each
-  scenario's domain from a domain-free :class:`BasisSpec` (a world that would need more than
-  192 basis functions is refused). Use it for studies.
+  the scenario's domain for lengthscales in its basis' range and signal-to-noise ratios of the
+  fits engage makes (the paper's and the fitted presets'; at the fitting box's extreme corner,
+  signal/noise variance 200 on 600 duplicated trials, the gap measured 5e-4): the presets size
+  the basis for each scenario's domain from a domain-free :class:`BasisSpec` (a world that
+  would need more than 192 basis functions is refused). Use it for studies.
 - :class:`SharedPositionGP` -- one exact GP per replicate across positions, with the kernel
   ``(s_t k_t + s_d k_d) (rho + (1 - rho) [p = p'])``: what is seen at one position informs the
   others (``rho = 0`` is the paper's independent models).
