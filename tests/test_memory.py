@@ -13,10 +13,10 @@ shows the check failing on such a leak.
 The default suite runs ``paper-mixed`` (the paper preset) on the fast and on the exact engine at
 a tenth of the paper world's arrival rate (about 8 people a day: the same code paths -- strategy,
 surrogate start, observe, predict, trial log -- at a fraction of the cost; 300 full paper days
-take 90 s on the fast engine alone). The ``slow`` tests add the fitted preset's refits on
-the exact engine (BoTorch's ``fit_gpytorch_mll``) and GP-UCB (BoTorch's ``UpperConfidenceBound``
-at every decision); the ``soak`` tests (``make test-soak``, beyond the suite's budget) the fitted
-preset's refits on the fast engine and 300 full paper days. ``python -m engage.memory`` measures
+take 90 s on the fast engine alone). The ``slow`` test adds GP-UCB (BoTorch's
+``UpperConfidenceBound`` at every decision); the ``soak`` tests (``make test-soak``, beyond the
+suite's budget) the fitted preset's refits on both engines (the exact one through BoTorch's
+``fit_gpytorch_mll``) and 300 full paper days. ``python -m engage.memory`` measures
 all of them at full scale.
 """
 
@@ -62,8 +62,13 @@ def test_300_replicates_in_one_process_do_not_grow_the_memory():
     [
         # refits at the end of every day: the weight-space Newton fit (40 s; make test-soak)
         pytest.param("paper-mixed:preset=fitted,min_trials_to_fit=2", 0.1, marks=pytest.mark.soak),
-        # BoTorch's fit_gpytorch_mll on GPyTorch models, about one fit a replicate (72 s)
-        ("paper-mixed:preset=fitted,engine=exact,min_trials_to_fit=4", 0.1),
+        # BoTorch's fit_gpytorch_mll on GPyTorch models, about one fit a replicate (72-104 s;
+        # make test-soak)
+        pytest.param(
+            "paper-mixed:preset=fitted,engine=exact,min_trials_to_fit=4",
+            0.1,
+            marks=pytest.mark.soak,
+        ),
         # BoTorch's UpperConfidenceBound on the SurrogateModel at every decision (20 s)
         ("ucb:preset=paper", 0.1),
         # full paper days: 82 trials a replicate (86 s; make test-soak)
