@@ -171,4 +171,3 @@ class EventLog:
             os.fsync(f.fileno())
         fsync_folder(self.path.parent)
         return aside
-
