@@ -411,7 +411,8 @@ def test_the_lock_refuses_a_second_writer(paper_robot, capsys):
         (["--strategy", "ucb:beta"], "--strategy: strategy 'ucb:beta': 'beta' is not key=value"),
         (
             ["--strategy", "random", "--scenario", "mall"],
-            "--scenario: mall: no such file (built-in scenarios: paper)",
+            "--scenario: mall: no such file "
+            "(built-in scenarios: flat, narrow, paper, several-good)",
         ),
         (["--strategy", "random", "--scenario", "{tmp}/bad.toml"], "--scenario: {tmp}/bad.toml"),
         (["--strategy", "random", "--seed", -1], "argument --seed: '-1': must be an integer >= 0"),
