@@ -24,6 +24,7 @@ rounding.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from other_world import OTHER_WORLD_TOML
@@ -153,25 +154,9 @@ def check_updates(engine: str, world: Scenario, data: st.DataObject) -> None:
             assert_close(got, (mean[:g], var[:g], mean[g:], var[g:]), f"dense, position {position}")
 
 
+@pytest.mark.parametrize("world", ["paper", "other"])
+@pytest.mark.parametrize("engine", ["exact", "fast"])
 @settings(max_examples=20, deadline=None)
 @given(data=st.data())
-def test_exact_updates_equal_the_batch_fit_on_the_paper_world(data):
-    check_updates("exact", WORLDS["paper"], data)
-
-
-@settings(max_examples=20, deadline=None)
-@given(data=st.data())
-def test_exact_updates_equal_the_batch_fit_on_the_other_world(data):
-    check_updates("exact", WORLDS["other"], data)
-
-
-@settings(max_examples=20, deadline=None)
-@given(data=st.data())
-def test_fast_updates_equal_the_batch_fit_on_the_paper_world(data):
-    check_updates("fast", WORLDS["paper"], data)
-
-
-@settings(max_examples=20, deadline=None)
-@given(data=st.data())
-def test_fast_updates_equal_the_batch_fit_on_the_other_world(data):
-    check_updates("fast", WORLDS["other"], data)
+def test_updates_equal_the_batch_fit(engine, world, data):
+    check_updates(engine, WORLDS[world], data)
