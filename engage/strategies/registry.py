@@ -10,7 +10,8 @@ e.g. ``paper-mixed``, ``paper-mixed:likelihood=bernoulli``,
 
 - **learner** (every learning strategy; :class:`~engage.surrogates.presets.LearnerConfig`):
   ``preset``, ``engine``, ``likelihood``, ``position_correlation``, ``refit_every_days``,
-  ``min_trials_to_fit``;
+  ``min_trials_to_fit``, ``noise_variance`` (the ``paper`` preset's total noise variance: ``2``
+  by default, Eq. 4 read literally; ``1`` is the other reading);
 - **grid** (every learning strategy): ``n_grid``;
 - **policy** (``paper-mixed``, ``decaying-mixed``; the fields of
   :class:`~engage.strategies.mixed.MixedPolicy`): ``p_mean``, ``p_ci``, ``p_mean_d``, ``p_ci_d``,
@@ -158,6 +159,7 @@ LEARNER_KEYS: tuple[str, ...] = (
     "position_correlation",
     "refit_every_days",
     "min_trials_to_fit",
+    "noise_variance",
 )
 _POLICY_KEYS = tuple(f.name for f in dataclasses.fields(PAPER_POLICY))
 
@@ -169,6 +171,7 @@ _TYPES: dict[str, _Type] = {
     "position_correlation": _NUMBER,
     "refit_every_days": _INTEGER,
     "min_trials_to_fit": _INTEGER,
+    "noise_variance": _NUMBER,
     "n_grid": _INTEGER,
     **dict.fromkeys(_POLICY_KEYS, _NUMBER),
     "n_half": _NUMBER,

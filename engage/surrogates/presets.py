@@ -31,6 +31,8 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,6 +58,7 @@ __all__ = [
     "LIKELIHOODS",
     "PRESETS",
     "LearnerConfig",
+    "check_noise_variance",
     "make_bernoulli_surrogate",
     "make_surrogate",
     "refit",
@@ -89,6 +92,7 @@ def make_surrogate(
     position_correlation: float | None = None,
     likelihood: str = "gaussian",
     bounds: HyperparameterBounds = DEFAULT_BOUNDS,
+    noise_variance: float | None = None,
 ) -> Surrogate:
     """A fresh (unstarted) surrogate for ``preset`` on ``engine`` with ``likelihood``.
 
@@ -102,6 +106,10 @@ def make_surrogate(
         likelihood: ``"gaussian"`` or ``"bernoulli"`` (:func:`make_bernoulli_surrogate`).
         bounds: The ``fitted`` preset's fitting box: the fast engine's basis is sized for its
             lengthscales on the scenario's domain when the surrogate starts.
+        noise_variance: ``None`` (default): the preset's. A positive number: the total noise
+            variance of the ``paper`` preset instead of Table I's reading of Eq. 4 (``2``;
+            ``1`` is the other reading, one noise term for the sum). The Gaussian ``paper``
+            preset only: the ``fitted`` preset fits its noise.
 
     Raises:
         ConfigError: An unknown preset, engine or likelihood (the message lists the valid
@@ -115,10 +123,15 @@ def make_surrogate(
                 f"position_correlation = {position_correlation!r} with likelihood 'bernoulli': "
                 "the shared model has a Gaussian likelihood only (valid: None)"
             )
+        if noise_variance is not None:
+            check_noise_variance(noise_variance, preset, likelihood)
         return make_bernoulli_surrogate(preset, engine)
     _check_choice("preset", preset, PRESETS)
     _check_choice("engine", engine, ENGINES)
     hp = PAPER_HYPERPARAMETERS if preset == "paper" else FITTED_START
+    if noise_variance is not None:
+        check_noise_variance(noise_variance, preset, likelihood)
+        hp = dataclasses.replace(hp, noise_variance=float(noise_variance))
     if position_correlation is not None:
         if engine != "exact":
             raise ConfigError(
@@ -131,6 +144,38 @@ def make_surrogate(
     # Domain-free specs, resolved in start() for the scenario's domain (or refused there); on
     # the paper's 12 h x 5 m they resolve to exactly PAPER_BASIS and FITTED_BASIS.
     return HilbertGP(hp, basis=PAPER_BASIS_SPEC if preset == "paper" else spec_for_bounds(bounds))
+
+
+def check_noise_variance(noise_variance: object, preset: str, likelihood: str) -> None:
+    """Refuse a noise override that is not a positive number or that its learner cannot take.
+
+    Raises:
+        ConfigError: ``noise_variance`` is not a finite number > 0, or is given with the
+            ``fitted`` preset (which fits its noise) or the Bernoulli likelihood (which has none).
+
+    Example:
+        >>> check_noise_variance(1.0, "paper", "gaussian")
+        >>> check_noise_variance(1.0, "fitted", "gaussian")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        engage.errors.ConfigError: noise_variance = 1.0 with preset 'fitted': ...: paper)
+    """
+    if isinstance(noise_variance, bool) or not (
+        isinstance(noise_variance, int | float | np.integer | np.floating)
+        and math.isfinite(noise_variance)
+        and noise_variance > 0
+    ):
+        raise ConfigError(f"noise_variance = {noise_variance!r}: must be a finite number > 0")
+    if likelihood == "bernoulli":
+        raise ConfigError(
+            f"noise_variance = {noise_variance!r} with likelihood 'bernoulli': the probit "
+            "likelihood has no noise variance (valid likelihood: gaussian)"
+        )
+    if preset != "paper":
+        raise ConfigError(
+            f"noise_variance = {noise_variance!r} with preset {preset!r}: that preset fits its "
+            "noise by marginal likelihood (valid preset: paper)"
+        )
 
 
 def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> BernoulliHilbertGP:
@@ -191,6 +236,8 @@ class LearnerConfig:
         min_trials_to_fit: Models with fewer trials keep their hyperparameters.
         position_correlation: ``None``: independent GPs per position (the paper). A number in
             [0, 1]: the shared model across positions (exact engine, ``paper`` preset).
+        noise_variance: ``None``: the preset's. A number > 0: the ``paper`` preset's total noise
+            variance (Gaussian likelihood; see :func:`make_surrogate`).
     """
 
     preset: str = "fitted"
@@ -200,6 +247,7 @@ class LearnerConfig:
     bounds: HyperparameterBounds = field(default_factory=HyperparameterBounds)
     min_trials_to_fit: int = 10
     position_correlation: float | None = None
+    noise_variance: float | None = None
 
     def __post_init__(self) -> None:
         _check_choice("preset", self.preset, PRESETS)
@@ -225,6 +273,8 @@ class LearnerConfig:
                     f"{self.engine!r}: the shared model runs on the exact engine only (valid "
                     "engine: exact)"
                 )
+        if self.noise_variance is not None:
+            check_noise_variance(self.noise_variance, self.preset, self.likelihood)
         if isinstance(self.min_trials_to_fit, bool) or not (
             isinstance(self.min_trials_to_fit, int | np.integer) and self.min_trials_to_fit >= 0
         ):
@@ -241,7 +291,12 @@ class LearnerConfig:
     def make_surrogate(self) -> Surrogate:
         """A fresh surrogate for this configuration."""
         return make_surrogate(
-            self.preset, self.engine, self.position_correlation, self.likelihood, self.bounds
+            self.preset,
+            self.engine,
+            self.position_correlation,
+            self.likelihood,
+            self.bounds,
+            self.noise_variance,
         )
 
     def should_refit(self, day: int) -> bool:

@@ -105,6 +105,7 @@ def _policy(attribute):
          0.5),
         ("ucb:refit_every_days=3", _learner("refit_every_days"), 3),
         ("ucb:min_trials_to_fit=25", _learner("min_trials_to_fit"), 25),
+        ("paper-mixed:noise_variance=1", _learner("noise_variance"), 1.0),
         ("thompson:n_grid=11", lambda s: s.n_grid, 11),
         ("thompson:propensity_draws=2048", lambda s: s.propensity_draws, 2048),
         ("thompson:law_draws=1000", lambda s: s.law_draws, 1000),
@@ -167,7 +168,7 @@ def test_the_keys_of_each_strategy_are_its_learners_and_its_constructors():
 
 PAPER_KEYS = (
     "preset, engine, likelihood, position_correlation, refit_every_days, min_trials_to_fit, "
-    "n_grid, p_mean, p_ci, p_mean_d, p_ci_d, sigma_d2, z"
+    "noise_variance, n_grid, p_mean, p_ci, p_mean_d, p_ci_d, sigma_d2, z"
 )
 
 
@@ -180,7 +181,7 @@ PAPER_KEYS = (
          f"valid keys for 'paper-mixed': {PAPER_KEYS}"),
         ("ucb:p_mean=0.5", "strategy 'ucb:p_mean=0.5': unknown key 'p_mean'; valid keys for "
          "'ucb': preset, engine, likelihood, position_correlation, refit_every_days, "
-         "min_trials_to_fit, n_grid, beta, delta"),
+         "min_trials_to_fit, noise_variance, n_grid, beta, delta"),
         ("random:preset=paper", "strategy 'random:preset=paper': unknown key 'preset'; 'random' "
          "is a baseline: it has no learner and takes no keys"),
         ("paper-mixed:engine", "strategy 'paper-mixed:engine': 'engine' is not key=value"),
@@ -221,6 +222,12 @@ def test_parse_errors(label, message):
          "shared model keeps fixed hyperparameters (valid preset: paper); fitting its kernel is "
          "not implemented"),
         ("ucb:refit_every_days=0", "refit_every_days = 0: must be an integer >= 1"),
+        ("paper-mixed:noise_variance=0", "noise_variance = 0.0: must be a finite number > 0"),
+        ("ucb:noise_variance=1", "noise_variance = 1.0 with preset 'fitted': that preset fits its "
+         "noise by marginal likelihood (valid preset: paper)"),
+        ("paper-mixed:likelihood=bernoulli,noise_variance=1", "noise_variance = 1.0 with "
+         "likelihood 'bernoulli': the probit likelihood has no noise variance (valid likelihood: "
+         "gaussian)"),
         ("ucb:n_grid=1", "n_grid = 1: must be an integer >= 2 (test distances over D)"),
         ("paper-mixed:p_mean=1.5", "p_mean = 1.5: must be a probability in [0, 1]"),
         ("paper-mixed:p_mean=0.95", "p_mean = 0.95 > p_ci = 0.9: P_ci is cumulative, so it must "

@@ -1,3 +1,4 @@
+import dataclasses
 import warnings
 
 import numpy as np
@@ -57,6 +58,50 @@ def test_make_surrogate_engines(engine, cls):
     ],
 )
 def test_learner_config_validation(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        LearnerConfig(**kwargs)
+
+
+@pytest.mark.parametrize("engine", ["exact", "fast"])
+def test_noise_variance_replaces_only_the_paper_presets_noise(engine):
+    surrogate = LearnerConfig(preset="paper", engine=engine, noise_variance=1.0).make_surrogate()
+    surrogate.start(2, 3, (0.0, 12.0), (0.0, 5.0))
+    expected = dataclasses.replace(PAPER_HYPERPARAMETERS, noise_variance=1.0)
+    assert {hp for row in surrogate.hyperparameters() for hp in row} == {expected}
+
+
+def test_noise_variance_changes_the_posterior_as_a_dense_solve_says():
+    """Noise 1 vs 2 on the same trials: each posterior mean is the dense GP's with that noise."""
+    from dense_gp import exact_posterior
+
+    test = np.column_stack([np.linspace(0, 12, 7), np.linspace(0, 5, 7)])
+    means = []
+    for noise in (1.0, 2.0):
+        model = LearnerConfig(preset="paper", engine="exact", noise_variance=noise).make_surrogate()
+        model.start(1, 1, (0.0, 12.0), (0.0, 5.0))
+        x, y = feed(model, 30)
+        mean, _ = model.predict_points(test.reshape(1, 1, 7, 2))
+        hp = dataclasses.replace(PAPER_HYPERPARAMETERS, noise_variance=noise)
+        reference = exact_posterior(x, y, test, hp)[0]
+        np.testing.assert_allclose(np.asarray(mean).ravel(), reference, atol=1e-10)
+        means.append(np.asarray(mean).ravel())
+    assert np.abs(means[0] - means[1]).max() > 0.01  # the reading matters
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"preset": "paper", "noise_variance": 0.0}, r"noise_variance = 0.0: must be a finite"),
+        ({"preset": "paper", "noise_variance": float("inf")}, r"noise_variance = inf"),
+        ({"preset": "paper", "noise_variance": True}, r"noise_variance = True"),
+        ({"preset": "fitted", "noise_variance": 1.0}, r"valid preset: paper"),
+        (
+            {"preset": "paper", "likelihood": "bernoulli", "noise_variance": 1.0},
+            r"valid likelihood: gaussian",
+        ),
+    ],
+)
+def test_noise_variance_validation(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         LearnerConfig(**kwargs)
 
