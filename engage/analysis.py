@@ -35,7 +35,7 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy import stats
 
-from engage.errors import LogFormatError
+from engage.errors import InputDataError, LogFormatError
 from engage.expected import random_expected
 from engage.intervals import Interval, mean_interval
 from engage.scenario import Scenario
@@ -60,6 +60,7 @@ __all__ = [
     "learning_curves",
     "mean_interval",
     "overall_rates",
+    "replicate_day_matrix",
     "summarize_days",
     "summarize_study",
     "time_constant_interval",
@@ -222,16 +223,43 @@ def _one_strategy(log: pd.DataFrame, what: str) -> None:
             )
 
 
+def replicate_day_matrix(log_one_strategy: pd.DataFrame) -> tuple[NDArray, NDArray, NDArray]:
+    """``(days, rates, approaches)`` of one strategy's log: the ``replicates x days`` matrices.
+
+    ``days`` is ``1..last day``; ``rates[r, d - 1]`` is replicate ``r``'s ``|T_s| / |T|`` on day
+    ``d`` (NaN on a day without approaches) and ``approaches`` its count (0 there); replicates in
+    ascending order. What :func:`bootstrap_time_constant` and
+    :func:`~engage.time_constant.per_replicate_time_constants` take.
+
+    Raises:
+        LogFormatError: A column is missing or the log holds several strategies.
+
+    Example:
+        >>> log = pd.DataFrame({"replicate": [0, 0, 1], "day": [1, 2, 2],
+        ...                     "success": [True, False, True]})
+        >>> days, rates, approaches = replicate_day_matrix(log)
+        >>> days.tolist(), rates.tolist(), approaches.tolist()
+        ([1, 2], [[1.0, 0.0], [nan, 1.0]], [[1.0, 1.0], [0.0, 1.0]])
+    """
+    _require_columns(log_one_strategy, ("replicate", "day", "success"), "replicate_day_matrix")
+    _one_strategy(log_one_strategy, "replicate_day_matrix")
+    _, days, rates, counts = _matrices(daily_rates(log_one_strategy))
+    return days, rates, counts
+
+
 def time_constant_interval(
     log_one_strategy: pd.DataFrame,
     n_boot: int = 200,
     seed: int | np.random.Generator = 0,
     level: float = 0.95,
+    last_day: int | None = None,
+    r_inf: float | None = None,
+    r_1: float | None = None,
 ) -> TimeConstantInterval:
     """The learning time constant of one strategy's log, in days and in approaches.
 
-    Builds the ``replicates x days`` matrix of daily success rates (:func:`daily_rates`) once
-    and hands it to :func:`bootstrap_time_constant`: the fit of
+    Builds the ``replicates x days`` matrix of daily success rates (:func:`replicate_day_matrix`)
+    once and hands it to :func:`bootstrap_time_constant`: the fit of
     ``r(d) = r_inf - (r_inf - r_1) exp(-(d - 1) / tau)`` to the mean curve across replicates, a
     percentile bootstrap over replicates, and ``tau_approaches = tau_days x`` mean approaches
     per replicate-day (the paper: 7 days ~ 560 approaches at ~80 a day).
@@ -241,17 +269,28 @@ def time_constant_interval(
         n_boot: Bootstrap resamples.
         seed: Seed or generator of the resampling.
         level: Coverage of the intervals.
+        last_day: Fit days ``1..last_day`` only (e.g. 30 of 60); ``None``: every day.
+        r_inf: A fixed asymptote (``None``: fitted).
+        r_1: A fixed day-1 value (``None``: fitted).
 
     Returns:
         The fit and its intervals (NaN where ``tau`` is undefined, e.g. a random policy).
 
     Raises:
         LogFormatError: A column is missing or the log holds several strategies.
+        InputDataError: ``last_day`` is not an integer >= 4 (an exponential needs 4 days).
     """
-    _require_columns(log_one_strategy, ("replicate", "day", "success"), "time_constant_interval")
-    _one_strategy(log_one_strategy, "time_constant_interval")
-    _, days, rates, counts = _matrices(daily_rates(log_one_strategy))
-    return bootstrap_time_constant(days, rates, counts, n_boot, seed, level)
+    days, rates, counts = replicate_day_matrix(log_one_strategy)
+    if last_day is not None:
+        if isinstance(last_day, bool) or not (isinstance(last_day, int | np.integer)
+                                              and last_day >= 4):  # fmt: skip
+            raise InputDataError(
+                f"last_day = {last_day!r}: must be an integer >= 4 (three parameters and a "
+                "degree of freedom)"
+            )
+        keep = days <= last_day
+        days, rates, counts = days[keep], rates[:, keep], counts[:, keep]
+    return bootstrap_time_constant(days, rates, counts, n_boot, seed, level, r_inf=r_inf, r_1=r_1)
 
 
 # --------------------------------------------------------------------------------------------

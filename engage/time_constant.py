@@ -31,6 +31,8 @@ __all__ = [
     "TimeConstantInterval",
     "bootstrap_time_constant",
     "fit_time_constant",
+    "per_replicate_time_constants",
+    "tau_reaching",
 ]
 
 #: Time constants closer than this to the fit's bounds are reported as undetermined (NaN).
@@ -364,3 +366,90 @@ def bootstrap_time_constant(
         n_failed,
         level,
     )
+
+
+def per_replicate_time_constants(
+    days: ArrayLike,
+    rates: ArrayLike,
+    flat_alpha: float = 0.01,
+    r_inf: float | None = None,
+    r_1: float | None = None,
+) -> NDArray[np.float64]:
+    """:func:`fit_time_constant` on each replicate's own curve (a row of ``rates``).
+
+    The other reading of "fit an exponential to the learning curve": one fit per robot, then a
+    summary across robots (their median is robust to the replicates whose noisy curve runs to
+    a bound), against one fit to the mean curve (:func:`bootstrap_time_constant`). The two differ
+    because the mean of exponentials with different ``tau`` is not an exponential.
+
+    Args:
+        days: ``D`` day numbers (1-based).
+        rates: ``R x D`` daily success rates (NaN: a day without approaches, skipped).
+        flat_alpha: Passed to :func:`fit_time_constant`.
+        r_inf: A fixed asymptote, or ``None``: fitted per replicate.
+        r_1: A fixed day-1 value, or ``None``: fitted per replicate.
+
+    Returns:
+        ``R`` time constants in days, NaN where a replicate's fit is not ``ok``.
+
+    Raises:
+        InputDataError: ``rates`` is not ``R x D``.
+
+    Example:
+        >>> import numpy as np
+        >>> d = np.arange(1, 31)
+        >>> rates = np.stack([0.5 - 0.3 * np.exp(-(d - 1) / t) for t in (2.0, 4.0, 8.0)])
+        >>> per_replicate_time_constants(d, rates).round(6).tolist()
+        [2.0, 4.0, 8.0]
+    """
+    d = np.asarray(days, dtype=float)
+    x = np.asarray(rates, dtype=float)
+    if x.ndim != 2 or x.shape[1] != d.size:
+        raise InputDataError(
+            f"per_replicate_time_constants: rates has shape {x.shape}; it must be replicates x "
+            f"days with {d.size} columns (one per day)"
+        )
+    return np.array([fit_time_constant(d, row, flat_alpha, r_inf, r_1).tau_days for row in x])
+
+
+def tau_reaching(day: float, level: float, r_1: float, r_inf: float) -> float:
+    """The ``tau`` at which the exponential from ``r_1`` to ``r_inf`` is at ``level`` on ``day``.
+
+    Solving ``r(day) = r_inf - (r_inf - r_1) exp(-(day - 1) / tau) = level`` for ``tau``:
+
+    ``tau = (day - 1) / ln((r_inf - r_1) / (r_inf - level))``.
+
+    ``r(day)`` falls as ``tau`` grows, so "at least ``level`` by ``day``" means ``tau <=`` this
+    value, and "at most ``level``" means ``tau >=`` it. This is how a reported point of a
+    learning curve ("50% in less than 30 days") bounds its time constant.
+
+    Args:
+        day: The day (> 1).
+        level: The success rate there.
+        r_1: The curve's day-1 value.
+        r_inf: Its asymptote (``r_1 < r_inf``).
+
+    Returns:
+        ``tau`` in days: ``inf`` if ``level <= r_1`` (every ``tau`` is above it on ``day``) and
+        ``0.0`` if ``level >= r_inf`` (every ``tau`` is below it).
+
+    Raises:
+        InputDataError: ``day <= 1`` or ``r_1 >= r_inf``.
+
+    Example:
+        >>> round(tau_reaching(30, 0.50, r_1=0.18, r_inf=0.52), 2)  # 50% by day 30
+        10.24
+        >>> tau_reaching(30, 0.60, r_1=0.18, r_inf=0.52), tau_reaching(30, 0.1, 0.18, 0.52)
+        (0.0, inf)
+    """
+    if not day > 1:
+        raise InputDataError(f"tau_reaching: day = {day!r}: must be > 1 (r(1) = r_1 always)")
+    if not r_1 < r_inf:
+        raise InputDataError(
+            f"tau_reaching: r_1 = {r_1!r}, r_inf = {r_inf!r}: the curve must rise (r_1 < r_inf)"
+        )
+    if level <= r_1:
+        return float("inf")
+    if level >= r_inf:
+        return 0.0
+    return float((day - 1.0) / np.log((r_inf - r_1) / (r_inf - level)))

@@ -17,6 +17,7 @@ from engage.analysis import (
     fit_time_constant,
     learning_curves,
     mean_interval,
+    replicate_day_matrix,
     summarize_days,
     summarize_study,
     time_constant_interval,
@@ -179,6 +180,28 @@ def test_time_constant_interval_of_a_log_equals_the_matrix_bootstrap():
     two = pd.concat([log, log.assign(strategy="other")])
     with pytest.raises(LogFormatError, match="strategies"):
         time_constant_interval(two)
+
+
+def test_time_constant_interval_fits_the_reading_it_is_given():
+    """last_day, r_inf and r_1 reach the fit: the same as the bootstrap of the cut matrix."""
+    rates, counts, successes = synthetic_matrix(seed=8, n_rep=40, n_days=30)
+    log = log_from_matrix(counts, successes)
+    est = time_constant_interval(log, n_boot=30, seed=4, last_day=20, r_inf=0.5, r_1=0.2)
+    cut = bootstrap_time_constant(
+        DAYS[:20], rates[:, :20], counts[:, :20], n_boot=30, seed=4, r_inf=0.5, r_1=0.2
+    )
+    assert est.fit == cut.fit and est.tau_days == cut.tau_days
+    assert est.fit.r_inf == 0.5 and est.fit.r_1 == 0.2
+    with pytest.raises(InputDataError, match=r"last_day = 3: must be an integer >= 4"):
+        time_constant_interval(log, last_day=3)
+
+
+def test_replicate_day_matrix_matches_the_matrices_it_was_built_from():
+    rates, counts, successes = synthetic_matrix(seed=3, n_rep=5, n_days=7)
+    days, got_rates, got_counts = replicate_day_matrix(log_from_matrix(counts, successes))
+    assert days.tolist() == list(range(1, 8))
+    np.testing.assert_array_equal(got_counts, counts)
+    np.testing.assert_allclose(got_rates, rates, equal_nan=True)
 
 
 # ---------------------------------------------------------------------------------- regret

@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 from scipy import optimize
 
-from engage.time_constant import bootstrap_time_constant, fit_time_constant
+from engage.errors import InputDataError
+from engage.time_constant import (
+    bootstrap_time_constant,
+    fit_time_constant,
+    per_replicate_time_constants,
+    tau_reaching,
+)
 
 DAYS = np.arange(1, 61, dtype=float)
 TRUE = {"r_inf": 0.48, "r_1": 0.18, "tau": 7.0}
@@ -79,3 +85,43 @@ def test_the_bootstrap_holds_a_fixed_asymptote_in_every_resample():
     for est in (free, held):
         assert est.tau_days.low < 7.0 < est.tau_days.high
     assert held.tau_days.high - held.tau_days.low < free.tau_days.high - free.tau_days.low
+
+
+# -- per-replicate fits and the bound a reported point puts on tau ----------------------------
+
+
+def test_per_replicate_fits_recover_each_replicates_constant_and_skip_flat_rows():
+    taus = np.array([2.0, 5.0, 11.0])
+    rates = np.stack([0.5 - 0.3 * np.exp(-(DAYS - 1) / t) for t in taus] + [np.full(60, 0.2)])
+    got = per_replicate_time_constants(DAYS, rates)
+    np.testing.assert_allclose(got[:3], taus, rtol=1e-6)
+    assert np.isnan(got[3])  # a flat robot has no time constant
+
+
+def test_per_replicate_fits_take_the_fixed_asymptote():
+    rates = np.stack([0.5 - 0.3 * np.exp(-(DAYS - 1) / 4.0)] * 2)
+    got = per_replicate_time_constants(DAYS, rates, r_inf=0.5)
+    np.testing.assert_allclose(got, 4.0, rtol=1e-6)
+
+
+def test_per_replicate_fits_refuse_a_matrix_of_the_wrong_width():
+    with pytest.raises(InputDataError, match=r"rates has shape \(2, 5\).*60 columns"):
+        per_replicate_time_constants(DAYS, np.zeros((2, 5)))
+
+
+@pytest.mark.parametrize(("day", "level"), [(30, 0.5), (20, 0.455), (2, 0.2), (61, 0.519)])
+def test_tau_reaching_puts_the_curve_exactly_at_the_level(day, level):
+    tau = tau_reaching(day, level, r_1=0.18, r_inf=0.52)
+    curve = 0.52 - 0.34 * np.exp(-(day - 1) / tau)
+    assert curve == pytest.approx(level, abs=1e-12)
+    # and r(day) falls as tau grows: a larger tau is below the level
+    assert 0.52 - 0.34 * np.exp(-(day - 1) / (1.01 * tau)) < level
+
+
+def test_tau_reaching_edges_and_errors():
+    assert tau_reaching(30, 0.18, 0.18, 0.52) == float("inf")
+    assert tau_reaching(30, 0.52, 0.18, 0.52) == 0.0
+    with pytest.raises(InputDataError, match=r"day = 1: must be > 1"):
+        tau_reaching(1, 0.3, 0.18, 0.52)
+    with pytest.raises(InputDataError, match=r"r_1 = 0.6, r_inf = 0.52: the curve must rise"):
+        tau_reaching(10, 0.3, 0.6, 0.52)
