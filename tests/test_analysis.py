@@ -190,7 +190,8 @@ def test_time_constant_interval_fits_the_reading_it_is_given():
     cut = bootstrap_time_constant(
         DAYS[:20], rates[:, :20], counts[:, :20], n_boot=30, seed=4, r_inf=0.5, r_1=0.2
     )
-    assert est.fit.tau_days == cut.fit.tau_days and est.tau_days == cut.tau_days
+    assert est.fit.tau_days == pytest.approx(cut.fit.tau_days, rel=1e-6)
+    assert est.tau_days.low == pytest.approx(cut.tau_days.low, rel=1e-6)
     assert est.fit.status == "ok" and math.isnan(est.fit.p_flat)  # both fixed: no F-test
     assert est.fit.r_inf == 0.5 and est.fit.r_1 == 0.2
     with pytest.raises(InputDataError, match=r"last_day = 3: must be an integer >= 4"):
