@@ -103,9 +103,8 @@ def test_anchor_bounds_put_each_curve_anchor_on_its_edge():
     assert curve(30, half["tau_high"]) == pytest.approx(0.5)
     curve_only, together = rows[-2:]
     assert curve_only["tau_low"] == day20["tau_low"] and curve_only["tau_high"] == half["tau_high"]
-    assert together["tau_high"] == 8.0 and together["width"] == pytest.approx(
-        8.0 - 7.3859, abs=1e-3
-    )
+    assert together["tau_high"] == 8.0
+    assert together["width"] == pytest.approx(8.0 - day20["tau_low"])
 
 
 def test_a_higher_ceiling_makes_the_anchors_incompatible():
