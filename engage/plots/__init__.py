@@ -14,6 +14,10 @@ replicates. The statistics behind them live elsewhere (:mod:`engage.analysis`,
 - :mod:`engage.plots.hyperparameters` -- fitted hyperparameters and paired regret (notebook 05);
 - :mod:`engage.plots.robot` -- a robot's week through ``engage serve`` (notebook 07);
 - :mod:`engage.plots.ope` -- off-policy estimates, their calibration and bandwidth (notebook 08);
+- :mod:`engage.plots.ranking` -- the strategies ranked across generated worlds
+  (:mod:`engage.world_ranking`): ranks as a heat map, regret per world;
+- :mod:`engage.plots.sensitivity` -- the time constant under each reading of the paper's open
+  choices, and the time constants its anchors allow (notebook 09, :mod:`engage.sensitivity`);
 - :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explore.Explorer.show`;
 - :mod:`engage.plots.style` -- the shared colours.
 
@@ -42,6 +46,7 @@ from engage.plots.ope import (
     plot_estimates,
     plot_sharpening,
 )
+from engage.plots.ranking import plot_rank_heatmap, plot_regret_across_worlds
 from engage.plots.robot import plot_robot_week
 from engage.plots.runs import (
     plot_approaches_per_day,
@@ -52,6 +57,7 @@ from engage.plots.runs import (
     plot_position_decisions,
     plot_time_constant,
 )
+from engage.plots.sensitivity import plot_anchor_bounds, plot_time_constant_by_reading
 from engage.plots.style import (
     POSITION_COLOURS,
     RUN_COLOURS,
@@ -72,6 +78,7 @@ __all__ = [
     "UNCERTAINTY_CMAP",
     "ExplorerView",
     "draw_band",
+    "plot_anchor_bounds",
     "plot_approaches_per_day",
     "plot_arrivals",
     "plot_cumulative_regret",
@@ -84,6 +91,8 @@ __all__ = [
     "plot_optimal_policy",
     "plot_paired_regret",
     "plot_position_decisions",
+    "plot_rank_heatmap",
+    "plot_regret_across_worlds",
     "plot_posterior_error",
     "plot_bandwidth_bias",
     "plot_calibration",
@@ -92,6 +101,7 @@ __all__ = [
     "plot_sharpening",
     "plot_surfaces",
     "plot_time_constant",
+    "plot_time_constant_by_reading",
     "position_colour",
     "save_figure",
     "strategy_colour",

@@ -1,0 +1,500 @@
+"""Strategies ranked across a seeded family of generated worlds, and what flips the ranking.
+
+Do the paper's conclusions (its policy learns, ends near its ceiling, beats random several times
+over) and the ranking of engage's strategies hold beyond its one world? :func:`run_world_ranking`
+runs a seeded, resumable study in each world of :func:`engage.worlds.generate_worlds` and returns
+one row per (world, strategy): regret and final rate with 95% intervals, the rank
+(:func:`rank_strategies`) and the world's :func:`world_features`; :func:`load_world_ranking` reads
+it back. :func:`win_counts` says how often each strategy wins, :func:`paper_conclusion` (and
+:func:`conclusion_summary`) where the paper's policy ends near its ceiling and above random, and
+:func:`ranking_flips` (in full :func:`feature_correlations`) which world features go with one
+strategy beating another.
+
+Example:
+    >>> from engage.scenario_file import load_scenario
+    >>> features = world_features(load_scenario("paper"))
+    >>> features["n_positions"], features["optimum_switches"], round(features["random"], 2)
+    (3, 2, 0.13)
+    >>> RankingConfig(n_worlds=3, n_replicates=2, n_days=2).study_config("paper").n_days
+    2
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+from tqdm.auto import tqdm
+
+from engage.analysis import daily_rates, expected_regret
+from engage.errors import ConfigError
+from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
+from engage.files import atomic_write
+from engage.intervals import Interval, mean_interval
+from engage.scenario import BumpModel, GridModel, Scenario
+from engage.scenario_file import load_scenario, scenario_to_toml
+from engage.strategies import MixedPolicy
+from engage.study import StudyConfig, check_study_folder, load_manifest, load_study, run_study
+from engage.worlds import generate_worlds
+
+__all__ = [
+    "EXPLOIT_SHARE", "FINAL_DAYS", "NEAR_CEILING", "PAIR_COLUMNS", "RANKING_COLUMNS",
+    "REPORT_STRATEGIES", "WORLD_FEATURES", "RankingConfig", "conclusion_summary",
+    "feature_correlations", "load_world_ranking", "paper_conclusion", "rank_strategies",
+    "ranking_flips", "run_world_ranking", "win_counts", "world_features",
+]  # fmt: skip
+
+#: The report's strategy set: the paper's policy, its variants, two other learners, the baselines.
+REPORT_STRATEGIES: tuple[str, ...] = (
+    "paper-mixed", "decaying-mixed", "ucb", "thompson", "paper-mixed:likelihood=bernoulli",
+    "random", "oracle",
+)  # fmt: skip
+#: Days at the end of a run whose success rates make its final rate.
+FINAL_DAYS = 3
+#: A policy "ends near its ceiling" when its final rate is at least this share of the ceiling.
+NEAR_CEILING = 0.9
+#: Share of the mixed policy's decisions whose position and distance both follow the model (its
+#: mean or upper-bound branch, not the uniform one): ``P^p_ci x P^d_ci`` = 0.9 x 0.9 = 0.81
+#: (Table I); the paper's ceiling is ``(.81)61% + (.19)13%`` (Sec. IV).
+EXPLOIT_SHARE: float = (
+    MixedPolicy().probabilities("position")[1] * MixedPolicy().probabilities("distance")[1]
+)
+#: The features :func:`world_features` gives, each a column of the ranking table.
+WORLD_FEATURES: tuple[str, ...] = (
+    "n_positions", "n_bumps", "grid_positions", "random", "optimal", "optimal_over_random",
+    "ceiling", "arrivals_per_day", "optimum_switches", "good_fraction",
+)  # fmt: skip
+#: The ranking table's columns before the world features.
+RANKING_COLUMNS: tuple[str, ...] = (
+    "world", "strategy",
+    *(f"{name}{suffix}" for name in ("cumulative_regret", "regret_per_approach", "final_rate")
+      for suffix in ("", "_ci_low", "_ci_high")),
+    "replicates", "rank", "best", "clear_best",
+)  # fmt: skip
+#: The per-pair columns of :func:`feature_correlations` and :func:`ranking_flips`.
+PAIR_COLUMNS: tuple[str, ...] = (
+    "strategy_a", "strategy_b", "worlds", "a_wins", "b_wins", "flips", "mean_difference",
+)  # fmt: skip
+ORACLE, RANDOM = "oracle", "random"
+#: The sub-folder of a ranking folder that holds the worlds' TOML files.
+WORLDS = "worlds"
+
+
+@dataclass(frozen=True)
+class RankingConfig:
+    """Everything that defines a ranking across generated worlds.
+
+    Every world (``generate_worlds(n_worlds, world_seed)``) runs the same study: ``strategies``
+    for ``n_replicates`` robots x ``n_days`` days, seeded from ``seed``. The defaults are smaller
+    than the paper's 300 x 60 on purpose: a study's cost is per arrival and almost independent of
+    the number of replicates (simulated as one batch), so worlds x strategies x days is the budget
+    (``docs/performance.md`` has timings). Ten days cover the learning phase (on the paper's world
+    its policy is within about 8% of its converged rate by day 10); thirty replicates give
+    intervals.
+
+    Args:
+        n_worlds: How many generated worlds (an integer >= 2).
+        world_seed: The first world's seed (world ``i`` is ``generate_world(world_seed + i)``).
+        strategies: Strategy labels (:mod:`engage.strategies.registry`); must include
+            ``"oracle"`` (the regret's reference) and ``"random"`` (the floor).
+        n_replicates: Robots per strategy and world (an integer >= 2, for intervals).
+        n_days: Days per robot.
+        seed: Root seed of every world's study.
+        preset: The learners' preset unless a label sets one (:class:`~engage.study.StudyConfig`).
+        engine: The learners' engine unless a label sets one.
+
+    Raises:
+        ConfigError: A field is invalid (the message names it, its value and what is valid).
+    """
+
+    n_worlds: int = 20
+    world_seed: int = 100
+    strategies: tuple[str, ...] = REPORT_STRATEGIES
+    n_replicates: int = 30
+    n_days: int = 10
+    seed: int = 0
+    preset: str = "paper"
+    engine: str = "fast"
+
+    def __post_init__(self) -> None:
+        _check_integer("n_worlds", self.n_worlds, 2)
+        _check_integer("world_seed", self.world_seed, 0)
+        _check_integer("n_replicates", self.n_replicates, 2, "an interval needs two replicates")
+        if isinstance(self.strategies, str) or not isinstance(self.strategies, Sequence):
+            raise ConfigError(f"strategies = {self.strategies!r}: must be a tuple of labels")
+        object.__setattr__(self, "strategies", tuple(self.strategies))
+        missing = [name for name in (ORACLE, RANDOM) if name not in self.strategies]
+        if missing:
+            raise ConfigError(
+                f"strategies = {list(self.strategies)}: must include 'oracle' (the regret's "
+                f"reference) and 'random' (the floor); {missing[0]!r} is missing"
+            )
+        self.study_config("paper")  # days, seed, labels, preset and engine, as a study checks
+
+    def worlds(self) -> list[Scenario]:
+        """The generated worlds, in seed order."""
+        return generate_worlds(self.n_worlds, self.world_seed)
+
+    def study_config(self, scenario: str) -> StudyConfig:
+        """The study every world runs, on ``scenario`` (a built-in name or a TOML file's path)."""
+        shared = ("strategies", "n_replicates", "n_days", "seed", "preset", "engine")
+        return StudyConfig(scenario=scenario, **{name: getattr(self, name) for name in shared})
+
+
+def _check_integer(name: str, value: object, low: int, why: str = "") -> None:
+    """Raise ``ConfigError`` unless ``value`` is an integer (not a bool) ``>= low``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        reason = f" ({why})" if why else ""
+        raise ConfigError(f"{name} = {value!r}: must be an integer >= {low}{reason}")
+
+
+def world_features(scenario: Scenario) -> dict[str, float]:
+    """What distinguishes one world from another, as numbers (the :data:`WORLD_FEATURES`).
+
+    - ``n_positions``; ``n_bumps``, over the bump positions; ``grid_positions``, measured grids;
+    - ``random``, ``optimal``: the exact rates of the baselines (:mod:`engage.expected`; random on
+      a coarser rule than its default, exact to about 1e-8 and far cheaper on grids), and
+      ``optimal_over_random``, how much there is to learn;
+    - ``ceiling``: ``EXPLOIT_SHARE * optimal + (1 - EXPLOIT_SHARE) * random``, the paper's
+      estimate of its mixed policy's ceiling (Sec. IV: "(.81)61% + (.19)13%"): knowing the world,
+      it still decides at random 19% of the time;
+    - ``arrivals_per_day``: expected approaches a day;
+    - ``optimum_switches``: how often the oracle's position changes over the day
+      (:meth:`~engage.scenario.Scenario.optimal_position` on 2401 times): 0 is easy to exploit;
+    - ``good_fraction``: the share of a 60 x 50 (time x distance) grid over every position where
+      ``p >= 0.5 * max_probability``: small when the good region is a needle to find.
+
+    Args:
+        scenario: The world.
+
+    Returns:
+        ``{feature: value}`` in the order of :data:`WORLD_FEATURES`, counts as ``int``.
+    """
+    models = [position.model for position in scenario.positions]
+    random = random_expected(scenario, time_panels=120, distance_panels=50)
+    optimal = optimal_expected(scenario)
+    best = scenario.optimal_position(np.linspace(*scenario.time_bounds_h, 2401))
+    t, d = np.linspace(*scenario.time_bounds_h, 60), np.linspace(*scenario.distance_bounds_m, 50)
+    surfaces = [scenario.surface(k, t, d) for k in range(scenario.n_positions)]
+    return {
+        "n_positions": scenario.n_positions,
+        "n_bumps": sum(len(m.bumps) for m in models if isinstance(m, BumpModel)),
+        "grid_positions": sum(isinstance(m, GridModel) for m in models),
+        "random": random,
+        "optimal": optimal,
+        "optimal_over_random": optimal / random,
+        "ceiling": EXPLOIT_SHARE * optimal + (1.0 - EXPLOIT_SHARE) * random,
+        "arrivals_per_day": arrivals_per_day_expected(scenario),
+        "optimum_switches": int(np.count_nonzero(np.diff(best))),
+        "good_fraction": float(np.mean(np.array(surfaces) >= 0.5 * scenario.max_probability)),
+    }
+
+
+def run_world_ranking(
+    config: RankingConfig, folder: str | Path, workers: int = 1, progress: bool = True
+) -> pd.DataFrame:
+    """Run (or resume) every world's study into ``folder`` and rank the strategies in each.
+
+    Each world is written to ``folder/worlds/<name>.toml`` and its study runs into
+    ``folder/<name>/`` (:func:`~engage.study.run_study`, on the world file's absolute path): a
+    second call skips every finished unit, so an interrupted ranking resumes where it stopped.
+
+    Args:
+        config: The ranking.
+        folder: Output folder (created if missing).
+        workers: Worker processes for each study.
+        progress: Show a tqdm bar over the worlds.
+
+    Returns:
+        One row per (world, strategy), in seed and config order; the columns
+        :data:`RANKING_COLUMNS` (the last three: :func:`rank_strategies`), then
+        :data:`WORLD_FEATURES`. ``cumulative_regret`` is a replicate's expected regret
+        (:func:`~engage.analysis.expected_regret`) summed over its run, ``regret_per_approach``
+        the same over its approaches, ``final_rate`` its mean daily success rate over the last
+        ``min(FINAL_DAYS, n_days)`` days; each a mean over ``replicates``, with its 95% interval.
+
+    Raises:
+        ConfigError: An invalid folder or workers, or the folder holds another ranking's studies.
+        StorageError: A write failed.
+        StudyInterruptedError: SIGINT or SIGTERM arrived (the finished units are kept).
+    """
+    return _collect(config, folder, workers, progress, run=True)
+
+
+def load_world_ranking(config: RankingConfig, folder: str | Path) -> pd.DataFrame:
+    """The table of :func:`run_world_ranking`, read from ``folder`` without running anything.
+
+    Raises:
+        ConfigError: A world's study is missing, of another configuration or unfinished.
+        StudyIntegrityError: A unit file is damaged.
+    """
+    return _collect(config, folder, 1, False, run=False)
+
+
+def _collect(
+    config: RankingConfig, folder: str | Path, workers: int, progress: bool, run: bool
+) -> pd.DataFrame:
+    """Every world's rows, each study run first (``run``) or checked finished, then ranked."""
+    folder = check_study_folder(folder, "ranking folder")
+    tables = []
+    for world in tqdm(config.worlds(), desc="worlds", unit="world", disable=not progress):
+        path, study = folder.absolute() / WORLDS / f"{world.name}.toml", folder / world.name
+        if run:
+            _write_world(path, world)
+            run_study(config.study_config(str(path)), study, workers=workers, progress=False)
+        else:
+            world = _check_study(config, path, study)
+        log = load_study(study, config.strategies)
+        log = log[log["replicate"] < config.n_replicates]  # a study extended beyond the config
+        done = log.groupby("strategy", observed=False)["replicate"].nunique().to_dict()
+        if min(done.values()) < config.n_replicates:
+            raise ConfigError(
+                f"{study}: replicates done {done} of {config.n_replicates}; run run_world_ranking"
+            )
+        tables.append(_world_table(config, world, log))
+    table = rank_strategies(pd.concat(tables, ignore_index=True))
+    return table[[*RANKING_COLUMNS, *WORLD_FEATURES]]
+
+
+def _check_study(config: RankingConfig, path: Path, study: Path) -> Scenario:
+    """The world of ``study`` if it is one of ``config``'s; ``ConfigError`` otherwise."""
+    expected = config.study_config(str(path))
+    if not path.is_file() or load_manifest(study)["config_hash"] != expected.hash():
+        raise ConfigError(f"{study}: holds no study of this configuration; run run_world_ranking")
+    return load_scenario(path)
+
+
+def _write_world(path: Path, world: Scenario) -> None:
+    """Write ``world``'s TOML to ``path`` unless the file already holds exactly that text."""
+    text = scenario_to_toml(world)
+    if not (path.is_file() and path.read_text() == text):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, text.encode())
+
+
+def _put(row: dict, name: str, ci: Interval) -> None:
+    row[name], row[f"{name}_ci_low"], row[f"{name}_ci_high"] = ci.mean, ci.low, ci.high
+
+
+def _world_table(config: RankingConfig, world: Scenario, log: pd.DataFrame) -> pd.DataFrame:
+    """One world's rows, before ranking: intervals over replicates, then the world's features."""
+    log = log.assign(strategy=log["strategy"].astype(str))
+    regret = expected_regret(log, world).groupby(["strategy", "replicate"])
+    totals = regret[["regret", "approaches"]].sum()
+    rates = daily_rates(log)
+    window = rates[rates["day"] > config.n_days - min(FINAL_DAYS, config.n_days)]
+    final = window.groupby(["strategy", "replicate"])["success_rate"].mean()
+    features = world_features(world)
+    rows = []
+    for label in config.strategies:
+        mine = totals.loc[label]
+        row: dict = {"world": world.name, "strategy": label}
+        _put(row, "cumulative_regret", mean_interval(mine["regret"]))
+        _put(row, "regret_per_approach", mean_interval(mine["regret"] / mine["approaches"]))
+        _put(row, "final_rate", mean_interval(final.loc[label]))
+        row["replicates"] = len(mine)
+        rows.append(row | features)
+    return pd.DataFrame(rows)
+
+
+def rank_strategies(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with each world's strategies ranked by mean cumulative regret.
+
+    The oracle (regret 0 by construction) is not ranked. Ties are broken by the order of the
+    rows, so the ranks of a world are always ``1..n``.
+
+    Args:
+        table: Columns ``world``, ``strategy``, ``cumulative_regret`` and its
+            ``cumulative_regret_ci_low`` / ``_ci_high``.
+
+    Returns:
+        A copy with ``rank`` (``Int64``, 1 = lowest regret, missing for the oracle), ``best``
+        (rank 1) and ``clear_best`` (best, and its interval's upper end lies below every other
+        ranked strategy's lower end).
+    """
+    table = table.copy()
+    ranked = table["strategy"] != ORACLE
+    ranks = table[ranked].groupby("world", sort=False)["cumulative_regret"].rank(method="first")
+    table["rank"] = ranks.reindex(table.index).astype("Int64")
+    table["best"] = (table["rank"] == 1).fillna(False).astype(bool)
+    table["clear_best"] = False
+    for _, rows in table[ranked].groupby("world", sort=False):
+        best, others = rows[rows["best"]], rows[~rows["best"]]
+        if len(best) and len(others):
+            clear = best["cumulative_regret_ci_high"].iloc[0] < others["cumulative_regret_ci_low"]
+            table.loc[best.index, "clear_best"] = bool(clear.all())
+    return table
+
+
+def win_counts(table: pd.DataFrame) -> pd.DataFrame:
+    """Per strategy (the oracle excluded): how often it is best, and its ranks across worlds.
+
+    Args:
+        table: A ranking table (:func:`run_world_ranking`, or any table through
+            :func:`rank_strategies`).
+
+    Returns:
+        One row per strategy, sorted by mean rank: ``worlds``, ``wins`` (worlds where it has the
+        lowest mean regret), ``clear_wins`` (where it is ``clear_best``), ``mean_rank``,
+        ``median_rank``, ``worst_rank`` and ``mean_regret_ratio`` (its regret over the world's
+        best strategy's, averaged over worlds).
+    """
+    rows = table[table["strategy"] != ORACLE]
+    best = rows.groupby("world", sort=False)["cumulative_regret"].transform("min")
+    rows = rows.assign(rank=rows["rank"].astype(float), ratio=rows["cumulative_regret"] / best)
+    out = rows.groupby("strategy", sort=False).agg(
+        worlds=("world", "nunique"),
+        wins=("best", "sum"),
+        clear_wins=("clear_best", "sum"),
+        mean_rank=("rank", "mean"),
+        median_rank=("rank", "median"),
+        worst_rank=("rank", "max"),
+        mean_regret_ratio=("ratio", "mean"),
+    )
+    out = out.astype({"wins": int, "clear_wins": int, "worst_rank": int})
+    return out.sort_values("mean_rank", kind="stable").reset_index()
+
+
+def paper_conclusion(table: pd.DataFrame, strategy: str = "paper-mixed") -> pd.DataFrame:
+    """Per world: does ``strategy`` end near its ceiling, and above random?
+
+    Args:
+        table: A ranking table with ``strategy``'s and random's rows and the ``ceiling``.
+        strategy: The policy whose conclusion is checked (the paper's).
+
+    Returns:
+        One row per world: ``strategy``, ``final_rate`` (and its interval), ``ceiling``,
+        ``final_over_ceiling``, ``random_final_rate``, ``over_random`` (the ratio of the two final
+        rates), ``near_ceiling`` (``final_rate >= NEAR_CEILING * ceiling``) and ``above_random``
+        (its interval lies wholly above random's). After a short run (the default 10 days) the
+        policy is still a few percent below its converged rate, which ``near_ceiling`` allows.
+
+    Raises:
+        ConfigError: ``table`` has no ``strategy`` or no ``"random"`` rows.
+    """
+    present = list(dict.fromkeys(table["strategy"]))
+    for needed in (strategy, RANDOM):
+        if needed not in present:
+            raise ConfigError(f"strategy {needed!r}: not in the table (it has {present})")
+    mine = table[table["strategy"] == strategy].set_index("world")
+    rand = table[table["strategy"] == RANDOM].set_index("world").reindex(mine.index)
+    out = mine[["final_rate", "final_rate_ci_low", "final_rate_ci_high", "ceiling"]].assign(
+        final_over_ceiling=mine["final_rate"] / mine["ceiling"],
+        random_final_rate=rand["final_rate"],
+        over_random=mine["final_rate"] / rand["final_rate"],
+        near_ceiling=mine["final_rate"] >= NEAR_CEILING * mine["ceiling"],
+        above_random=mine["final_rate_ci_low"] > rand["final_rate_ci_high"],
+    )
+    out.insert(0, "strategy", strategy)
+    return out.reset_index()
+
+
+def conclusion_summary(conclusion: pd.DataFrame) -> dict[str, int | float | str]:
+    """How many worlds hold the paper's conclusion, with a one-line ``summary``.
+
+    Args:
+        conclusion: :func:`paper_conclusion`'s table.
+
+    Returns:
+        ``worlds``, ``near_ceiling``, ``above_random`` (counts of worlds),
+        ``median_over_random`` and ``summary``, a sentence saying all of it.
+    """
+    n, near = len(conclusion), int(conclusion["near_ceiling"].sum())
+    above, median = int(conclusion["above_random"].sum()), float(conclusion["over_random"].median())
+    name = conclusion["strategy"].iloc[0] if n else "the policy"
+    summary = (
+        f"{name} ends near its ceiling (>= {NEAR_CEILING:.0%} of it) in {near} of {n} worlds and "
+        f"clearly above random in {above} of {n} (median {median:.1f}x random's final rate)"
+    )
+    counts = {"worlds": n, "near_ceiling": near, "above_random": above}
+    return counts | {"median_over_random": median, "summary": summary}
+
+
+def feature_correlations(
+    table: pd.DataFrame,
+    strategy_pairs: Sequence[tuple[str, str]] | None = None,
+    column: str = "cumulative_regret",
+) -> pd.DataFrame:
+    """Per pair of strategies and world feature: the Spearman correlation with their difference.
+
+    For a pair ``(a, b)`` the per-world difference is ``column[a] - column[b]`` (negative where
+    ``a`` does better); its Spearman correlation (:func:`scipy.stats.spearmanr`) with a feature
+    says whether ``a``'s advantage grows or shrinks along it. The p-values are uncorrected for
+    the many tests and, with a few tens of worlds, only indicative.
+
+    Args:
+        table: A ranking table with ``column`` and the :data:`WORLD_FEATURES` columns it has.
+        strategy_pairs: The pairs; ``None``: every pair of learning strategies (neither the
+            oracle nor random), in the table's order.
+        column: The quantity compared, e.g. ``"regret_per_approach"``.
+
+    Returns:
+        One row per (pair, feature): :data:`PAIR_COLUMNS` (``a_wins``: worlds where ``a`` is
+        lower; ``flips``: each side wins somewhere), ``feature``, ``rho`` and ``p_value`` (NaN
+        where the difference (to rounding) or the feature is constant, or under 3 worlds compare).
+
+    Raises:
+        ConfigError: A pair names a strategy the table lacks.
+    """
+    wide = table.pivot(index="world", columns="strategy", values=column)
+    names = [f for f in WORLD_FEATURES if f in table.columns]
+    features = table.drop_duplicates("world").set_index("world")[names]
+    present = list(dict.fromkeys(table["strategy"]))
+    learners = [name for name in present if name not in (ORACLE, RANDOM)]
+    pairs = list(itertools.combinations(learners, 2) if strategy_pairs is None else strategy_pairs)
+    for name in (name for pair in pairs for name in pair):
+        if name not in present:
+            raise ConfigError(f"strategy_pairs: {name!r} is not in the table (it has {present})")
+    rows = []
+    for a, b in pairs:
+        diff = (wide[a] - wide[b]).dropna()
+        wins = int((diff < 0).sum()), int((diff > 0).sum())
+        values = (a, b, len(diff), *wins, min(wins) > 0, float(diff.mean()))
+        base = dict(zip(PAIR_COLUMNS, values, strict=True))
+        for name in names:
+            x = features.loc[diff.index, name].astype(float)
+            rho = p = float("nan")
+            if len(diff) >= 3 and np.ptp(diff) > 1e-12 * diff.abs().max() and x.nunique() > 1:
+                result = stats.spearmanr(diff.to_numpy(), x.to_numpy())
+                rho, p = float(result.statistic), float(result.pvalue)
+            rows.append(base | {"feature": name, "rho": rho, "p_value": p})
+        if not names:
+            rows.append(base | {"feature": None, "rho": float("nan"), "p_value": float("nan")})
+    return pd.DataFrame(rows, columns=[*PAIR_COLUMNS, "feature", "rho", "p_value"])
+
+
+def ranking_flips(
+    table: pd.DataFrame,
+    strategy_pairs: Sequence[tuple[str, str]] | None = None,
+    column: str = "cumulative_regret",
+) -> pd.DataFrame:
+    """Per pair of strategies: who wins where, and the world feature that goes with it most.
+
+    :func:`feature_correlations` reduced to the strongest feature (largest ``|rho|``) of each
+    pair (its arguments). A lead to follow, not a finding: the p-value is uncorrected for the
+    features tried and, with 20 worlds, only indicative.
+
+    Returns:
+        One row per pair: the columns :data:`PAIR_COLUMNS`, then ``feature``, ``rho`` and
+        ``p_value`` (all missing where no feature correlates).
+
+    Example:
+        >>> table = pd.DataFrame({"world": list("abcd"), "strategy": "ucb",
+        ...                       "cumulative_regret": [1.0, 2.0, 3.0, 4.0],
+        ...                       "n_positions": [2, 3, 4, 6], "optimal": [0.5, 0.7, 0.6, 0.4]})
+        >>> table = pd.concat([table, table.assign(strategy="thompson", cumulative_regret=2.5)])
+        >>> ranking_flips(table)[["a_wins", "b_wins", "feature", "rho"]]
+           a_wins  b_wins      feature  rho
+        0       2       2  n_positions  1.0
+    """
+    full = feature_correlations(table, strategy_pairs, column)
+    strength = full["rho"].abs().fillna(-1.0)
+    order = full.assign(strength=strength).sort_values("strength", ascending=False, kind="stable")
+    out = order.drop_duplicates(["strategy_a", "strategy_b"]).sort_index()
+    out.loc[out["strength"] < 0, "feature"] = None
+    return out.drop(columns="strength").reset_index(drop=True)
