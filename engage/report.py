@@ -48,6 +48,17 @@ _RUNS_DIR = "runs"
 SEQUENTIAL_GROUPS: tuple[tuple[str, ...], ...] = (
     ("03-study", "04-strategies", "05-hyperparameters"),
 )
+#: Tables shown whole on the front page, in this order: (section title, table name).
+_INDEX_TABLES: tuple[tuple[str, str], ...] = (
+    ("Strategy comparison", "04-strategy-comparison"),
+    ("What the paper's numbers depend on: every reading of its open choices", "09-sensitivity"),
+    ("The time constants the paper's anchors allow", "09-anchor-bounds"),
+    (
+        "Strategies across generated worlds: cumulative regret [95% interval] (rank)",
+        "09-across-worlds",
+    ),
+    ("How often each strategy wins across worlds", "09-win-counts"),
+)
 _PACKAGES = ("engage", "torch", "gpytorch", "botorch", "numpy", "scipy", "pandas", "papermill")
 
 
@@ -187,9 +198,10 @@ def build_index(smoke: bool = False) -> Path:
     else:
         lines += ["(no notebook recorded a comparison)", ""]
 
-    comparison_table = root / "tables" / "04-strategy-comparison.md"
-    if comparison_table.exists():
-        lines += ["## Strategy comparison", "", comparison_table.read_text(), ""]
+    for title, name in _INDEX_TABLES:
+        table = root / "tables" / f"{name}.md"
+        if table.exists():
+            lines += [f"## {title}", "", table.read_text(), ""]
 
     lines += ["## Deviations from the paper", ""]
     dev = pd.DataFrame(

@@ -38,14 +38,23 @@ from engage.errors import ConfigError
 from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.files import atomic_write
 from engage.intervals import Interval
-from engage.reproduction import anchor_verdicts
+from engage.report import Comparison
+from engage.reproduction import anchor_tau_bounds, anchor_verdicts, format_interval
 from engage.scenario import BumpModel, Scenario
 from engage.scenario_file import load_scenario, scenario_to_toml
 from engage.study import StudyConfig, load_study, run_study
 from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
 from engage.time_constant import per_replicate_time_constants
 
-__all__ = ["READINGS", "FitForm", "Reading", "reading_world", "run_sensitivity"]
+__all__ = [
+    "READINGS",
+    "FitForm",
+    "Reading",
+    "reading_world",
+    "run_sensitivity",
+    "sensitivity_table",
+    "tau_answer",
+]
 
 #: The paper's reading of Eq. 4's noise (engage's paper preset): one term per component.
 _LITERAL_NOISE = PAPER_HYPERPARAMETERS.noise_variance
@@ -173,10 +182,6 @@ READINGS: tuple[Reading, ...] = (
     ),
     Reading(
         "per-minute+noise-1", "combination", "per minute and noise 1", 1.0, rate_unit_s=60.0
-    ),
-    Reading(
-        "per-minute+narrow", "combination", "per minute and bumps 0.75x",
-        rate_unit_s=60.0, width_scale=0.75,
     ),
     Reading(
         "per-minute+ceiling", "combination", "per minute, asymptote fixed at 52%",
@@ -316,6 +321,7 @@ def run_sensitivity(
     n_boot: int = 200,
     level: float = 0.95,
     engine: str = "fast",
+    block_size: int | None = None,
     progress: bool = True,
 ) -> pd.DataFrame:
     """Run (or resume) the study of every reading and measure the paper's numbers under each.
@@ -338,6 +344,9 @@ def run_sensitivity(
         n_boot: Bootstrap resamples of each time constant.
         level: Coverage of every interval.
         engine: The learner's engine.
+        block_size: Replicates per unit of work (:class:`~engage.study.StudyConfig`; ``None``:
+            its default). Fewer replicates than two default blocks run on one worker; a smaller
+            block lets ``workers`` share them.
         progress: A tqdm bar over the studies.
 
     Returns:
@@ -385,6 +394,7 @@ def run_sensitivity(
             engine=engine,
             step_minutes=first.step_minutes,
             position_interval_minutes=first.position_interval_minutes,
+            block_size=block_size,
         )
         run_study(config, folder / name, workers=workers, progress=False)
         log = load_study(folder / name)
@@ -396,3 +406,125 @@ def run_sensitivity(
         for reading in group:
             rows[reading.key] = _measure(reading, log, world, exact, n_boot, seed, level)
     return pd.DataFrame([rows[key] for key in keys])
+
+
+def _cell(row: pd.Series, key: str, percent: bool = False, fmt: str = ".2f") -> str:
+    return format_interval(row.to_dict(), key, percent=percent, fmt=fmt)
+
+
+def sensitivity_table(table: pd.DataFrame) -> pd.DataFrame:
+    """:func:`run_sensitivity`'s result as the report shows it: one formatted row per reading.
+
+    Rates in percent, every measured value with its 95% interval ``"x [low, high]"``.
+
+    Example:
+        >>> row = {"reading": "r", "fit_form": "f", "random": 0.13, "optimal": 0.61,
+        ...        "days_to_50": float("nan"), "anchors_met": 7, "anchors": 10,
+        ...        "anchors_missed": "day1"}
+        >>> for k in ("day1", "day20", "day30", "converged", "ratio_to_random_day20",
+        ...           "time_constant_days", "time_constant_approaches", "approaches_per_day"):
+        ...     row |= {k: 0.5, f"{k}_ci_low": 0.4, f"{k}_ci_high": 0.6}
+        >>> sensitivity_table(pd.DataFrame([row])).iloc[0]["Days to 50%"]
+        'never'
+    """
+    rows = []
+    for _, row in table.iterrows():
+        days_to_50 = row["days_to_50"]
+        rows.append(
+            {
+                "Reading": row["reading"],
+                "Fit": row["fit_form"],
+                "Random": f"{100 * row['random']:.1f}%",
+                "Optimal": f"{100 * row['optimal']:.1f}%",
+                "Day 1": _cell(row, "day1", percent=True, fmt=".1f"),
+                "Day 20": _cell(row, "day20", percent=True, fmt=".1f"),
+                "Day 30": _cell(row, "day30", percent=True, fmt=".1f"),
+                "Converged": _cell(row, "converged", percent=True, fmt=".1f"),
+                "× random, day 20": _cell(row, "ratio_to_random_day20"),
+                "Days to 50%": "never" if not math.isfinite(days_to_50) else f"{days_to_50:.0f}",
+                "τ (days)": _cell(row, "time_constant_days", fmt=".1f"),
+                "τ (approaches)": _cell(row, "time_constant_approaches", fmt=".0f"),
+                "Approaches/day": _cell(row, "approaches_per_day", fmt=".1f"),
+                "Anchors met": f"{int(row['anchors_met'])}/{int(row['anchors'])}",
+                "Missed": row["anchors_missed"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def tau_answer(table: pd.DataFrame, r_inf: float = 0.52) -> Comparison:
+    """The report's answer about the time constant, from a sensitivity table and the anchors.
+
+    "Reproduced under reading X" if some reading meets every anchor of the paper
+    (:func:`~engage.reproduction.anchor_verdicts`), ``tau`` included; otherwise which readings
+    reach 7 days and what they miss, the paper's reading's ``tau``, and the range of ``tau``
+    the paper's own anchors allow (:func:`~engage.reproduction.anchor_tau_bounds`, an
+    exponential from day 1's ~18% to the ceiling ``r_inf``).
+
+    Args:
+        table: :func:`run_sensitivity`'s result; its first row is taken as the paper's reading.
+        r_inf: The ceiling assumed for the anchors' bounds (the paper's estimate: 52%).
+
+    Returns:
+        A :class:`~engage.report.Comparison` row, key ``"time_constant_readings"``.
+    """
+    bounds = anchor_tau_bounds(r_inf=r_inf)
+    curve_only, together = bounds[-2], bounds[-1]
+    paper = table.iloc[0]
+    engage = (
+        f"{_cell(paper, 'time_constant_days', fmt='.1f')} days, "
+        f"{_cell(paper, 'time_constant_approaches', fmt='.0f')} approaches ({paper['reading']}); "
+        f"{table['time_constant_days'].min():.1f}-{table['time_constant_days'].max():.1f} days "
+        f"over {len(table)} readings"
+    )
+    complete = table[table["anchors_met"] == table["anchors"]]
+    if len(complete):
+        note = "reproduced under " + "; ".join(
+            f"{r['reading']} ({r['fit_form']})" for _, r in complete.iterrows()
+        )
+        return Comparison("time_constant_readings", _TAU_ROW, _TAU_PAPER, engage, note)
+    meets_tau = [
+        "time_constant_days" not in str(missed).split(", ") and math.isfinite(tau)
+        for missed, tau in zip(table["anchors_missed"], table["time_constant_days"], strict=True)
+    ]
+    seven = table[meets_tau]
+    if len(seven):
+        reach = "; ".join(
+            f"{r['reading']} ({_cell(r, 'time_constant_days', fmt='.1f')} days) misses "
+            f"{r['anchors_missed']}"
+            for _, r in seven.iterrows()
+        )
+        reach = f"7 days is reached only by: {reach}"
+    else:
+        reach = "no reading reaches 7 days"
+    width = float(together["width"])
+    allowed = (
+        f"tau in [{together['tau_low']:.1f}, {together['tau_high']:.1f}] days"
+        if width >= 0
+        else f"no tau (they miss by {-width:.1f} days)"
+    )
+    world_ok = [
+        not {"random", "optimal", "arrivals_per_day"} & set(str(m).split(", "))
+        for m in table["anchors_missed"]
+    ]
+    kept = table[world_ok]["time_constant_approaches"].dropna()
+    in_approaches = (
+        f"Readings that keep random 13%, optimal 61% and ~80 approaches a day give "
+        f"{kept.min():.0f}-{kept.max():.0f} approaches (the paper: 560). "
+        if len(kept)
+        else ""
+    )
+    note = (
+        f"not reproduced under any of {len(table)} readings: {reach}. {in_approaches}"
+        f"The paper's anchors, read as one exponential from 18% to {r_inf:.0%}, allow {allowed}; "
+        f"its three points of the curve alone (3.5x at day 20, ~4x at day 30, 50% before day 30) "
+        f"allow [{curve_only['tau_low']:.1f}, {curve_only['tau_high']:.1f}] days. engage's curve "
+        f"(the paper's reading) meets {int(paper['anchors_met'])} of {int(paper['anchors'])} "
+        f"anchors and misses {paper['anchors_missed']}: it rises faster in its first week than "
+        "an exponential through the paper's points, and the fit follows that week"
+    )
+    return Comparison("time_constant_readings", _TAU_ROW, _TAU_PAPER, engage, note)
+
+
+_TAU_ROW = "Learning time constant under every reading of the open choices (notebook 09)"
+_TAU_PAPER = "7 days (~560 approaches)"

@@ -46,7 +46,7 @@ __all__ = [
     "EXPLOIT_SHARE", "FINAL_DAYS", "NEAR_CEILING", "PAIR_COLUMNS", "RANKING_COLUMNS",
     "REPORT_STRATEGIES", "WORLD_FEATURES", "RankingConfig", "conclusion_summary",
     "feature_correlations", "load_world_ranking", "paper_conclusion", "rank_strategies",
-    "ranking_flips", "run_world_ranking", "win_counts", "world_features",
+    "ranking_flips", "regret_table", "run_world_ranking", "win_counts", "world_features",
 ]  # fmt: skip
 
 #: The report's strategy set: the paper's policy, its variants, two other learners, the baselines.
@@ -498,3 +498,30 @@ def ranking_flips(
     out = order.drop_duplicates(["strategy_a", "strategy_b"]).sort_index()
     out.loc[out["strength"] < 0, "feature"] = None
     return out.drop(columns="strength").reset_index(drop=True)
+
+
+def regret_table(table: pd.DataFrame) -> pd.DataFrame:
+    """Worlds as rows, strategies as columns: ``"mean [low, high] (rank)"`` of cumulative regret.
+
+    The oracle's column is left out (0 by construction); rows follow the table's world order,
+    columns its strategy order. For the report's cross-world table.
+
+    Example:
+        >>> t = pd.DataFrame({"world": ["w", "w"], "strategy": ["a", "oracle"],
+        ...                   "cumulative_regret": [12.3, 0.0], "cumulative_regret_ci_low":
+        ...                   [10.0, 0.0], "cumulative_regret_ci_high": [14.6, 0.0],
+        ...                   "rank": pd.array([1, None], dtype="Int64")})
+        >>> regret_table(t).to_dict("records")
+        [{'world': 'w', 'a': '12.3 [10.0, 14.6] (1)'}]
+    """
+    rows = table[table["strategy"] != ORACLE]
+    text = [
+        f"{m:.1f} [{lo:.1f}, {hi:.1f}] ({int(r)})"
+        for m, lo, hi, r in zip(rows["cumulative_regret"], rows["cumulative_regret_ci_low"],
+                                rows["cumulative_regret_ci_high"], rows["rank"], strict=True)
+    ]  # fmt: skip
+    cells = rows.assign(cell=text)
+    out = cells.pivot(index="world", columns="strategy", values="cell")
+    out = out.loc[list(dict.fromkeys(rows["world"])), list(dict.fromkeys(rows["strategy"]))]
+    out.columns.name = None
+    return out.reset_index()

@@ -57,7 +57,11 @@ from engage.plots.runs import (
     plot_position_decisions,
     plot_time_constant,
 )
-from engage.plots.sensitivity import plot_anchor_bounds, plot_time_constant_by_reading
+from engage.plots.sensitivity import (
+    plot_anchor_bounds,
+    plot_curve_against_anchors,
+    plot_time_constant_by_reading,
+)
 from engage.plots.style import (
     POSITION_COLOURS,
     RUN_COLOURS,
@@ -82,6 +86,7 @@ __all__ = [
     "plot_approaches_per_day",
     "plot_arrivals",
     "plot_cumulative_regret",
+    "plot_curve_against_anchors",
     "plot_daily_success",
     "plot_distance_decisions",
     "plot_explorer",

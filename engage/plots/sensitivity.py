@@ -25,7 +25,7 @@ import pandas as pd
 from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 
-__all__ = ["plot_anchor_bounds", "plot_time_constant_by_reading"]
+__all__ = ["plot_anchor_bounds", "plot_curve_against_anchors", "plot_time_constant_by_reading"]
 
 #: The paper's time constant and its rounding (Sec. IV: 7 days, ~560 approaches).
 _PAPER_TAU = {"days": (7.0, 1.0), "approaches": (560.0, 80.0)}
@@ -133,4 +133,55 @@ def plot_anchor_bounds(
     ax.grid(axis="x", color="0.9")
     ax.legend(loc="lower right", fontsize=8, title="assumed ceiling", title_fontsize=8)
     ax.set_title("What the paper's anchors allow: a dotted line with crosses is an empty range")
+    return fig
+
+
+def plot_curve_against_anchors(
+    curve: pd.DataFrame,
+    taus: Sequence[float],
+    r_1: float,
+    r_inf: float,
+    anchors: Sequence[tuple[float, float, str]] = (),
+) -> Figure:
+    """A measured mean learning curve beside exponentials with the paper's time constants.
+
+    Args:
+        curve: One strategy's rows of :func:`engage.analysis.learning_curves` (``day``,
+            ``success_rate``, ``ci_low``, ``ci_high``).
+        taus: Time constants (days) of the exponentials ``r_inf - (r_inf - r_1)
+            exp(-(d - 1) / tau)`` to draw.
+        r_1: Their day-1 value (the paper: ~18%).
+        r_inf: Their ceiling (the paper's estimate: ~52%).
+        anchors: ``(day, rate, label)`` points the paper reports, drawn as crosses.
+
+    Example:
+        >>> curve = pd.DataFrame({"day": [1, 2, 3], "success_rate": [0.2, 0.3, 0.4],
+        ...                       "ci_low": [0.1, 0.2, 0.3], "ci_high": [0.3, 0.4, 0.5]})
+        >>> len(plot_curve_against_anchors(curve, [7.0], 0.18, 0.52).axes[0].get_lines())
+        2
+    """
+    curve = curve.sort_values("day")
+    fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+    ax.fill_between(curve["day"], curve["ci_low"], curve["ci_high"], color="black", alpha=0.15,
+                    lw=0)  # fmt: skip
+    ax.plot(curve["day"], curve["success_rate"], color="black", lw=1.8,
+            label="engage, the paper's reading (mean, 95% band)")  # fmt: skip
+    d = np.linspace(1, float(curve["day"].max()), 400)
+    greys = plt.get_cmap("Oranges")
+    for i, tau in enumerate(taus):
+        colour = greys(0.45 + 0.45 * i / max(1, len(taus) - 1))
+        ax.plot(d, r_inf - (r_inf - r_1) * np.exp(-(d - 1) / tau), color=colour, lw=1.5, ls="--",
+                label=f"exponential, {r_1:.0%} to {r_inf:.0%}, τ = {tau:.1f} days")  # fmt: skip
+    for day, rate, label in anchors:
+        ax.plot(day, rate, "X", color="#d62728", ms=9, zorder=5)
+        ax.annotate(label, (day, rate), textcoords="offset points", xytext=(6, -14), fontsize=8,
+                    color="#d62728")  # fmt: skip
+    ax.set_xlabel("Day")
+    ax.set_ylabel("Success rate")
+    ax.set_ylim(0, max(0.65, float(curve["ci_high"].max()) + 0.05))
+    ax.grid(color="0.92")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(
+        "The paper's anchors sit on days 1, 20 and 30; the time constant is set by the first week"
+    )
     return fig

@@ -6,8 +6,13 @@ matplotlib.use("Agg")
 
 import numpy as np
 import pandas as pd
+import pytest
 
-from engage.plots import plot_anchor_bounds, plot_time_constant_by_reading
+from engage.plots import (
+    plot_anchor_bounds,
+    plot_curve_against_anchors,
+    plot_time_constant_by_reading,
+)
 from engage.reproduction import anchor_tau_bounds
 
 
@@ -53,3 +58,21 @@ def test_anchor_bounds_draw_each_ceiling_and_mark_empty_ranges():
     crosses = [line for line in ax.get_lines() if line.get_marker() == "x"]
     assert len(crosses) == 1  # at 54% all five anchors miss each other
     assert any(line.get_label() == "engage: 3.6 days" for line in ax.get_lines())
+
+
+def test_curve_against_anchors_draws_the_curve_each_exponential_and_each_anchor():
+    days = np.arange(1, 31)
+    curve = pd.DataFrame({"day": days, "success_rate": 0.5 - 0.3 * np.exp(-(days - 1) / 3.0)})
+    curve = curve.assign(ci_low=curve["success_rate"] - 0.01, ci_high=curve["success_rate"] + 0.01)
+    fig = plot_curve_against_anchors(curve, [7.0, 8.0], 0.18, 0.52,
+                                     [(1, 0.18, "day 1"), (20, 0.455, "day 20")])  # fmt: skip
+    (ax,) = fig.axes
+    dashed = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
+    assert len(dashed) == 2
+    tau7 = dashed[0]
+    x, y = tau7.get_xdata(), tau7.get_ydata()
+    assert y[0] == pytest.approx(0.18) and np.interp(20, x, y) == pytest.approx(
+        0.52 - 0.34 * np.exp(-19 / 7.0), abs=1e-3
+    )
+    assert [t.get_text() for t in ax.texts] == ["day 1", "day 20"]
+    assert sum(line.get_marker() == "X" for line in ax.get_lines()) == 2
