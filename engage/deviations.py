@@ -44,7 +44,9 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "Rates are arrivals per 30 s simulation step (4 to 12 people an hour), piecewise linear "
         "with a late-morning and an evening peak; 81.5 expected arrivals a day.",
         "Per minute, even the maximal rate allows only 72 arrivals in 12 h, fewer than Fig. 9's "
-        "~80; per 30-s step the 1:3 range of Table I and ~80 a day agree.",
+        "~80; per 30-s step the 1:3 range of Table I and ~80 a day agree. Read per minute "
+        "(~41 a day), the time constant in days doubles and its value in approaches does not "
+        "move (notebook 09).",
     ),
     Deviation(
         "Simulation step and position decisions",
@@ -60,8 +62,9 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "sums two components with alpha_1 = alpha_2 = 1; Table I: sigma_f^2 = 0.5, sigma_n^2 = 1.",
         "The paper preset reads Eq. 4 literally: each of K_t and K_d carries its own noise term, "
         "so K = 0.5 k_t + 0.5 k_d + 2 I (total noise variance 2 sigma_n^2 = 2), zero prior mean.",
-        "It is the reading of the equations as printed; the alternative (one noise term, 1) is a "
-        "one-field change (GPHyperparameters.noise_variance).",
+        "It is the reading of the equations as printed; the alternative (one noise term, 1) is "
+        "the label paper-mixed:noise_variance=1, and notebook 09 measures both: the learning "
+        "curve and tau barely move.",
     ),
     Deviation(
         "Lengthscale units",
@@ -101,11 +104,17 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "Learning time constant (result)",
         "'If we fit an exponential to the learning curve ... a learning time constant of 7 days' "
         "(~560 approaches); the fit's form and days are not given.",
-        "r(d) = r_inf - (r_inf - r_1) exp(-(d - 1)/tau) fitted to the mean of 300 replicates over "
-        "all 60 days, with a replicate bootstrap: tau ~ 3.6 days (~290 approaches).",
-        "engage's curve matches the paper's other anchors (day 1 ~19%, 50% by day 19, ~52% "
-        "converged, 3.7x random at day 20) but rises faster: the ground truth is a "
-        "reconstruction (Fig. 3 is only a picture) and the paper's fitting procedure is unknown.",
+        "r(d) = r_inf - (r_inf - r_1) exp(-(d - 1)/tau) fitted to the mean of the replicates over "
+        "all days, with a replicate bootstrap; notebook 09 varies every open reading (noise of "
+        "Eq. 4, rate unit, Delta t, position interval, surface widths, fit form) and records the "
+        "verdict in the paper-vs-engage table.",
+        "Not reproduced under any reading that keeps the paper's other anchors: only reading "
+        "Table I's rates per minute comes near 7 days, and it does so by halving the approaches a "
+        "day (Fig. 9: ~80), leaving tau in approaches where it was, about half of ~560. The "
+        "paper's anchors are consistent with one another only for a curve still several points "
+        "below its ceiling at day 20 (tau of 7.4-8 days for 18% to 52%); engage's curve meets "
+        "the anchors on days 1, 20 and 30 but rises faster in the first week, which sets the "
+        "fitted tau and which the paper shows only as a picture (Fig. 8).",
     ),
     Deviation(
         "Success rate of a policy",

@@ -53,6 +53,13 @@ TOLERANCES: dict[str, float] = {
 }
 
 
+#: Where a row's verdict is explained further (appended to its note).
+_WHY: dict[str, str] = {
+    "time_constant_days": "; why: every reading of the open choices, notebook 09",
+    "time_constant_approaches": "; why: every reading of the open choices, notebook 09",
+}
+
+
 def verdict(paper: float, low: float, high: float, tolerance: float = 0.0) -> str:
     """``"reproduced"`` if ``paper`` lies in ``[low - tolerance, high + tolerance]``.
 
@@ -90,7 +97,8 @@ def study_comparisons(row: Mapping[str, float], label: str) -> list[Comparison]:
     def check(key: str, summary_key: str) -> str:
         paper = PAPER_VALUES[key].value
         low, high = row[f"{summary_key}_ci_low"], row[f"{summary_key}_ci_high"]
-        return f"{verdict(paper, low, high, TOLERANCES[key])} ({label})"
+        why = _WHY.get(key, "")
+        return f"{verdict(paper, low, high, TOLERANCES[key])} ({label}){why}"
 
     days_to_50 = row["days_to_50"]
     converged_ok = CONVERGED_RANGE[0] <= row["converged"] <= CONVERGED_RANGE[1]

@@ -13,7 +13,15 @@ from engage.errors import ConfigError
 from engage.expected import arrivals_per_day_expected, random_expected
 from engage.reproduction import anchor_verdicts
 from engage.scenario_file import load_scenario, scenario_from_text
-from engage.sensitivity import READINGS, FitForm, Reading, reading_world, run_sensitivity
+from engage.sensitivity import (
+    READINGS,
+    FitForm,
+    Reading,
+    reading_world,
+    run_sensitivity,
+    sensitivity_table,
+    tau_answer,
+)
 from engage.study import load_study
 from engage.worlds import WorldSpec, generate_world
 
@@ -198,3 +206,63 @@ def test_repeated_keys_and_impossible_readings_are_refused_before_any_work(tmp_p
         run_sensitivity(tmp_path / "x", (Reading("n", "g", "l", width_scale=0.5),),
                         scenario=grid_world)  # fmt: skip
     assert not (tmp_path / "x").exists() and list(tmp_path.iterdir()) == []
+
+
+# -- the report's table and the answer about tau (hand-made tables: no simulation) ------------
+
+
+def _made_row(key, tau, missed, per_day=81.5, met=None):
+    row = {"key": key, "group": "g", "reading": f"reading {key}", "fit_form": "mean curve",
+           "random": 0.13, "optimal": 0.61, "days_to_50": 19.0, "anchors": 10,
+           "anchors_missed": missed,
+           "anchors_met": met if met is not None else 10 - len([m for m in missed.split(", ")
+                                                                 if m != "none"])}  # fmt: skip
+    for name, value in (("day1", 0.19), ("day20", 0.497), ("day30", 0.508), ("converged", 0.516),
+                        ("ratio_to_random_day20", 3.81), ("time_constant_days", tau),
+                        ("time_constant_approaches", tau * per_day),
+                        ("approaches_per_day", per_day)):  # fmt: skip
+        row |= {name: value, f"{name}_ci_low": 0.9 * value, f"{name}_ci_high": 1.1 * value}
+    return row
+
+
+def test_sensitivity_table_formats_every_value_with_its_interval():
+    table = pd.DataFrame([_made_row("paper", 3.6, "time_constant_days")])
+    shown = sensitivity_table(table).iloc[0]
+    assert shown["Day 20"] == "49.7% [44.7, 54.7]"
+    assert shown["τ (days)"] == "3.6 [3.2, 4.0]"
+    assert shown["Random"] == "13.0%" and shown["Anchors met"] == "9/10"
+    assert shown["Days to 50%"] == "19" and shown["Missed"] == "time_constant_days"
+
+
+def test_tau_answer_names_the_reading_that_reproduces_every_anchor():
+    table = pd.DataFrame([_made_row("paper", 3.6, "time_constant_days"),
+                          _made_row("slow", 7.1, "none")])  # fmt: skip
+    answer = tau_answer(table)
+    assert answer.key == "time_constant_readings"
+    assert answer.note == "reproduced under reading slow (mean curve)"
+    assert answer.engage.startswith(
+        "3.6 [3.2, 4.0] days, 293 [264, 323] approaches (reading paper)"
+    )
+
+
+def test_tau_answer_says_what_the_readings_reaching_seven_days_miss():
+    table = pd.DataFrame([
+        _made_row("paper", 3.6, "time_constant_days, time_constant_approaches"),
+        _made_row("per-minute", 6.6, "arrivals_per_day, time_constant_approaches", per_day=40.8),
+        _made_row("narrow", 5.2, "random, optimal, time_constant_days"),
+    ])  # fmt: skip
+    note = tau_answer(table).note
+    assert note.startswith("not reproduced under any of 3 readings: 7 days is reached only by: "
+                           "reading per-minute (6.6 [5.9, 7.3] days) misses arrivals_per_day, "
+                           "time_constant_approaches.")  # fmt: skip
+    # only the paper's reading keeps random, optimal and ~80 a day: 3.6 x 81.5 = 293 approaches
+    assert "keep random 13%, optimal 61% and ~80 approaches a day give 293-293 approaches" in note
+    assert "allow tau in [7.4, 8.0] days" in note and "allow [7.4, 10.2] days" in note
+    assert "meets 8 of 10 anchors and misses time_constant_days, time_constant_approaches" in note
+
+
+def test_tau_answer_when_the_anchors_miss_each_other():
+    table = pd.DataFrame([_made_row("paper", 3.6, "time_constant_days")])
+    note = tau_answer(table, r_inf=0.54).note
+    assert "no reading reaches 7 days" in note
+    assert "allow no tau (they miss by 1.2 days)" in note
