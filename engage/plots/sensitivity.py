@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 __all__ = ["plot_anchor_bounds", "plot_curve_against_anchors", "plot_time_constant_by_reading"]
 
@@ -81,8 +82,14 @@ def plot_time_constant_by_reading(table: pd.DataFrame) -> Figure:
                 )
         ax.set_xlabel(f"Learning time constant ({unit})")
         ax.set_xscale("log")
-        ax.grid(axis="x", color="0.9")
-        ax.set_title(f"paper: {value:g} ({unit}), band: its rounding", fontsize=9)
+        plain = FuncFormatter(lambda v, _: f"{v:g}")
+        ax.xaxis.set_major_formatter(plain)
+        ax.xaxis.set_minor_formatter(plain)
+        ax.tick_params(axis="x", which="minor", labelsize=7)
+        ax.grid(axis="x", which="both", color="0.92")
+        ax.set_title(
+            f"the paper: {value:g} {unit} (grey: ± {tolerance:g}, its rounding)", fontsize=9
+        )
     axes[0].set_yticks(y, table["reading"].tolist())
     right = axes[1].secondary_yaxis("right")
     right.set_yticks(
@@ -108,7 +115,7 @@ def plot_anchor_bounds(
     """
     labels = list(bounds)
     anchors = [str(r["anchor"]) for r in next(iter(bounds.values()))]
-    fig, ax = plt.subplots(figsize=(9, 0.5 * len(anchors) * max(1, len(labels)) ** 0.5 + 1.8),
+    fig, ax = plt.subplots(figsize=(9, 0.32 * len(anchors) * max(1, len(labels)) ** 0.5 + 1.8),
                            constrained_layout=True)  # fmt: skip
     palette = plt.get_cmap("viridis")
     y = np.arange(len(anchors))[::-1].astype(float)
