@@ -38,6 +38,7 @@ from engage.errors import ConfigError
 from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.files import atomic_write
 from engage.intervals import Interval
+from engage.paper import PAPER_VALUES
 from engage.report import Comparison
 from engage.reproduction import anchor_tau_bounds, anchor_verdicts, format_interval
 from engage.scenario import BumpModel, Scenario
@@ -490,8 +491,8 @@ def tau_answer(table: pd.DataFrame, r_inf: float = 0.52) -> Comparison:
     seven = table[meets_tau]
     if len(seven):
         reach = "; ".join(
-            f"{r['reading']} ({_cell(r, 'time_constant_days', fmt='.1f')} days) misses "
-            f"{r['anchors_missed']}"
+            f"{r['reading']} ({_cell(r, 'time_constant_days', fmt='.1f')} days), incompatible "
+            f"with {_missed_with_values(r)}"
             for _, r in seven.iterrows()
         )
         reach = f"7 days is reached only by: {reach}"
@@ -524,6 +525,37 @@ def tau_answer(table: pd.DataFrame, r_inf: float = 0.52) -> Comparison:
         "an exponential through the paper's points, and the fit follows that week"
     )
     return Comparison("time_constant_readings", _TAU_ROW, _TAU_PAPER, engage, note)
+
+
+#: How each anchor's measured value is shown, by :data:`engage.paper.PAPER_VALUES` key:
+#: (row column, scale, format, unit).
+_ANCHOR_SHOWN: dict[str, tuple[str, float, str, str]] = {
+    "random": ("random", 100.0, ".1f", "%"),
+    "optimal": ("optimal", 100.0, ".1f", "%"),
+    "arrivals_per_day": ("approaches_per_day", 1.0, ".1f", " a day"),
+    "day1": ("day1", 100.0, ".1f", "%"),
+    "ratio_day20": ("ratio_to_random_day20", 1.0, ".2f", "x"),
+    "ratio_day30": ("ratio_to_random_day30", 1.0, ".2f", "x"),
+    "time_constant_days": ("time_constant_days", 1.0, ".1f", " days"),
+    "time_constant_approaches": ("time_constant_approaches", 1.0, ".0f", ""),
+    "converged": ("converged", 100.0, ".1f", "%"),
+}
+
+
+def _missed_with_values(row: pd.Series) -> str:
+    """``"arrivals_per_day (40.8 a day; the paper: ~80), ..."`` for a row's missed anchors."""
+    parts = []
+    for key in str(row["anchors_missed"]).split(", "):
+        if key == "days_to_50":
+            days = float(row["days_to_50"])
+            shown = "never" if not math.isfinite(days) else f"day {days:.0f}"
+        elif key in _ANCHOR_SHOWN:
+            column, scale, fmt, unit = _ANCHOR_SHOWN[key]
+            shown = f"{scale * float(row[column]):{fmt}}{unit}"
+        else:
+            continue
+        parts.append(f"{key} ({shown}; the paper: {PAPER_VALUES[key].text})")
+    return ", ".join(parts) if parts else "no anchor"
 
 
 _TAU_ROW = "Learning time constant under every reading of the open choices (notebook 09)"

@@ -253,8 +253,9 @@ def test_tau_answer_says_what_the_readings_reaching_seven_days_miss():
     ])  # fmt: skip
     note = tau_answer(table).note
     assert note.startswith("not reproduced under any of 3 readings: 7 days is reached only by: "
-                           "reading per-minute (6.6 [5.9, 7.3] days) misses arrivals_per_day, "
-                           "time_constant_approaches.")  # fmt: skip
+                           "reading per-minute (6.6 [5.9, 7.3] days), incompatible with "
+                           "arrivals_per_day (40.8 a day; the paper: ~80), "
+                           "time_constant_approaches (269; the paper: ~560).")  # fmt: skip
     # only the paper's reading keeps random, optimal and ~80 a day: 3.6 x 81.5 = 293 approaches
     assert "keep random 13%, optimal 61% and ~80 approaches a day give 293-293 approaches" in note
     assert "allow tau in [7.4, 8.0] days" in note and "allow [7.4, 10.2] days" in note
