@@ -475,6 +475,10 @@ def _local_outcomes(
             outcomes.close()
 
 
+#: joblib's warning when an exception leaves its generator with tasks still running.
+_JOBLIB_CANCELLED = r"\d+ tasks which were still being processed by the workers have been cancelled"
+
+
 def _recompute(folder: Path, problems: Sequence[UnitProblem]) -> None:
     """Report each damaged unit (a :class:`~engage.errors.StudyIntegrityWarning`) and remove it."""
     for problem in problems:
@@ -587,7 +591,10 @@ def _run(
         else _local_outcomes(config, units, folder, workers)
     )
     try:
-        with stop_on_signals():
+        with stop_on_signals(), warnings.catch_warnings():
+            # An interrupt reaches joblib's generator first, which warns that it cancelled the
+            # tasks still running; the study says so itself, in one line.
+            warnings.filterwarnings("ignore", _JOBLIB_CANCELLED, UserWarning)
             for outcome in outcomes:
                 manifest["units"][outcome.unit.filename] = outcome.record
                 manifest["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")

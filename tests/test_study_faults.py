@@ -248,3 +248,19 @@ def test_a_lost_dask_worker_leaves_the_results_identical(tmp_path, slow_clean):
     report = verify_study(folder)
     assert report.ok and not report.temporaries and len(report.good) == 8
     pd.testing.assert_frame_equal(load_study(folder), slow_clean)
+
+
+def test_the_joblib_cancellation_warning_the_study_silences_is_joblibs_own_text():
+    """The filter of run_study matches the message joblib emits when an interrupt leaves its
+    generator with tasks running (a timing-dependent warning the signal tests met once)."""
+    import inspect
+    import re
+
+    import joblib.parallel
+
+    from engage.study import _JOBLIB_CANCELLED
+
+    source = inspect.getsource(joblib.parallel)
+    assert "tasks which were still being processed by the workers have been cancelled" in source
+    assert re.match(_JOBLIB_CANCELLED, "4 tasks which were still being processed by the workers "
+                    "have been cancelled. You could benefit from ...")  # fmt: skip
