@@ -260,7 +260,7 @@ def test_the_joblib_cancellation_warning_the_study_silences_is_joblibs_own_text(
 
     from engage.study import _JOBLIB_CANCELLED
 
-    source = inspect.getsource(joblib.parallel)
+    source = re.sub(r'"\s*\n\s*f?"', "", inspect.getsource(joblib.parallel))  # join literals
     assert "tasks which were still being processed by the workers have been cancelled" in source
     assert re.match(_JOBLIB_CANCELLED, "4 tasks which were still being processed by the workers "
                     "have been cancelled. You could benefit from ...")  # fmt: skip
