@@ -182,3 +182,23 @@ def test_shared_model_through_the_learner_config():
         make_surrogate("paper", "fast", position_correlation=0.5)
     with pytest.raises(ConfigError, match="valid preset: paper"):
         LearnerConfig(preset="fitted", engine="exact", position_correlation=0.5)
+
+
+def test_noise_variance_fast_engine_agrees_with_the_exact_one_on_another_world():
+    """Noise 1 on a 16-hour day and 0.5-4 m (the suite's second world's domains)."""
+    rng = np.random.default_rng(5)
+    t = rng.uniform(6.0, 22.0, 40)
+    d = rng.uniform(0.5, 4.0, 40)
+    y = (rng.uniform(size=40) < 0.4).astype(float)
+    test = np.column_stack([np.linspace(6.0, 22.0, 9), np.linspace(0.5, 4.0, 9)])
+    means = {}
+    for engine in ("exact", "fast"):
+        model = LearnerConfig(preset="paper", engine=engine, noise_variance=1.0).make_surrogate()
+        model.start(1, 2, (6.0, 22.0), (0.5, 4.0))
+        for i in range(40):
+            model.observe(np.array([i % 2]), t[i : i + 1], d[i : i + 1], y[i : i + 1],
+                          np.ones(1, bool))  # fmt: skip
+        mean, var = model.predict_points(np.broadcast_to(test, (1, 2, 9, 2)).copy())
+        means[engine] = (np.asarray(mean), np.asarray(var))
+    np.testing.assert_allclose(means["fast"][0], means["exact"][0], atol=1e-4)
+    np.testing.assert_allclose(means["fast"][1], means["exact"][1], atol=1e-4)
