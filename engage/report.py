@@ -177,8 +177,13 @@ def execute_notebook(notebook: Path, smoke: bool = False) -> float:
 
 
 def build_index(smoke: bool = False) -> Path:
-    """Write ``reports/index.md`` from the saved tables, figures and notebook runs."""
+    """Write ``reports/index.md`` and ``reports/index.html`` from what the notebooks saved.
+
+    Returns:
+        The Markdown page's path.
+    """
     from engage.deviations import DEVIATIONS
+    from engage.report_html import write_index_html
 
     root = reports_dir()
     lines = ["# engage report", ""]
@@ -246,6 +251,7 @@ def build_index(smoke: bool = False) -> Path:
     lines.append("")
     path = root / "index.md"
     path.write_text("\n".join(lines))
+    write_index_html(root)  # the same page, read offline in a browser
     return path
 
 
