@@ -479,6 +479,18 @@ def _local_outcomes(
 _JOBLIB_CANCELLED = r"\d+ tasks which were still being processed by the workers have been cancelled"
 
 
+def _remove_unrecorded(folder: Path, manifest: dict) -> None:
+    """Remove unit files a stopped worker finished after the study stopped recording.
+
+    A worker can rename its finished file into place in the moment between the interrupt and its
+    end; the parent never recorded it, so the folder keeps exactly the recorded units.
+    """
+    _, problems = check_units(folder, manifest)
+    for problem in problems:
+        if problem.reason == "not in the manifest":
+            (folder / TRIALS / problem.name).unlink(missing_ok=True)
+
+
 def _recompute(folder: Path, problems: Sequence[UnitProblem]) -> None:
     """Report each damaged unit (a :class:`~engage.errors.StudyIntegrityWarning`) and remove it."""
     for problem in problems:
@@ -611,6 +623,7 @@ def _run(
     except Interrupt as stop:
         outcomes.close()  # stops the workers before their partial files are removed
         remove_temporaries(folder / TRIALS)
+        _remove_unrecorded(folder, manifest)
         done = len(good) + result.units_run
         raise StudyInterruptedError(
             f"interrupted by {stop.name}: {done} of {total_units} units done and kept in "

@@ -264,3 +264,17 @@ def test_the_joblib_cancellation_warning_the_study_silences_is_joblibs_own_text(
     assert "tasks which were still being processed by the workers have been cancelled" in source
     assert re.match(_JOBLIB_CANCELLED, "4 tasks which were still being processed by the workers "
                     "have been cancelled. You could benefit from ...")  # fmt: skip
+
+
+def test_an_interrupted_study_removes_a_unit_file_no_one_recorded(quick):
+    """A worker may rename its finished file into place between the interrupt and its end: the
+    parent never recorded it, so the interrupt path removes it and keeps the recorded units."""
+    from engage.study import _remove_unrecorded
+
+    recorded = sorted(p for p in (quick / "trials").rglob("*.parquet"))
+    stray = recorded[0].with_name("replicates-00090-00091.parquet")
+    stray.write_bytes(recorded[0].read_bytes())
+    _remove_unrecorded(quick, read_manifest(quick))
+    assert not stray.exists()
+    assert sorted((quick / "trials").rglob("*.parquet")) == recorded
+    assert verify_study(quick).ok
