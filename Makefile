@@ -52,8 +52,8 @@ install: $(STAMP)
 test: install
 	$(BIN)/python -m pytest -q -n 2 -m "not soak"
 
-## Run the soak tests: the longest runs (memory over 300 full paper days, 5,000 trials on a
-## second world...), left out of `make test` to keep it inside 10 minutes.
+## Run the soak tests: the longest runs (memory over 300 full paper days, 5,000 trials on both
+## worlds...), left out of `make test` to keep it inside 10 minutes.
 test-soak: install
 	$(BIN)/python -m pytest -q -n 2 -m soak
 

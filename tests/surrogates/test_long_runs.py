@@ -346,10 +346,10 @@ def test_a_long_run_at_one_position(world):
     long_run_at_one_position(world, 1200, checkpoints={400, 800, 1200})
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(
-    "name", ["paper", pytest.param("other", marks=pytest.mark.soak)]
-)  # the other world's long run is in make test-soak; the 1,200-trial run covers it in the suite
+@pytest.mark.soak
+@pytest.mark.parametrize("name", ["paper", "other"])
+# Both worlds' 5,000-trial runs are in make test-soak (about a minute each); the 1,200-trial run
+# above covers both worlds in the suite.
 def test_five_thousand_trials_at_one_position(name, paper_world, other_scenario):
     """The issue's 5,000 trials (about 60 s per world: the exact engine's O(n^2) appends)."""
     world = paper_world if name == "paper" else other_scenario
