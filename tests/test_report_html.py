@@ -12,8 +12,6 @@ from engage.plots import save_figure
 from engage.report import Comparison, build_index, record_comparison, save_table
 from engage.report_html import external_references, render_index_html, write_index_html
 
-CHROMIUM = Path("/usr/bin/chromium")
-
 
 def test_tables_images_and_links_are_rendered_and_raw_html_is_escaped():
     page = render_index_html(
@@ -67,29 +65,18 @@ def test_build_index_writes_the_same_page_as_html(report):
     assert external_references(page) == []
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason=f"{CHROMIUM} is missing (make install adds it)")
-def test_offline_in_chromium_every_image_loads_every_link_resolves_nothing_leaves(report):
-    sync_api = pytest.importorskip("playwright.sync_api")
+def test_offline_in_chromium_every_image_loads_every_link_resolves_nothing_leaves(report, chromium):
     requests, problems = [], []
-    with sync_api.sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=str(CHROMIUM),
-            headless=True,
-            args=["--no-sandbox", "--disable-background-networking"],
-        )
-        try:
-            page = browser.new_page()
-            page.on("request", lambda r: requests.append(r.url))
-            page.on("pageerror", lambda err: problems.append(str(err)))
-            page.goto((report / "index.html").as_uri())
-            page.wait_for_load_state("load")
-            images = page.eval_on_selector_all(
-                "img", "els => els.map(e => [e.getAttribute('src'), e.complete, e.naturalWidth])"
-            )
-            links = page.eval_on_selector_all("a", "els => els.map(e => e.href)")
-            title = page.title()
-        finally:
-            browser.close()
+    page = chromium.new_page()
+    page.on("request", lambda r: requests.append(r.url))
+    page.on("pageerror", lambda err: problems.append(str(err)))
+    page.goto((report / "index.html").as_uri())
+    page.wait_for_load_state("load")
+    images = page.eval_on_selector_all(
+        "img", "els => els.map(e => [e.getAttribute('src'), e.complete, e.naturalWidth])"
+    )
+    links = page.eval_on_selector_all("a", "els => els.map(e => e.href)")
+    title = page.title()
     assert title == "engage report" and problems == []
     assert images and all(done and width > 0 for _, done, width in images), images
     assert links

@@ -41,57 +41,46 @@ def server(tmp_path_factory):
     assert "stopped (SIGINT)" in served.stderr() and "Traceback" not in served.stderr()
 
 
-def test_the_page_shows_what_the_robot_learned_and_follows_outcomes(server, tmp_path):
+def test_the_page_shows_what_the_robot_learned_and_follows_outcomes(server, tmp_path, chromium):
     sync_api = pytest.importorskip("playwright.sync_api")
     requests, problems = [], []
-    with sync_api.sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=str(CHROMIUM),
-            headless=True,
-            args=["--no-sandbox", "--disable-background-networking"],
-        )
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.on("request", lambda r: requests.append(r.url))
-            page.on("console", lambda m: m.type == "error" and problems.append(m.text))
-            page.on("pageerror", lambda err: problems.append(str(err)))
-            page.goto(server.url + "/")
-            page.wait_for_selector("svg.surface-chart >> nth=2")
+    page = chromium.new_page(viewport={"width": 1280, "height": 800})
+    page.on("request", lambda r: requests.append(r.url))
+    page.on("console", lambda m: m.type == "error" and problems.append(m.text))
+    page.on("pageerror", lambda err: problems.append(str(err)))
+    page.goto(server.url + "/")
+    page.wait_for_selector("svg.surface-chart >> nth=2")
 
-            assert page.locator("h1").inner_text() == "engage · robot operator"
-            assert page.locator("svg.surface-chart").count() == 3  # one chart per position
-            for k in (1, 2, 3):
-                chart = page.locator(f"svg.surface-chart[data-position='{k}']")
-                assert f"position {k}" in chart.get_attribute("aria-label")
-                assert chart.locator("polygon.band").count() == 1
-                assert chart.locator("polyline.mean").count() == 1
-            assert page.locator("#surfaces-title").inner_text() == (
-                "Success surfaces at 5.80 h (day 2)"
-            )
-            policy = page.locator("#policy-svg")
-            assert policy.get_attribute("role") == "img"
-            assert policy.locator("circle.policy-point").count() == 49
-            assert "Last position decision: pos-" in page.locator("#policy-note").inner_text()
-            assert page.locator("#today tbody tr").count() == 3
-            assert page.locator("#today thead th").count() == 7
-            assert page.locator("#today-title").inner_text() == "Today (day 2)"
-            total = page.locator("td[data-total='successes']")
-            pending = page.locator("td[data-total='pending']")
-            assert (total.inner_text(), pending.inner_text()) == ("1", "2")
-            assert page.locator("dd[data-fact='strategy']").inner_text() == "paper-mixed"
-            width = page.evaluate("() => document.documentElement.scrollWidth")
-            assert width <= 1280  # readable at 1280 x 800: nothing runs off to the side
+    assert page.locator("h1").inner_text() == "engage · robot operator"
+    assert page.locator("svg.surface-chart").count() == 3  # one chart per position
+    for k in (1, 2, 3):
+        chart = page.locator(f"svg.surface-chart[data-position='{k}']")
+        assert f"position {k}" in chart.get_attribute("aria-label")
+        assert chart.locator("polygon.band").count() == 1
+        assert chart.locator("polyline.mean").count() == 1
+    assert page.locator("#surfaces-title").inner_text() == ("Success surfaces at 5.80 h (day 2)")
+    policy = page.locator("#policy-svg")
+    assert policy.get_attribute("role") == "img"
+    assert policy.locator("circle.policy-point").count() == 49
+    assert "Last position decision: pos-" in page.locator("#policy-note").inner_text()
+    assert page.locator("#today tbody tr").count() == 3
+    assert page.locator("#today thead th").count() == 7
+    assert page.locator("#today-title").inner_text() == "Today (day 2)"
+    total = page.locator("td[data-total='successes']")
+    pending = page.locator("td[data-total='pending']")
+    assert (total.inner_text(), pending.inner_text()) == ("1", "2")
+    assert page.locator("dd[data-fact='strategy']").inner_text() == "paper-mixed"
+    width = page.evaluate("() => document.documentElement.scrollWidth")
+    assert width <= 1280  # readable at 1280 x 800: nothing runs off to the side
 
-            with RobotClient(server.url) as robot:
-                waiting = robot.status()["pending"]
-                robot.outcome(waiting[0], True)
-            # the page polls every 2 s and redraws when the events changed
-            sync_api.expect(total).to_have_text("2", timeout=6000)
-            assert pending.inner_text() == "1"
-            page.screenshot(path=str(tmp_path / "operator-page.png"), full_page=True)
-            shutil.copyfile(tmp_path / "operator-page.png", SCREENSHOT)
-        finally:
-            browser.close()
+    with RobotClient(server.url) as robot:
+        waiting = robot.status()["pending"]
+        robot.outcome(waiting[0], True)
+    # the page polls every 2 s and redraws when the events changed
+    sync_api.expect(total).to_have_text("2", timeout=6000)
+    assert pending.inner_text() == "1"
+    page.screenshot(path=str(tmp_path / "operator-page.png"), full_page=True)
+    shutil.copyfile(tmp_path / "operator-page.png", SCREENSHOT)
     assert problems == []
     ours = urlsplit(server.url).netloc
     assert requests and all(urlsplit(url).netloc == ours for url in requests), requests
