@@ -223,16 +223,20 @@ def _one_strategy(log: pd.DataFrame, what: str) -> None:
             )
 
 
-def replicate_day_matrix(log_one_strategy: pd.DataFrame) -> tuple[NDArray, NDArray, NDArray]:
+def replicate_day_matrix(
+    log_one_strategy: pd.DataFrame, last_day: int | None = None
+) -> tuple[NDArray, NDArray, NDArray]:
     """``(days, rates, approaches)`` of one strategy's log: the ``replicates x days`` matrices.
 
-    ``days`` is ``1..last day``; ``rates[r, d - 1]`` is replicate ``r``'s ``|T_s| / |T|`` on day
-    ``d`` (NaN on a day without approaches) and ``approaches`` its count (0 there); replicates in
-    ascending order. What :func:`bootstrap_time_constant` and
+    ``days`` is ``1..last day`` (or ``1..last_day`` when given: the days a fit may be cut to);
+    ``rates[r, d - 1]`` is replicate ``r``'s ``|T_s| / |T|`` on day ``d`` (NaN on a day without
+    approaches) and ``approaches`` its count (0 there); replicates in ascending order. What
+    :func:`bootstrap_time_constant` and
     :func:`~engage.time_constant.per_replicate_time_constants` take.
 
     Raises:
         LogFormatError: A column is missing or the log holds several strategies.
+        InputDataError: ``last_day`` is not an integer >= 4 (an exponential needs 4 days).
 
     Example:
         >>> log = pd.DataFrame({"replicate": [0, 0, 1], "day": [1, 2, 2],
@@ -244,6 +248,15 @@ def replicate_day_matrix(log_one_strategy: pd.DataFrame) -> tuple[NDArray, NDArr
     _require_columns(log_one_strategy, ("replicate", "day", "success"), "replicate_day_matrix")
     _one_strategy(log_one_strategy, "replicate_day_matrix")
     _, days, rates, counts = _matrices(daily_rates(log_one_strategy))
+    if last_day is not None:
+        if isinstance(last_day, bool) or not (isinstance(last_day, int | np.integer)
+                                              and last_day >= 4):  # fmt: skip
+            raise InputDataError(
+                f"last_day = {last_day!r}: must be an integer >= 4 (three parameters and a "
+                "degree of freedom)"
+            )
+        keep = days <= last_day
+        days, rates, counts = days[keep], rates[:, keep], counts[:, keep]
     return days, rates, counts
 
 
@@ -280,16 +293,7 @@ def time_constant_interval(
         LogFormatError: A column is missing or the log holds several strategies.
         InputDataError: ``last_day`` is not an integer >= 4 (an exponential needs 4 days).
     """
-    days, rates, counts = replicate_day_matrix(log_one_strategy)
-    if last_day is not None:
-        if isinstance(last_day, bool) or not (isinstance(last_day, int | np.integer)
-                                              and last_day >= 4):  # fmt: skip
-            raise InputDataError(
-                f"last_day = {last_day!r}: must be an integer >= 4 (three parameters and a "
-                "degree of freedom)"
-            )
-        keep = days <= last_day
-        days, rates, counts = days[keep], rates[:, keep], counts[:, keep]
+    days, rates, counts = replicate_day_matrix(log_one_strategy, last_day)
     return bootstrap_time_constant(days, rates, counts, n_boot, seed, level, r_inf=r_inf, r_1=r_1)
 
 

@@ -241,10 +241,7 @@ def _median_tau(
     log: pd.DataFrame, fit: FitForm, n_boot: int, seed: int, level: float
 ) -> tuple[Interval, Interval]:
     """Median per-replicate ``tau`` (days, approaches) with a percentile bootstrap interval."""
-    days, rates, counts = replicate_day_matrix(log)
-    if fit.last_day is not None:
-        keep = days <= fit.last_day
-        days, rates, counts = days[keep], rates[:, keep], counts[:, keep]
+    days, rates, counts = replicate_day_matrix(log, fit.last_day)
     taus = per_replicate_time_constants(days, rates, r_inf=fit.r_inf, r_1=fit.r_1)
     per_day = counts.mean(axis=1)
     good = np.isfinite(taus)
