@@ -23,7 +23,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["Interrupt", "stop_on_signals"]
+__all__ = ["Interrupt", "ignore_interrupts", "stop_on_signals"]
 
 
 class Interrupt(BaseException):
@@ -69,3 +69,13 @@ def stop_on_signals(
     finally:
         for s, old in previous.items():
             signal.signal(s, old)
+
+
+def ignore_interrupts() -> None:
+    """Ignore SIGINT in this process: the initializer of a study's worker processes.
+
+    Ctrl-C sends SIGINT to the whole process group. The parent alone should answer it (stop the
+    workers, keep what is done, say so in one line); a worker that received it between two tasks
+    would print a ``KeyboardInterrupt`` traceback of its own. The parent stops the workers itself.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

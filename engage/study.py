@@ -55,7 +55,7 @@ from engage.errors import (
     StudyInterruptedError,
 )
 from engage.files import atomic_write, check_writable, remove_temporaries, sha256, storage_error
-from engage.interrupts import Interrupt, stop_on_signals
+from engage.interrupts import Interrupt, ignore_interrupts, stop_on_signals
 from engage.simulation import SimulationConfig, simulate
 from engage.study_manifest import (
     MANIFEST,
@@ -464,8 +464,11 @@ def _local_outcomes(
             yield run_unit(config, unit, folder)
         return
     from joblib import Parallel, delayed
+    from joblib.parallel import LokyBackend
 
-    parallel = Parallel(n_jobs=workers, return_as="generator_unordered", backend="loky")
+    # The workers ignore SIGINT (Ctrl-C reaches the whole group): the parent stops them.
+    backend = LokyBackend(initializer=ignore_interrupts)
+    parallel = Parallel(n_jobs=workers, return_as="generator_unordered", backend=backend)
     outcomes = parallel(delayed(run_unit)(config, u, str(folder)) for u in units)
     try:
         yield from outcomes

@@ -120,6 +120,37 @@ def test_a_signal_stops_the_workers_keeps_the_units_and_exits_128_plus_n(
     pd.testing.assert_frame_equal(load_study(folder), slow_clean)
 
 
+@pytest.mark.slow
+def test_workers_ignore_sigint_the_parent_alone_answers_it(tmp_path, slow_clean):
+    """A SIGINT that reaches only the workers (between tasks or inside one) changes nothing.
+
+    Ctrl-C reaches the whole group; were a worker to answer it, it could print a traceback of its
+    own (seen once, when the signal caught a worker between two tasks).
+    """
+    folder = tmp_path / "s"
+    process = subprocess.Popen(
+        _study_command(folder, *SLOW_ARGS, "--workers", "2"),
+        env=os.environ | {"PYTHONDONTWRITEBYTECODE": "1"},
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    _wait_for_units(folder, 1)
+    workers = psutil.Process(process.pid).children(recursive=True)
+    assert workers, "the study should run in worker processes"
+    for _ in range(5):
+        for worker in workers:
+            try:
+                worker.send_signal(signal.SIGINT)
+            except psutil.NoSuchProcess:
+                pass
+        time.sleep(0.1)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 0, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    pd.testing.assert_frame_equal(load_study(folder), slow_clean)
+
+
 @pytest.fixture
 def quick(tmp_path):
     """A finished 2-unit study to extend."""
