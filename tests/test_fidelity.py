@@ -152,3 +152,24 @@ def test_replay_of_one_replicate_and_bad_arguments(paper_world, short_runs):
         posterior_error_along_run(paper_world, log, replicates=[7])
     with pytest.raises(ConfigError, match="n_checkpoints"):
         posterior_error_along_run(paper_world, log, n_checkpoints=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("likelihood", ["gaussian", "bernoulli"])
+def test_the_two_posterior_forms_learn_alike(paper_world, likelihood):
+    """Sigma kept by rank-1 steps (the default) against Potter's root (the form before issue 16).
+
+    The same posterior to rounding, but rounding breaks the prior's exact ties differently, so
+    the logs differ; the learning curves must be equivalent within one point (TOST).
+    """
+    learner = LearnerConfig(preset="paper", engine="fast", likelihood=likelihood)
+    logs = []
+    for root in (False, True):
+        surrogate = learner.make_surrogate()
+        if root:
+            surrogate.keep_square_root()
+        strategy = make_strategy("paper-mixed", surrogate=surrogate)
+        logs.append(simulate(paper_world, strategy, SimulationConfig(n_days=8, n_replicates=60)))
+    result = compare_learning_curves(*logs, labels=("covariance", "root"))
+    assert result.equivalent, result.conclusion
+    assert abs(result.mean_difference) < 0.01

@@ -1,7 +1,8 @@
 """Behaviour unchanged, value for value: every strategy's trial log against the fixture.
 
 ``tests/fixtures/regression_logs.parquet`` holds the logs written by
-``tests/fixtures/make_regression_logs.py`` before the package was re-layered (commit e8d3f0d):
+``tests/fixtures/make_regression_logs.py`` before the package was re-layered (commit e8d3f0d;
+the fast engine's rewritten in issue 16, see that script):
 every learning strategy x preset x engine x likelihood (and the position-shared model), and the
 two baselines, on the paper's scenario with a fixed seed. A refactoring must reproduce each of
 them exactly: every time, position, distance, outcome, propensity and policy branch.

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -51,6 +52,14 @@ def _check_grid_points(n: object) -> None:
         raise ConfigError(f"n_grid = {n!r}: must be an integer >= 2 (test distances over D)")
 
 
+@functools.lru_cache(maxsize=64)
+def _grid_distances(lower: float, upper: float, n_points: int) -> NDArray[np.float64]:
+    """``np.linspace(lower, upper, n_points)``, computed once (read-only: it is shared)."""
+    distances = np.linspace(lower, upper, n_points)
+    distances.setflags(write=False)
+    return distances
+
+
 @dataclass(frozen=True)
 class DistanceGrid:
     """The test distances ``x*`` (Eqs 10-11): ``n_points`` equally spaced values spanning ``D``.
@@ -77,8 +86,8 @@ class DistanceGrid:
 
     @property
     def distances(self) -> NDArray[np.float64]:
-        """The ``G`` test distances (metres), from ``min D`` to ``max D`` inclusive."""
-        return np.linspace(self.bounds_m[0], self.bounds_m[1], self.n_points)
+        """The ``G`` test distances (metres), from ``min D`` to ``max D`` inclusive (read-only)."""
+        return _grid_distances(float(self.bounds_m[0]), float(self.bounds_m[1]), self.n_points)
 
     @property
     def width(self) -> float:

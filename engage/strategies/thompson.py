@@ -330,6 +330,13 @@ class ThompsonStrategy(LearningStrategy):
         extra = 1 if self.propensity_draws else 0
         return SAMPLE_COLUMNS_START + scenario.n_positions * self._draw_size() + extra
 
+    def _new_surrogate(self) -> Surrogate:
+        """The learner's surrogate, asked to keep the square root it samples with every step."""
+        surrogate = super()._new_surrogate()
+        if isinstance(surrogate, WeightSpaceSampler):
+            surrogate.keep_square_root()
+        return surrogate
+
     def _weight_space(self) -> bool:
         return isinstance(self.surrogate_, WeightSpaceSampler)
 

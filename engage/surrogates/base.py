@@ -421,3 +421,10 @@ class WeightSpaceSampler(ABC):
         self, time_h: ArrayLike, distances_m: ArrayLike, z: ArrayLike
     ) -> NDArray[np.float64]:
         """Joint posterior draws ``... x B x P x G`` of ``f``, from normals ``... x B x P x M``."""
+
+    def keep_square_root(self) -> None:  # noqa: B027 -- optional: a no-op unless overridden
+        """Keep whatever makes :meth:`sample_grid` cheap every step (a square root ``R``).
+
+        A sampler that draws at every step calls this once, before ``start``; the draws are the
+        same law either way. The default does nothing.
+        """

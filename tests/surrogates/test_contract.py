@@ -49,11 +49,24 @@ def _bernoulli(hp=PAPER_HYPERPARAMETERS):
     return BernoulliHilbertGP(hp, basis=PAPER_BASIS)
 
 
+def _root_form(make):
+    """The same weight-space engine keeping ``R`` (Potter's form) instead of ``Sigma``."""
+
+    def build(hp=PAPER_HYPERPARAMETERS):
+        gp = make(hp)
+        gp.keep_square_root()
+        return gp
+
+    return build
+
+
 ENGINES = {
     "exact": _exact,
     "shared": _shared,
     "hilbert": _hilbert,
     "bernoulli": _bernoulli,
+    "hilbert-root": _root_form(_hilbert),
+    "bernoulli-root": _root_form(_bernoulli),
 }
 #: The fit :func:`refit` dispatches to, per engine.
 REFITS = {
@@ -61,6 +74,8 @@ REFITS = {
     "shared": "_refit_each_model",
     "hilbert": "_refit_hilbert",
     "bernoulli": "_refit_nothing",
+    "hilbert-root": "_refit_hilbert",
+    "bernoulli-root": "_refit_nothing",
 }
 
 
@@ -301,7 +316,7 @@ def test_the_domain_of_predictions(make, name):
     else:
         mean, _ = gp.predict_grid(outside, GRID)
         assert np.all(np.isfinite(mean))
-    assert isinstance(gp, WeightSpaceSampler) == (name in ("hilbert", "bernoulli"))
+    assert isinstance(gp, WeightSpaceSampler) == name.startswith(("hilbert", "bernoulli"))
 
 
 def test_weight_space_draws_have_the_grid_shape(make):
@@ -346,7 +361,7 @@ def test_bad_hyperparameters_are_config_errors_naming_the_field(make, changes, f
 
 def test_what_each_engine_accepts_differs_only_where_its_model_does(name, make):
     zero_noise = replace(PAPER_HYPERPARAMETERS, noise_variance=0.0)
-    if name == "hilbert":  # works on log sigma^2
+    if name.startswith("hilbert"):  # works on log sigma^2
         with pytest.raises(ConfigError, match=r"noise_variance = 0.0 must be > 0"):
             started(make, zero_noise)
     else:  # the exact engines need only K + sigma^2 I > 0; the probit one has no noise
@@ -418,7 +433,8 @@ def test_refit_fits_the_models_with_enough_trials(make, name):
     for b in range(B):
         for p in range(P):
             changed = after[b][p] != before[b][p]
-            assert changed == (counts[b, p] >= min_trials and name != "bernoulli"), (b, p)
+            fits = counts[b, p] >= min_trials and not name.startswith("bernoulli")
+            assert changed == fits, (b, p)
 
 
 def test_refit_of_an_unregistered_type_is_an_error():

@@ -22,6 +22,7 @@ from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.hilbert import (
     FITTED_BASIS,
     PAPER_BASIS,
+    BernoulliHilbertGP,
     HilbertGP,
     hyperparameter_tensor,
 )
@@ -276,3 +277,85 @@ def test_per_model_hyperparameters_equal_separate_models():
             m0, v0 = exact_posterior(x, y, xs, hps[r][p])
             np.testing.assert_allclose(mean[r, p], m0, atol=1e-4)
             np.testing.assert_allclose(var[r, p], v0, atol=1e-4)
+
+
+# -- the two posterior forms ------------------------------------------------------------------
+
+
+def _long_run(gp, n_steps: int, seed: int = 0) -> None:
+    """``n_steps`` batched trials, each replicate at a random position, time and distance."""
+    rng = np.random.default_rng(seed)
+    b, p = gp.n_replicates, gp.n_positions
+    for _ in range(n_steps):
+        gp.observe(
+            rng.integers(0, p, b),
+            rng.uniform(*T_BOUNDS, b),
+            rng.uniform(*D_BOUNDS, b),
+            (rng.random(b) < 0.4).astype(float),
+            rng.random(b) < 0.9,
+        )
+
+
+@pytest.mark.parametrize(
+    ("engine", "hp", "basis"),
+    [
+        (HilbertGP, PAPER_HYPERPARAMETERS, PAPER_BASIS),
+        (HilbertGP, FIT_A, FITTED_BASIS),
+        (BernoulliHilbertGP, PAPER_HYPERPARAMETERS, PAPER_BASIS),
+    ],
+    ids=["gaussian-paper", "gaussian-fitted", "bernoulli"],
+)
+def test_covariance_and_root_forms_agree_after_a_long_run(engine, hp, basis):
+    """1,350 trials a model: Sigma kept by rank-1 steps, R by Potter's, one posterior to 1e-10."""
+    forms = []
+    for root in (False, True):
+        gp = engine(hp, basis=basis)
+        if root:
+            gp.keep_square_root()
+        gp.start(3, 2, T_BOUNDS, D_BOUNDS)
+        gp.predict_grid(np.full(3, 6.0), GRID_DISTANCES)  # a cached grid, updated all along
+        _long_run(gp, 1000)
+        forms.append(gp)
+    assert forms[0].posterior_form == "covariance" and forms[1].posterior_form == "root"
+    for t in GRID_TIMES:
+        times = np.full(3, t)
+        (m0, v0), (m1, v1) = (gp.predict_grid(times, GRID_DISTANCES) for gp in forms)
+        np.testing.assert_allclose(m0, m1, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(v0, v1, rtol=0, atol=1e-10)
+    x = np.random.default_rng(1).uniform((0, 0), (12, 5), (3, 2, 4, 2))
+    (m0, c0), (m1, c1) = (gp.joint_points(x) for gp in forms)
+    np.testing.assert_allclose(m0, m1, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(c0, c1, rtol=0, atol=1e-10)
+
+
+def test_covariance_form_matches_an_exact_rebuild_from_the_statistics():
+    """Drift of the rank-1 steps: after 3,000 trials a model, Sigma against the O(M^3) rebuild."""
+    gp = HilbertGP(basis=PAPER_BASIS)
+    gp.start(2, 1, T_BOUNDS, D_BOUNDS)
+    _long_run(gp, 3000, seed=2)
+    mean, var = gp.predict_grid(np.array([2.0, 10.0]), GRID_DISTANCES)
+    gp.set_hyperparameter_tensor(gp.hp_)  # rebuilt exactly from the sufficient statistics
+    rebuilt_mean, rebuilt_var = gp.predict_grid(np.array([2.0, 10.0]), GRID_DISTANCES)
+    np.testing.assert_allclose(mean, rebuilt_mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(var, rebuilt_var, rtol=0, atol=1e-10)
+
+
+def test_keep_square_root_after_start_keeps_the_posterior_and_the_draws_law():
+    gp = HilbertGP(basis=PAPER_BASIS)
+    gp.start(2, 3, T_BOUNDS, D_BOUNDS)
+    _long_run(gp, 50)
+    times = np.array([3.0, 8.0])
+    before = gp.predict_grid(times, GRID_DISTANCES)
+    z = np.random.default_rng(0).standard_normal((4000, 2, 3, gp.n_features))
+    draws_cov = gp.sample_grid(times, GRID_DISTANCES, z)  # factorises Sigma
+    gp.keep_square_root()
+    assert gp.posterior_form == "root" and not hasattr(gp, "cov_")
+    after = gp.predict_grid(times, GRID_DISTANCES)
+    np.testing.assert_allclose(before[0], after[0], atol=1e-12)
+    np.testing.assert_allclose(before[1], after[1], atol=1e-12)
+    draws_root = gp.sample_grid(times, GRID_DISTANCES, z)
+    for draws in (draws_cov, draws_root):  # the same law: mean and variance of the draws
+        np.testing.assert_allclose(draws.mean(0), after[0], atol=4 * np.sqrt(after[1].max() / 4000))
+        np.testing.assert_allclose(draws.var(0), after[1], rtol=0.15, atol=1e-6)
+    _long_run(gp, 20)  # and it keeps learning in the root form
+    assert gp.n_observations.sum() > 0

@@ -16,7 +16,7 @@ The model. Per (replicate, position), the latent function is the additive GP of 
 
 ``f(t, d) = c + phi(t, d)^T w``,  ``w ~ N(0, Lambda)``,  ``P(y = 1 | f) = Phi(f)`` (probit).
 
-The posterior over ``w`` is kept Gaussian, ``N(mu, Sigma)`` with ``Sigma = R R^T``, and each trial
+The posterior over ``w`` is kept Gaussian, ``N(mu, Sigma)``, and each trial
 is absorbed by assumed-density filtering (ADF; Minka 2001; the one-site probit moments of
 Rasmussen & Williams 2006, Sec. 3.6): the tilted distribution ``Phi(s f) N(w | mu, Sigma)`` is
 replaced by the Gaussian with the same mean and covariance, which in closed form is, with
@@ -26,9 +26,8 @@ replaced by the Gaussian with the same mean and covariance, which in closed form
 ``mu <- mu + s r Sigma phi / sqrt(1 + v)``,
 ``Sigma <- Sigma - kappa Sigma phi phi^T Sigma / (1 + v)``,  ``kappa = r (z + r)`` in ``(0, 1)``.
 
-The covariance step is applied to the square root ``R`` (Potter's form, as in
-:class:`~engage.surrogates.hilbert.gaussian.HilbertGP`), so ``Sigma`` stays positive
-semi-definite to rounding.
+The covariance step is applied to ``Sigma`` itself or to a square root ``R`` (Potter's form),
+as :class:`~engage.surrogates.hilbert.engine.BasisSurrogate` keeps it (``posterior_form``).
 ADF is one pass of expectation propagation without the revisits: it depends on the order of the
 trials (kept: :meth:`BernoulliHilbertGP.set_hyperparameters` replays them in their original order)
 and its posterior is close to, not equal to, the exact one. Measured in predictive probability
@@ -117,16 +116,16 @@ class BernoulliHilbertGP(BasisSurrogate):
     """``B x P`` probit GP classifiers in the reduced-rank Hilbert basis, updated online by ADF.
 
     Per model (see the module docstring) ``f(t, d) = c + phi(t, d)^T w``, ``w ~ N(0, Lambda)``,
-    ``P(y = 1 | f) = Phi(f)``. The Gaussian posterior ``N(mu, R R^T)`` absorbs a trial ``(phi, y)``
-    by moment matching: with ``a = R^T phi``, ``v = a^T a``, ``w = R a = Sigma phi``, ``m = c +
-    phi^T mu``, ``s = 2 y - 1``, ``z = s m / sqrt(1 + v)``, ``r = N(z) / Phi(z)``,
-    ``kappa = r (z + r)`` and ``beta = kappa / (1 + v)``:
+    ``P(y = 1 | f) = Phi(f)``. The Gaussian posterior ``N(mu, Sigma)`` absorbs a trial ``(phi,
+    y)`` by moment matching: with ``w = Sigma phi``, ``v = phi^T w``, ``m = c + phi^T mu``,
+    ``s = 2 y - 1``, ``z = s m / sqrt(1 + v)``, ``r = N(z) / Phi(z)``, ``kappa = r (z + r)`` and
+    ``beta = kappa / (1 + v)``:
 
-    ``mu <- mu + w s r / sqrt(1 + v)``,
-    ``R <- R - g w a^T`` with ``g = beta / (1 + sqrt(1 - beta v))``,
+    ``mu <- mu + w s r / sqrt(1 + v)``,  ``Sigma <- Sigma - beta w w^T``
 
-    which is ``Sigma <- Sigma - beta w w^T`` (``2 g - g^2 v = beta``): ``O(M^2)`` per trial, batched
-    over every active replicate (each one updates the model of the position it chose). The
+    (in the root form, ``R <- R - g w a^T`` with ``a = R^T phi``, ``g = beta / (1 + sqrt(1 -
+    beta v))``, the same step since ``2 g - g^2 v = beta``): ``O(M^2)`` per trial, batched over
+    every active replicate (each one updates the model of the position it chose). The
     sequential predictive log-probabilities ``log Phi(z)`` add up to the ADF approximation of the
     log evidence, :attr:`log_evidence`.
 
@@ -181,11 +180,8 @@ class BernoulliHilbertGP(BasisSurrogate):
         self._reset_to_prior()
 
     def _reset_to_prior(self) -> None:
-        k, m = self.hp_.shape[0], self.basis_.n_features
-        scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
-        self.root_ = torch.diag_embed(scale).contiguous()
-        self.mean_ = torch.zeros(k, m, dtype=DTYPE)
-        self.log_evidence_ = torch.zeros(k, dtype=DTYPE)
+        self._set_prior()
+        self.log_evidence_ = torch.zeros(self.hp_.shape[0], dtype=DTYPE)
 
     @property
     def log_evidence(self) -> NDArray[np.float64]:
@@ -217,44 +213,28 @@ class BernoulliHilbertGP(BasisSurrogate):
     ) -> None:
         """One ADF step for each of the models ``flat`` (distinct), batched.
 
-        Rows are processed in blocks of ~1 MB of ``R`` so each block stays in cache.
+        ``kappa = r (z + r) / (1 + v)`` and ``step = s r / sqrt(1 + v)``
+        (:meth:`~engage.surrogates.hilbert.engine.BasisSurrogate._rank_one_step`).
         """
         idx = torch.from_numpy(flat)
-        phi = self.basis_.features(torch.from_numpy(t), torch.from_numpy(d))
+        phi = self._features(t, d)
         sign = torch.from_numpy(2.0 * yv - 1.0)
         c = self.hp_[:, 5].index_select(0, idx)
         mean_f = c + (phi * self.mean_.index_select(0, idx)).sum(-1)
-        m = self.basis_.n_features
-        block = max(8, (1 << 17) // (m * m))
-        # One reused buffer: a fresh ~1 MB tensor per block is a new mmap, page-faulted on every
-        # call.
-        buffer = torch.empty(min(block, len(flat)), m, m, dtype=DTYPE)
-        ws, betas, steps, log_cdfs = [], [], [], []
-        for start in range(0, len(flat), block):
-            sl = slice(start, start + block)
-            rows = idx[sl]
-            root = torch.index_select(self.root_, 0, rows, out=buffer[: len(rows)])
-            a = torch.bmm(phi[sl].unsqueeze(1), root)  # (R^T phi)^T
-            w = torch.bmm(root, a.transpose(1, 2))  # Sigma phi
-            v = (a * a).sum((1, 2))
+        log_cdfs: list[Tensor] = []
+
+        def moments(v: Tensor) -> tuple[Tensor, Tensor]:
             sd = torch.sqrt(1.0 + v)
-            z = sign[sl] * mean_f[sl] / sd
+            z = sign * mean_f / sd
             log_cdf = torch.special.log_ndtr(z)
             ratio, kappa = _probit_moments(z, log_cdf)
-            beta = kappa / (1.0 + v)
-            g = beta / (1.0 + torch.sqrt(1.0 - beta * v))
-            root.baddbmm_(w * g[:, None, None], a, alpha=-1.0)
-            self.root_.index_copy_(0, rows, root)
-            ws.append(w.squeeze(-1))
-            betas.append(beta)
-            steps.append(sign[sl] * ratio / sd)
             log_cdfs.append(log_cdf)
-        w, beta, step, log_cdf = (torch.cat(x) for x in (ws, betas, steps, log_cdfs))
-        self.mean_.index_add_(0, idx, w * step.unsqueeze(-1))
-        self.log_evidence_.index_add_(0, idx, log_cdf)
+            return kappa / (1.0 + v), sign * ratio / sd
+
+        w, beta = self._rank_one_step(idx, phi, moments)
+        self.log_evidence_.index_add_(0, idx, log_cdfs[0])
         if update_grids:
-            for grid in self._grids.values():
-                grid.update(idx, w, beta, self.basis_.m_time)
+            self._update_grids(idx, w, beta)
 
     def _replay(self) -> None:
         """Rebuild every posterior from the prior by ADF over the stored trials, in order.
@@ -274,8 +254,7 @@ class BernoulliHilbertGP(BasisSurrogate):
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
                 rows = by_step[lo:hi]
                 self._adf_step(flat[rows], t[rows], d[rows], yv[rows], update_grids=False)
-        for grid in self._grids.values():
-            grid.rebuild(self.root_, self.basis_.m_time)
+        self._rebuild_grids()
 
     def _rebuild(self) -> None:
         """Re-run ADF over every model's trials in their order, under the current ``hp_``.

@@ -12,6 +12,7 @@ subclass learns (``_start``, ``_observe``, ``_set_hyperparameters``) and keeps t
 from __future__ import annotations
 
 from abc import abstractmethod
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -36,7 +37,11 @@ from engage.surrogates.hilbert.basis import (
 from engage.surrogates.hilbert.sizing import BasisSpec
 from engage.surrogates.hilbert.statistics import hyperparameter_tensor, tensor_to_hyperparameters
 
-__all__ = ["BasisSurrogate", "WeightGridCache"]
+__all__ = ["POSTERIOR_FORMS", "BasisSurrogate", "WeightGridCache"]
+
+
+#: How a weight posterior's covariance is kept (:attr:`BasisSurrogate.posterior_form`).
+POSTERIOR_FORMS = ("covariance", "root")
 
 
 class WeightGridCache:
@@ -52,11 +57,6 @@ class WeightGridCache:
         self.phi_d = phi_d
         self.v: Tensor | None = None
 
-    def rebuild(self, root: Tensor, m_time: int) -> None:
-        """Recompute ``v`` from the square roots ``R`` (``K x M x M``), ``O(K G m_d M)``."""
-        rows = torch.matmul(self.phi_d, root[:, m_time:, :])
-        self.v = (rows * rows).sum(-1)
-
     def update(self, idx: Tensor, w: Tensor, kappa: Tensor, m_time: int) -> None:
         """Apply ``Sigma -= kappa w w'`` of models ``idx`` to their cached variances."""
         wd_grid = w[:, m_time:] @ self.phi_d.T
@@ -67,10 +67,21 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     """``B x P`` Gaussian weight posteriors on one Hilbert basis, flattened to ``K = B P`` rows.
 
     Each model ``k = b P + p`` has a posterior ``N(mu, Sigma)`` over the weights, kept as
-    ``mean_`` (``mu``, ``K x M``) and a square root ``root_`` (``R``, ``K x M x M``,
-    ``Sigma = R R^T``), a constant ``c = hp_[:, 5]`` and the distance-grid caches ``_grids``
-    (:class:`WeightGridCache`, the ``max_cached_grids`` most recently used). Trials are logged
-    in order (:meth:`_log_trials`) for :meth:`training_data` and for rebuilds.
+    ``mean_`` (``mu``, ``K x M``) and, by :attr:`posterior_form`, either the covariance itself
+    (``"covariance"``, the default: ``cov_``, ``K x M x M``) or a square root (``"root"``:
+    ``root_``, ``Sigma = R R^T``), with a constant ``c = hp_[:, 5]`` and the distance-grid caches
+    ``_grids`` (:class:`WeightGridCache`, the ``max_cached_grids`` most recently used). Trials are
+    logged in order (:meth:`_log_trials`) for :meth:`training_data` and for rebuilds.
+
+    Both forms absorb a trial by the same rank-1 step (:meth:`_rank_one_step`,
+    ``Sigma -= kappa w w^T``, ``mu += step w``, ``w = Sigma phi``; the engine's likelihood gives
+    ``kappa`` and ``step``). The covariance form reads and writes ``Sigma`` directly: one
+    matrix-vector product per trial, and a grid prediction reads only the ``m_t x M`` time rows
+    of ``Sigma``. The root form (Potter's step, ``R -= g w a^T``) needs two products per trial and
+    all ``M x M`` entries of ``R`` per prediction, but keeps ``R``, which a weight-space sampler
+    (:meth:`sample_grid`) multiplies by its normals every step; in the covariance form
+    :meth:`sample_grid` factorises ``Sigma`` each call. Thompson sampling therefore asks for the
+    root form (:meth:`keep_square_root`); every other strategy runs on the covariance form.
 
     Args:
         hyperparameters: Initial hyperparameters of every model (kept as
@@ -85,6 +96,9 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
 
     #: Number of distance grids whose variance caches are kept up to date.
     max_cached_grids = 4
+
+    #: ``"covariance"`` (keep ``Sigma``) or ``"root"`` (keep ``R``, ``Sigma = R R^T``).
+    posterior_form: str = "covariance"
 
     def __init__(
         self,
@@ -116,12 +130,60 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         self.n_ = np.zeros(k, dtype=np.int64)
         self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []
         self._grids: GridCaches[WeightGridCache] = GridCaches(self.max_cached_grids)
+        self._gather_buffer: Tensor | None = None
+        self._last_time_features: tuple[NDArray, Tensor] | None = None
         return k
+
+    def __getstate__(self) -> dict:
+        """The attributes less the scratch space (the gather buffer, the last time features)."""
+        state = dict(self.__dict__)
+        state.pop("_gather_buffer", None)
+        state.pop("_last_time_features", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore the attributes; the scratch space starts empty."""
+        self.__dict__.update(state)
+        if "basis_" in state:
+            self._gather_buffer = None
+            self._last_time_features = None
+
+    def _time_features(self, t: NDArray[np.float64]) -> Tensor:
+        """``phi^t(t)``; the last result is reused for the same times (never modify it).
+
+        A step of Algorithm 1 predicts at the replicates' times and then observes at the same
+        times: one evaluation serves both.
+        """
+        last = self._last_time_features
+        if last is not None and last[0].shape == t.shape and np.array_equal(last[0], t):
+            return last[1]
+        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        self._last_time_features = (t.copy(), phi_t)
+        return phi_t
+
+    def _features(self, t: NDArray[np.float64], d: NDArray[np.float64]) -> Tensor:
+        """``phi(t, d) = [phi^t(t), phi^d(d)]`` of checked trials, ``n x M``."""
+        phi_d = self.basis_.distance_features(torch.from_numpy(d))
+        return torch.cat([self._time_features(t), phi_d], dim=-1)
 
     @property
     def n_features(self) -> int:
         """``M = m_t + m_d``, the weight dimension (last axis of :meth:`sample_grid`'s ``z``)."""
         return self.basis_.n_features
+
+    def keep_square_root(self) -> None:
+        """Keep the posterior as a square root ``R`` (Potter's form) from now on.
+
+        A weight-space sampler draws ``mu + R z`` at every step, and a root kept up to date costs
+        less than factorising ``Sigma`` each time. Called before :meth:`start`, the models start
+        in the root form; after it, the current ``Sigma`` is factorised once.
+        """
+        if self.posterior_form == "root":
+            return
+        if hasattr(self, "cov_"):
+            self.root_ = self._square_root()
+            del self.cov_
+        self.posterior_form = "root"
 
     @property
     def n_observations(self) -> NDArray[np.int64]:
@@ -162,6 +224,116 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     def _rebuild(self) -> None:
         """Recompute the posteriors from the data under the current ``hp_``."""
 
+    # -- the posterior: its two forms -----------------------------------------------------
+
+    def _set_posterior(self, mean: Tensor, cov: Tensor | None, root: Tensor | None) -> None:
+        """Replace ``mu`` and ``Sigma`` (given as ``cov`` or as ``root``) and rebuild the caches."""
+        self.mean_ = mean
+        if self.posterior_form == "root":
+            self.root_ = root if root is not None else self._factor(cov)
+        else:
+            self.cov_ = cov if cov is not None else root @ root.transpose(-1, -2)
+        self._gather_buffer = None
+        self._rebuild_grids()
+
+    def _set_prior(self) -> None:
+        """Every model at its prior ``N(0, Lambda)`` (``Lambda``: the spectral densities)."""
+        k, m = self.hp_.shape[0], self.basis_.n_features
+        scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
+        mean = torch.zeros(k, m, dtype=DTYPE)
+        if self.posterior_form == "root":
+            self._set_posterior(mean, None, torch.diag_embed(scale).contiguous())
+        else:
+            self._set_posterior(mean, torch.diag_embed(scale * scale).contiguous(), None)
+
+    @staticmethod
+    def _factor(cov: Tensor) -> Tensor:
+        """A square root ``R`` of each ``Sigma`` (``R R^T = Sigma``), eigenvalues clipped at 0.
+
+        ``Sigma`` kept by rank-1 steps is positive semi-definite only to rounding (the prior
+        variances of high frequencies are tiny), so a Cholesky factorisation can fail; the
+        symmetric root ``Q diag(sqrt(max(lambda, 0))) Q^T`` cannot.
+        """
+        values, vectors = torch.linalg.eigh(0.5 * (cov + cov.transpose(-1, -2)))
+        return (vectors * values.clamp_min(0.0).sqrt().unsqueeze(-2)) @ vectors.transpose(-1, -2)
+
+    def _square_root(self) -> Tensor:
+        """``R`` with ``R R^T = Sigma``: ``root_`` itself, or a factor of ``cov_``."""
+        return self.root_ if self.posterior_form == "root" else self._factor(self.cov_)
+
+    def _rank_one_step(
+        self,
+        idx: Tensor,
+        phi: Tensor,
+        moments: Callable[[Tensor], tuple[Tensor, Tensor]],
+    ) -> tuple[Tensor, Tensor]:
+        """One rank-1 step for each of the (distinct) models ``idx`` at features ``phi``.
+
+        With ``w = Sigma phi`` and ``v = phi^T Sigma phi``, ``(kappa, step) = moments(v)`` (the
+        likelihood's part) and ``Sigma -= kappa w w^T``, ``mu += step w``. In the root form,
+        ``a = R^T phi``, ``w = R a`` and ``R -= g w a^T`` with ``g = kappa / (1 + sqrt(1 - kappa
+        v))`` (Potter), which is the same ``Sigma`` step. The grid caches are not touched.
+
+        Returns:
+            ``w`` (``n x M``) and ``kappa`` (``n``).
+        """
+        n, m = len(idx), self.basis_.n_features
+        buffer = self._gather_buffer
+        if buffer is None or buffer.shape[0] < n:
+            # One reused buffer: a fresh one per call is a new mmap, page-faulted every time.
+            buffer = self._gather_buffer = torch.empty(n, m, m, dtype=DTYPE)
+        if self.posterior_form == "root":
+            root = torch.index_select(self.root_, 0, idx, out=buffer[:n])
+            a = torch.bmm(phi.unsqueeze(1), root)  # (R^T phi)^T
+            w = torch.bmm(a, root.transpose(1, 2))  # (R a)^T = (Sigma phi)^T
+            v = (a * a).sum((1, 2))
+            kappa, step = moments(v)
+            g = kappa / (1.0 + torch.sqrt((1.0 - kappa * v).clamp_min(0.0)))
+            root.baddbmm_(w.transpose(1, 2) * g[:, None, None], a, alpha=-1.0)
+            self.root_.index_copy_(0, idx, root)
+        else:
+            cov = torch.index_select(self.cov_, 0, idx, out=buffer[:n])
+            w = torch.bmm(phi.unsqueeze(1), cov)  # (Sigma phi)^T, Sigma symmetric
+            v = (w.squeeze(1) * phi).sum(-1)
+            kappa, step = moments(v)
+            cov.baddbmm_(w.transpose(1, 2) * kappa[:, None, None], w, alpha=-1.0)
+            self.cov_.index_copy_(0, idx, cov)
+        w = w.squeeze(1)
+        self.mean_.index_add_(0, idx, w * step.unsqueeze(-1))
+        return w, kappa
+
+    def _update_grids(self, idx: Tensor, w: Tensor, kappa: Tensor) -> None:
+        """Apply the steps ``Sigma -= kappa w w^T`` of models ``idx`` to every grid cache."""
+        for grid in self._grids.values():
+            grid.update(idx, w, kappa, self.basis_.m_time)
+
+    def _quadratic(self, phi: Tensor, *, joint: bool) -> Tensor:
+        """``phi Sigma phi^T`` per model: its diagonal or the whole matrix.
+
+        ``phi`` is ``B x P x n x M`` (or ``n x M``, shared); the result ``B x P x n`` (diagonal)
+        or ``B x P x n x n`` (``joint``).
+        """
+        b, p, m = self.n_replicates, self.n_positions, self.n_features
+        if self.posterior_form == "root":
+            rows = phi @ self.root_.view(b, p, m, m)
+            return rows @ rows.transpose(-1, -2) if joint else (rows * rows).sum(-1)
+        left = phi @ self.cov_.view(b, p, m, m)
+        return left @ phi.transpose(-1, -2) if joint else (left * phi).sum(-1)
+
+    def _distance_variance(self, phi_d: Tensor) -> Tensor:
+        """``Phi^d_g Sigma_dd Phi^d_g'`` of every model at grid features ``phi_d``: ``K x G``."""
+        m_t = self.basis_.m_time
+        if self.posterior_form == "root":
+            rows = torch.matmul(phi_d, self.root_[:, m_t:, :])
+            return (rows * rows).sum(-1)
+        left = torch.matmul(phi_d, self.cov_[:, m_t:, m_t:])
+        return (left * phi_d).sum(-1)
+
+    def _rebuild_grids(self) -> None:
+        """Recompute every grid cache from the posterior, ``O(K G m_d M)``."""
+        for grid in self._grids.values():
+            grid.v = self._distance_variance(grid.phi_d)
+
     # -- prediction ----------------------------------------------------------------------------
 
     def _grid(self, distances: NDArray[np.float64]) -> WeightGridCache:
@@ -170,7 +342,7 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             grid = WeightGridCache(
                 distances.copy(), self.basis_.distance_features(torch.from_numpy(distances))
             )
-            grid.rebuild(self.root_, self.basis_.m_time)
+            grid.v = self._distance_variance(grid.phi_d)
             self._grids.add(distances, grid)
         return grid
 
@@ -184,43 +356,49 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     def _grid_moments(self, t: NDArray, d: NDArray) -> tuple[Tensor, Tensor]:
         """Mean and variance tensors ``B x P x G`` on checked inputs (see :meth:`_predict_grid`)."""
         grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates, self.n_positions, self.n_features, self.basis_.m_time
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        b, p, m_t = self.n_replicates, self.n_positions, self.basis_.m_time
+        phi_t = self._time_features(t)
         mean = self._grid_mean(phi_t, grid)
-        root = self.root_.view(b, p, m, m)
-        u = torch.matmul(phi_t.view(b, 1, 1, m_t), root[..., :m_t, :])  # (R_t^T phi^t)^T
-        rd_u = torch.matmul(root[..., m_t:, :], u.transpose(-1, -2)).squeeze(-1)
-        var = (u * u).sum(-1) + 2.0 * rd_u @ grid.phi_d.T + grid.v.view(b, p, -1)
-        return mean, var.clamp_min_(0.0)
+        phi_k = phi_t.repeat_interleave(p, 0).unsqueeze(1)  # K x 1 x m_t
+        if self.posterior_form == "root":
+            u = torch.bmm(phi_k, self.root_[:, :m_t, :])  # (R_t^T phi^t)^T
+            cross = torch.bmm(u, self.root_[:, m_t:, :].transpose(1, 2)).squeeze(1)  # R_d u
+            time_var = (u * u).sum((1, 2)).unsqueeze(-1)
+        else:
+            rows = torch.bmm(phi_k, self.cov_[:, :m_t, :]).squeeze(1)  # phi^t' [S_tt S_td]
+            time_var = (rows[:, :m_t] * phi_k.squeeze(1)).sum(-1, keepdim=True)
+            cross = rows[:, m_t:]  # S_dt phi^t
+        var = time_var + 2.0 * cross @ grid.phi_d.T + grid.v
+        return mean, var.view(b, p, -1).clamp_min_(0.0)
 
     def _predict_grid(
         self, t: NDArray[np.float64], d: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Posterior mean and latent variance at ``(time_h[b], distances_m[g])``, ``B x P x G``.
 
-        With ``u = R_t^T phi^t(t_b)`` (``R_t``, ``R_d``: the time and distance rows of ``R``),
-        ``var_g = |u|^2 + 2 (R_d u) . Phi^d_g + Phi^d_g Sigma_dd Phi^d_g'``, the last term from the
-        grid's cache: ``O(M^2 + G m_d)`` per model instead of ``O(G M^2)``.
+        ``var_g = phi^t' S_tt phi^t + 2 (S_dt phi^t) . Phi^d_g + Phi^d_g S_dd Phi^d_g'``, the last
+        term from the grid's cache: ``O(m_t M + G m_d)`` per model instead of ``O(G M^2)`` (the
+        root form: ``u = R_t^T phi^t``, ``S_dt phi^t = R_d u``, ``O(M^2 + G m_d)``).
         """
         mean, var = self._grid_moments(t, d)
         return mean.numpy(), var.numpy()
 
-    def _grid_root(self, t: NDArray[np.float64], grid: WeightGridCache) -> tuple[Tensor, Tensor]:
-        """``phi^t(t_b)`` (``B x m_t``) and ``Phi_g R`` (``B x P x G x M``)."""
-        b, p, m_t = self.n_replicates, self.n_positions, self.basis_.m_time
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
-        root = self.root_.reshape(b, p, self.n_features, self.n_features)
-        time_rows = torch.matmul(phi_t.reshape(b, 1, 1, m_t), root[..., :m_t, :])
-        dist_rows = torch.matmul(grid.phi_d, root[..., m_t:, :])
-        return phi_t, time_rows + dist_rows
+    def _grid_features(self, t: NDArray[np.float64], grid: WeightGridCache) -> Tensor:
+        """``Phi_g = [phi^t(t_b), Phi^d_g]`` of each replicate's grid, ``B x 1 x G x M``."""
+        phi_t = self._time_features(t)
+        n_grid = grid.phi_d.shape[0]
+        time_part = phi_t.unsqueeze(1).expand(-1, n_grid, -1)
+        dist_part = grid.phi_d.unsqueeze(0).expand(len(t), -1, -1)
+        return torch.cat([time_part, dist_part], dim=-1).unsqueeze(1)
 
     def _joint_grid(
         self, t: NDArray[np.float64], d: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Mean ``B x P x G`` and joint covariance ``Phi_g Sigma Phi_g^T`` (``B x P x G x G``)."""
         grid = self._grid(d)
-        phi_t, rows = self._grid_root(t, grid)
-        cov = rows @ rows.transpose(-1, -2)
+        phi_g = self._grid_features(t, grid)
+        cov = self._quadratic(phi_g, joint=True)
+        phi_t = phi_g[:, 0, 0, : self.basis_.m_time]
         return self._grid_mean(phi_t, grid).numpy(), cov.numpy()
 
     def sample_grid(
@@ -230,6 +408,9 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         z: ArrayLike | Tensor,
     ) -> NDArray[np.float64]:
         """Joint posterior draws on the grid, in weight space: ``f = c + Phi_g (mu + R z)``.
+
+        ``R`` is ``root_`` in the root form; in the covariance form a square root of ``Sigma`` is
+        computed each call (:meth:`keep_square_root` avoids that for a sampler).
 
         Args:
             time_h: ``B`` times.
@@ -249,9 +430,9 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         z_t = torch.as_tensor(z, dtype=DTYPE)
         if z_t.shape[-3:] != (b, p, m):
             raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
-        root = self.root_.reshape(b, p, m, m)
+        root = self._square_root().reshape(b, p, m, m)
         weights = self.mean_.reshape(b, p, m) + (root @ z_t.unsqueeze(-1)).squeeze(-1)
-        phi_t = self.basis_.time_features(torch.from_numpy(t))
+        phi_t = self._time_features(t)
         c = self.hp_[:, 5].reshape(b, p, 1)
         time_part = (weights[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
         return (c + time_part + weights[..., m_t:] @ grid.phi_d.T).numpy()
@@ -260,29 +441,26 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         xt = torch.from_numpy(x)
         return self.basis_.features(xt[..., 0], xt[..., 1])
 
-    def _point_mean_rows(self, x: NDArray[np.float64]) -> tuple[Tensor, Tensor]:
-        phi = self._point_features(x)
+    def _point_mean(self, phi: Tensor) -> Tensor:
         b, p, m = self.n_replicates, self.n_positions, self.n_features
-        mean = self.hp_[:, 5].reshape(b, p, 1) + (phi @ self.mean_.reshape(b, p, m, 1)).squeeze(-1)
-        rows = phi @ self.root_.reshape(b, p, m, m)
-        return mean, rows
+        return self.hp_[:, 5].reshape(b, p, 1) + (phi @ self.mean_.reshape(b, p, m, 1)).squeeze(-1)
 
     def _predict_points(
         self, x: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Marginal mean and latent variance at ``x`` (``B x P x n x 2``): ``B x P x n`` each."""
-        mean, rows = self._point_mean_rows(x)
-        return mean.numpy(), (rows * rows).sum(-1).numpy()
+        phi = self._point_features(x)
+        return self._point_mean(phi).numpy(), self._quadratic(phi, joint=False).numpy()
 
     def _joint_points(
         self, x: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Joint posterior at ``x`` (``B x P x q x 2``): mean ``B x P x q``, cov ``B x P x q x q``.
 
-        ``cov = (Phi R)(Phi R)^T`` per model.
+        ``cov = Phi Sigma Phi^T`` per model.
         """
-        mean, rows = self._point_mean_rows(x)
-        return mean.numpy(), (rows @ rows.transpose(-1, -2)).numpy()
+        phi = self._point_features(x)
+        return self._point_mean(phi).numpy(), self._quadratic(phi, joint=True).numpy()
 
     # -- data ----------------------------------------------------------------------------------
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from torch import Tensor
 
 from engage.surrogates.checks import Trials
 from engage.surrogates.hilbert.basis import DTYPE, FITTED_BASIS, PAPER_BASIS
@@ -29,16 +30,17 @@ class HilbertGP(BasisSurrogate):
     """``B x P`` reduced-rank additive GPs in weight space (Solin & Särkkä 2020), batched.
 
     Per model, features ``phi(t, d) = [phi^t(t), phi^d(d)]`` (see the module docstring) and prior
-    ``w ~ N(0, Lambda)``; the posterior ``N(mu, Sigma)`` is kept as ``mu`` and a square root
-    ``R`` (``Sigma = R R^T``), updated per trial by Potter's square-root (Kalman) step
+    ``w ~ N(0, Lambda)``; the posterior ``N(mu, Sigma)`` is updated per trial by the Kalman step
 
-    ``a = R^T phi``, ``beta = sigma^2 + a^T a``, ``w = R a = Sigma phi``,
-    ``mu += w (y - c - phi^T mu) / beta``,
-    ``R -= w a^T / (beta + sqrt(sigma^2 beta))``,
+    ``w = Sigma phi``, ``beta = sigma^2 + phi^T w``,
+    ``mu += w (y - c - phi^T mu) / beta``,  ``Sigma -= w w^T / beta``,
 
-    which is ``Sigma -= w w^T / beta``, Eqs 5-6 of the paper in weight space. Predictions are
-    ``mean = c + phi^T mu`` and ``var = |R^T phi|^2``; on a distance grid at one time per replicate
-    they cost ``O(M^2 + G m_d)`` per model (:meth:`predict_grid`, with the per-grid cache
+    Eqs 5-6 of the paper in weight space. ``Sigma`` is kept as it is (the default covariance
+    form) or as a square root ``R`` updated by Potter's step ``R -= w a^T / (beta +
+    sqrt(sigma^2 beta))``, ``a = R^T phi`` (the root form, which Thompson sampling asks for:
+    :meth:`keep_square_root`). Predictions are ``mean = c + phi^T mu`` and ``var = phi^T Sigma
+    phi``; on a distance grid at one time per replicate they cost ``O(m_t M + G m_d)`` per model
+    (:meth:`predict_grid`, with the per-grid cache
     :class:`~engage.surrogates.hilbert.engine.WeightGridCache`) instead of ``O(G M^2)``.
     Thompson samples are ``Phi_g (mu + R z)`` (:meth:`sample_grid`).
 
@@ -88,36 +90,23 @@ class HilbertGP(BasisSurrogate):
     def _observe(self, trials: Trials) -> None:
         """Add trial ``(time_h[b], distance_m[b]) -> y[b]`` to model ``(b, position[b])``.
 
-        One Potter step per active replicate, all replicates in a few batched operations.
+        One Kalman step per active replicate, all replicates in a few batched operations:
+        ``kappa = 1 / beta``, ``step = (y - c - phi^T mu) / beta``
+        (:meth:`~engage.surrogates.hilbert.engine.BasisSurrogate._rank_one_step`).
         """
         flat, t, d, yv = self._log_trials(trials)
         idx = torch.from_numpy(flat)
-        phi = self.basis_.features(torch.from_numpy(t), torch.from_numpy(d))
-        y_t = torch.from_numpy(yv)
+        phi = self._features(t, d)
         hp = self.hp_.index_select(0, idx)
-        noise, c = hp[:, 4], hp[:, 5]
-        # Potter steps in blocks of ~1 MB of R, so each block stays in cache across its passes.
-        m = self.basis_.n_features
-        block = max(8, (1 << 17) // (m * m))
-        ws, betas = [], []
-        for start in range(0, len(flat), block):
-            sl = slice(start, start + block)
-            root = self.root_.index_select(0, idx[sl])
-            a = torch.bmm(phi[sl].unsqueeze(1), root)  # (R^T phi)^T
-            w = torch.bmm(root, a.transpose(1, 2))  # Sigma phi
-            beta = noise[sl] + (a * a).sum((1, 2))
-            gamma = 1.0 / (beta + torch.sqrt(noise[sl] * beta))
-            root.baddbmm_(w * gamma[:, None, None], a, alpha=-1.0)
-            self.root_.index_copy_(0, idx[sl], root)
-            ws.append(w.squeeze(-1))
-            betas.append(beta)
-        w = torch.cat(ws) if len(ws) > 1 else ws[0]
-        inv_beta = 1.0 / (torch.cat(betas) if len(betas) > 1 else betas[0])
-        resid = y_t - c - (phi * self.mean_.index_select(0, idx)).sum(-1)
-        self.mean_.index_add_(0, idx, w * (resid * inv_beta).unsqueeze(-1))
-        m_time = self.basis_.m_time
-        for grid in self._grids.values():
-            grid.update(idx, w, inv_beta, m_time)
+        noise = hp[:, 4]
+        resid = torch.from_numpy(yv) - hp[:, 5] - (phi * self.mean_.index_select(0, idx)).sum(-1)
+
+        def moments(v: Tensor) -> tuple[Tensor, Tensor]:
+            inv_beta = 1.0 / (noise + v)
+            return inv_beta, resid * inv_beta
+
+        w, kappa = self._rank_one_step(idx, phi, moments)
+        self._update_grids(idx, w, kappa)
 
     def sufficient_statistics(self) -> SufficientStatistics:
         """The sufficient statistics of every model (batch ``B x P``), brought up to date."""
@@ -160,30 +149,30 @@ class HilbertGP(BasisSurrogate):
         self.sum_y_.index_add_(0, idx, y_t)
 
     def _rebuild_posterior(self, *, from_prior: bool = False) -> None:
-        """Rebuild ``R`` and ``mu`` exactly from the statistics, ``O(M^3)`` per model.
+        """Rebuild ``Sigma`` (or ``R``) and ``mu`` exactly from the statistics, ``O(M^3)`` a model.
 
         With ``A_v = I + D G D / sigma^2 = L L^T``: ``Sigma = D A_v^-1 D = (D L^-T)(D L^-T)^T`` and
         ``mu = Sigma (Phi^T y - c Phi^T 1) / sigma^2``.
         """
-        k, m = self.hp_.shape[0], self.basis_.n_features
-        scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
         if from_prior:
-            self.root_ = torch.diag_embed(scale)
-            self.mean_ = torch.zeros(k, m, dtype=DTYPE)
+            self._set_prior()
+            return
+        self._flush()
+        m = self.basis_.n_features
+        scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
+        noise, c = self.hp_[:, 4], self.hp_[:, 5]
+        a = scale.unsqueeze(-1) * self.gram_ * (scale / noise.unsqueeze(-1)).unsqueeze(-2)
+        a.diagonal(dim1=-2, dim2=-1).add_(1.0)
+        chol = torch.linalg.cholesky(a)
+        eye = torch.eye(m, dtype=DTYPE).expand(len(a), m, m)
+        inv_chol_t = torch.linalg.solve_triangular(chol, eye, upper=False).transpose(-1, -2)
+        root = (scale.unsqueeze(-1) * inv_chol_t).contiguous()
+        rhs = (self.phi_y_ - c.unsqueeze(-1) * self.phi_one_) / noise.unsqueeze(-1)
+        mean = torch.bmm(root, torch.bmm(root.transpose(-1, -2), rhs.unsqueeze(-1))).squeeze(-1)
+        if self.posterior_form == "root":
+            self._set_posterior(mean, None, root)
         else:
-            self._flush()
-            noise, c = self.hp_[:, 4], self.hp_[:, 5]
-            a = scale.unsqueeze(-1) * self.gram_ * (scale / noise.unsqueeze(-1)).unsqueeze(-2)
-            a.diagonal(dim1=-2, dim2=-1).add_(1.0)
-            chol = torch.linalg.cholesky(a)
-            eye = torch.eye(m, dtype=DTYPE).expand(k, m, m)
-            inv_chol_t = torch.linalg.solve_triangular(chol, eye, upper=False).transpose(-1, -2)
-            self.root_ = (scale.unsqueeze(-1) * inv_chol_t).contiguous()
-            rhs = (self.phi_y_ - c.unsqueeze(-1) * self.phi_one_) / noise.unsqueeze(-1)
-            tmp = torch.bmm(self.root_.transpose(-1, -2), rhs.unsqueeze(-1))
-            self.mean_ = torch.bmm(self.root_, tmp).squeeze(-1)
-        for grid in self._grids.values():
-            grid.rebuild(self.root_, self.basis_.m_time)
+            self._set_posterior(mean, (root @ root.transpose(-1, -2)).contiguous(), None)
 
     def _rebuild(self) -> None:
         self._rebuild_posterior()
