@@ -25,6 +25,7 @@ from botorch.models.model import Model
 from botorch.posteriors.gpytorch import GPyTorchPosterior
 from gpytorch.distributions import MultivariateNormal
 from linear_operator import to_linear_operator
+from linear_operator.operators import DiagLinearOperator
 from torch import Tensor
 
 from engage.errors import InputDataError
@@ -104,8 +105,11 @@ class SurrogateModel(Model):
                 )  # B x P x G
                 mean = torch.as_tensor(mean).permute(2, 0, 1).unsqueeze(-1).to(X)
                 var = torch.as_tensor(var).permute(2, 0, 1).clamp_min(1e-12).to(X)
+                # a diagonal operator: a dense 1 x 1 covariance would be Cholesky-factorised
+                # by torch's MultivariateNormal at construction, G x B x P times per call
                 return self._wrap(
-                    MultivariateNormal(mean, var[..., None, None]), posterior_transform
+                    MultivariateNormal(mean, DiagLinearOperator(var.unsqueeze(-1))),
+                    posterior_transform,
                 )
         n_t = int(np.prod(t_batch)) if t_batch else 1
         flat = X.reshape(n_t, B, P, q, 2).detach().to(torch.float64).numpy()
