@@ -74,9 +74,11 @@ lab: install
 	$(BIN)/python -m ipykernel install --sys-prefix --name engage --display-name "engage (.venv)" >/dev/null
 	$(BIN)/jupyter lab --notebook-dir=notebooks $(ALLOW_ROOT)
 
-## Print the benchmark of GP update paths and studies (one run, ratios to the GPyTorch rebuild).
+## Print the benchmark of GP update paths and studies (one run, ratios to the GPyTorch rebuild),
+## every study also on BENCH_AGAINST (the main issue 16 started from) with the ratio.
+BENCH_AGAINST ?= 9ffd9fa
 bench: install
-	$(BIN)/engage bench
+	$(BIN)/engage bench --against $(BENCH_AGAINST)
 
 ## Lint and check formatting with ruff.
 lint: install

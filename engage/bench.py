@@ -18,12 +18,16 @@ paths measured side by side:
 Each number is the median over ``repeats`` consecutive steps after a warm-up; ratios are to the
 rebuild measured in the same run. Run with one thread per process (``make bench`` sets it).
 
-Then whole studies (:func:`bench_study`): ``engage study`` for the paper's strategy at 300
-replicates x 60 days with the ``paper`` and the ``fitted`` preset (refitted every day) -- the
-labels ``paper-mixed:preset=paper`` and ``paper-mixed:preset=fitted`` -- each in
-its own process tree (one worker per core), timed end to end, with trials per second and the
-peak memory of the whole tree (the sum of every process's proportional set size, sampled every
-0.25 s).
+Then whole studies (:func:`bench_study`): ``engage study`` at 300 replicates x 60 days for the
+paper's strategy with the ``paper`` and the ``fitted`` preset (refitted every day) and every other
+strategy of the report (:data:`DEFAULT_STUDIES`), each in its own process tree (one worker per
+core), timed end to end, with trials per second, the peak memory of the whole tree (the sum of
+every process's proportional set size, sampled every 0.25 s) and the success rate.
+
+``--against REV`` (``make bench`` passes the main this work started from) runs each study on
+that revision's ``engage`` too, just before this one's, in the same environment, and prints both
+with their ratio (:func:`format_comparison_table`): on a shared machine, wall times from
+different runs differ by more than the changes being measured.
 """
 
 from __future__ import annotations
@@ -40,12 +44,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
+
+from engage.errors import ConfigError
 
 __all__ = [
+    "DEFAULT_STUDIES",
     "BenchRow",
     "StudyBench",
     "bench_study",
     "bench_update_paths",
+    "checkout_engage",
+    "format_comparison_table",
     "format_study_table",
     "format_table",
     "main",
@@ -223,6 +233,8 @@ class StudyBench:
         seconds: Wall time of ``engage study``, process start to exit.
         trials: Approaches simulated.
         peak_memory_bytes: Peak physical memory of the study's process tree (summed PSS).
+        success_rate: Share of the approaches that succeeded (two versions of the code should
+            agree to within the study's Monte Carlo error).
     """
 
     strategy: str
@@ -232,6 +244,7 @@ class StudyBench:
     seconds: float
     trials: int
     peak_memory_bytes: int
+    success_rate: float = float("nan")
 
     @property
     def trials_per_second(self) -> float:
@@ -264,6 +277,7 @@ def bench_study(
     n_days: int = 60,
     workers: int | None = None,
     seed: int = 0,
+    code: str | Path | None = None,
 ) -> StudyBench:
     """Run ``engage study`` in a fresh process into a temporary folder; time it, sample memory.
 
@@ -274,6 +288,8 @@ def bench_study(
         n_days: Days.
         workers: Worker processes (default: one per core).
         seed: Root seed.
+        code: A folder holding another version of the ``engage`` package (see
+            :func:`checkout_engage`), put first on the study's ``PYTHONPATH``; default: this one.
 
     Returns:
         The :class:`StudyBench`.
@@ -282,6 +298,7 @@ def bench_study(
         RuntimeError: The study exited with an error (its stderr is in the message).
     """
     import psutil
+    import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     workers = workers or os.cpu_count() or 1
@@ -292,6 +309,10 @@ def bench_study(
         code = f"import sys; from engage.cli import main; sys.exit(main({argv!r}))"
         env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
         env["MKL_NUM_THREADS"] = "1"
+        if code is not None:
+            env["PYTHONPATH"] = os.pathsep.join([str(code), env.get("PYTHONPATH", "")]).rstrip(
+                os.pathsep
+            )
         start = time.perf_counter()
         child = subprocess.Popen(
             [sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True
@@ -316,11 +337,14 @@ def bench_study(
         sampler.join()
         if child.returncode != 0:
             raise RuntimeError(f"engage {' '.join(argv)} failed: {stderr.strip()[-2000:]}")
-        trials = sum(
-            pq.ParquetFile(path).metadata.num_rows
-            for path in Path(folder, "trials").rglob("*.parquet")
-        )
-    return StudyBench(strategy, n_replicates, n_days, workers, seconds, trials, peak[0])
+        trials = successes = 0
+        for path in Path(folder, "trials").rglob("*.parquet"):
+            success = pq.read_table(path, columns=["success"]).column("success")
+            trials += len(success)
+            successes += int(pc.sum(success).as_py() or 0)
+    return StudyBench(
+        strategy, n_replicates, n_days, workers, seconds, trials, peak[0], successes / trials
+    )
 
 
 def format_study_table(rows: Sequence[StudyBench]) -> str:
@@ -337,8 +361,74 @@ def format_study_table(rows: Sequence[StudyBench]) -> str:
     return "\n".join(lines)
 
 
-#: The studies ``engage bench`` times by default: the paper's strategy with both presets.
-DEFAULT_STUDIES = ("paper-mixed:preset=paper", "paper-mixed:preset=fitted")
+def checkout_engage(ref: str, into: str | Path, repository: str | Path | None = None) -> Path:
+    """Extract the ``engage`` package as it was at git revision ``ref`` into folder ``into``.
+
+    ``git archive`` of the ``engage/`` folder only: no work tree, no worktree metadata. The
+    folder can then be given to :func:`bench_study` as ``code``, so both versions run in the
+    same environment (the same torch and the same machine, minutes apart).
+
+    Args:
+        ref: A commit, branch or tag of the repository.
+        into: An existing folder; ``into/engage`` is written.
+        repository: The git repository (default: the one holding this package).
+
+    Returns:
+        ``into``.
+
+    Raises:
+        ConfigError: ``ref`` is not a revision of the repository, or it has no ``engage/``.
+    """
+    import io
+    import tarfile
+
+    repository = Path(repository or Path(__file__).resolve().parent.parent)
+    done = subprocess.run(
+        ["git", "-C", str(repository), "archive", "--format=tar", ref, "engage"],
+        capture_output=True,
+    )
+    if done.returncode != 0:
+        message = done.stderr.decode(errors="replace").strip().splitlines()
+        raise ConfigError(
+            f"--against {ref!r}: not a revision with engage/ in {repository}"
+            + (f" ({message[-1]})" if message else "")
+        )
+    with tarfile.open(fileobj=io.BytesIO(done.stdout)) as archive:
+        archive.extractall(into, filter="data")
+    return Path(into)
+
+
+def format_comparison_table(pairs: Sequence[tuple[StudyBench, StudyBench]], ref: str) -> str:
+    """Markdown: each study on ``ref`` and on this code, measured in one run, with the ratio."""
+    lines = [
+        f"| study | replicates × days | wall s ({ref}) | wall s (this) | ratio | "
+        f"trials/s ({ref}) | trials/s (this) | peak GB ({ref}) | peak GB (this) | "
+        f"success ({ref}) | success (this) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for old, new in pairs:
+        lines.append(
+            f"| {new.strategy} | {new.n_replicates} × {new.n_days} | {old.seconds:.1f} | "
+            f"{new.seconds:.1f} | {new.seconds / old.seconds:.2f}× | "
+            f"{old.trials_per_second:.0f} | {new.trials_per_second:.0f} | "
+            f"{old.peak_memory_bytes / 1e9:.2f} | {new.peak_memory_bytes / 1e9:.2f} | "
+            f"{old.success_rate:.4f} | {new.success_rate:.4f} |"
+        )
+    return "\n".join(lines)
+
+
+#: The studies ``engage bench`` times by default: the paper's strategy with both presets, then
+#: every other strategy of the report (notebook 04), on the paper preset.
+DEFAULT_STUDIES = (
+    "paper-mixed:preset=paper",
+    "paper-mixed:preset=fitted",
+    "decaying-mixed:preset=paper",
+    "ucb:preset=paper",
+    "thompson:preset=paper",
+    "paper-mixed:likelihood=bernoulli,preset=paper",
+    "random",
+    "oracle",
+)
 
 
 def main(
@@ -348,27 +438,51 @@ def main(
     n_replicates: int = 300,
     n_days: int = 60,
     workers: int | None = None,
+    against: str | None = None,
 ) -> int:
-    """Print the benchmark (``engage bench``): per-trial paths, then whole studies."""
+    """Print the benchmark (``engage bench``): per-trial paths, then whole studies.
+
+    With ``against`` (a git revision), each study runs first on that revision's ``engage``
+    (:func:`checkout_engage`) and then on this one, back to back, and the table gives both and
+    their ratio: on a shared machine only ratios measured in one run mean anything.
+    """
     import torch
 
     torch.set_num_threads(1)
     start = time.perf_counter()
-    rows = bench_update_paths(sizes, repeats)
-    print("## GP update paths: one trial, then predict 51 distances (median of", repeats, "steps)")
-    print()
-    print(format_table(rows))
-    print()
-    if studies:
-        print(f"## Whole studies: engage study, {n_replicates} replicates × {n_days} days")
-        print()
-        results = []
-        for label in studies:
-            results.append(bench_study(label, n_replicates, n_days, workers))
-            print(f"- {label}: {results[-1].seconds:.1f} s", flush=True)
-        print()
-        print(format_study_table(results))
-        print()
+    with tempfile.TemporaryDirectory(prefix="engage-against-") as old_code:
+        if against is not None:
+            checkout_engage(against, old_code)  # refused before anything is timed
+        if sizes:
+            rows = bench_update_paths(sizes, repeats)
+            print(
+                "## GP update paths: one trial, then predict 51 distances (median of",
+                repeats,
+                "steps)",
+            )
+            print()
+            print(format_table(rows))
+            print()
+        if studies:
+            print(f"## Whole studies: engage study, {n_replicates} replicates × {n_days} days")
+            print()
+            results, pairs = [], []
+            for label in tqdm(studies, desc="studies", unit="study", leave=False):
+                if against is not None:
+                    old = bench_study(label, n_replicates, n_days, workers, code=old_code)
+                    print(f"- {label} at {against}: {old.seconds:.1f} s", flush=True)
+                results.append(bench_study(label, n_replicates, n_days, workers))
+                print(f"- {label}: {results[-1].seconds:.1f} s", flush=True)
+                if against is not None:
+                    pairs.append((old, results[-1]))
+            print()
+            print(format_study_table(results))
+            print()
+            if pairs:
+                print(f"## This code against {against}, measured in this run")
+                print()
+                print(format_comparison_table(pairs, against))
+                print()
     elapsed = time.perf_counter() - start
     print(f"torch threads: {torch.get_num_threads()}; benchmark wall time {elapsed:.1f} s")
     return 0

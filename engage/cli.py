@@ -153,10 +153,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--study",
         action="append",
         metavar="LABEL",
-        help="a whole study to time, a strategy label (repeatable; default: "
-        "paper-mixed:preset=paper, paper-mixed:preset=fitted)",
+        help="a whole study to time, a strategy label (repeatable; default: the paper's "
+        "strategy with both presets and every other strategy of the report)",
     )
     p.add_argument("--no-studies", action="store_true", help="only the per-trial table")
+    p.add_argument("--no-paths", action="store_true", help="only the whole studies")
+    p.add_argument(
+        "--against",
+        metavar="REV",
+        default=None,
+        help="also run each study on git revision REV's engage, back to back, and print the "
+        "ratio (make bench: the main this work started from)",
+    )
     p.add_argument(
         "--study-replicates", type=_positive_int, default=300, help="replicates (default 300)"
     )
@@ -465,13 +473,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         studies = []
     elif not studies:
         studies = list(DEFAULT_STUDIES)
+    if args.against is not None and not studies:
+        raise ConfigError("--against compares whole studies: drop --no-studies")
     return bench_main(
-        args.sizes,
+        [] if args.no_paths else args.sizes,
         args.repeats,
         studies=studies,
         n_replicates=args.study_replicates,
         n_days=args.study_days,
         workers=args.workers,
+        against=args.against,
     )
 
 

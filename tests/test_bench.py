@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from engage.bench import bench_update_paths, format_table
@@ -66,7 +68,8 @@ def test_cli_bench_times_a_label(monkeypatch, capsys):
     assert main(["bench", "--study", "paper-mixed:preset=fitted,engine=exact"]) == 0
     assert timed == ["paper-mixed:preset=fitted,engine=exact"]
     assert main(["bench"]) == 0
-    assert timed[1:] == ["paper-mixed:preset=paper", "paper-mixed:preset=fitted"]
+    assert timed[1:] == list(bench.DEFAULT_STUDIES)
+    assert timed[1:3] == ["paper-mixed:preset=paper", "paper-mixed:preset=fitted"]
     assert "| paper-mixed:preset=fitted |" in capsys.readouterr().out
 
 
@@ -87,3 +90,61 @@ def test_cli_bench_rejects_a_bad_study(capsys, study, message):
     assert main(["bench", "--no-studies", "--study", study]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
+
+
+def test_checkout_engage_extracts_the_package_of_a_revision(tmp_path):
+    from engage.bench import checkout_engage
+
+    if not (Path(__file__).resolve().parent.parent / ".git").exists():
+        pytest.skip("not a git checkout")
+    out = checkout_engage("HEAD", tmp_path)
+    assert out == tmp_path
+    assert (tmp_path / "engage" / "__init__.py").is_file()
+    assert (tmp_path / "engage" / "scenarios" / "paper.toml").is_file()  # package data too
+    assert not (tmp_path / "tests").exists()
+
+
+def test_checkout_engage_refuses_an_unknown_revision(tmp_path):
+    from engage.bench import checkout_engage
+    from engage.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"--against 'no-such-rev': not a revision"):
+        checkout_engage("no-such-rev", tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_comparison_table_gives_both_versions_and_the_ratio():
+    from engage.bench import StudyBench, format_comparison_table
+
+    old = StudyBench("paper-mixed:preset=paper", 300, 60, 2, 100.0, 1_000_000, 1_700_000_000, 0.4)
+    new = StudyBench("paper-mixed:preset=paper", 300, 60, 2, 62.5, 1_000_000, 1_200_000_000, 0.41)
+    table = format_comparison_table([(old, new)], "abc123")
+    header, _, row = table.splitlines()
+    assert "wall s (abc123)" in header and "wall s (this)" in header
+    assert "| 100.0 | 62.5 | 0.62× | 10000 | 16000 | 1.70 | 1.20 | 0.4000 | 0.4100 |" in row
+
+
+def test_cli_bench_against_needs_studies(capsys):
+    from engage.cli import main
+
+    assert main(["bench", "--no-studies", "--against", "HEAD"]) == 2
+    assert "--against compares whole studies" in capsys.readouterr().err
+
+
+def test_bench_against_runs_each_study_on_both_versions(monkeypatch, capsys, tmp_path):
+    import engage.bench as bench
+
+    calls = []
+
+    def fake_study(label, n_replicates, n_days, workers, code=None):
+        calls.append((label, code))
+        seconds = 10.0 if code is not None else 5.0
+        return bench.StudyBench(label, n_replicates, n_days, 1, seconds, 100, 10**8, 0.5)
+
+    monkeypatch.setattr(bench, "bench_study", fake_study)
+    monkeypatch.setattr(bench, "checkout_engage", lambda ref, into: Path(into))
+    assert bench.main(sizes=[], studies=["random", "oracle"], against="rev0") == 0
+    assert [label for label, _ in calls] == ["random", "random", "oracle", "oracle"]
+    assert [code is None for _, code in calls] == [False, True, False, True]
+    out = capsys.readouterr().out
+    assert "## This code against rev0" in out and out.count("| 0.50× |") == 2
