@@ -398,6 +398,11 @@ def checkout_engage(ref: str, into: str | Path, repository: str | Path | None = 
     return Path(into)
 
 
+def _median_run(runs: Sequence[StudyBench]) -> StudyBench:
+    """The run of median wall time (the upper median of an even count)."""
+    return sorted(runs, key=lambda r: r.seconds)[len(runs) // 2]
+
+
 def format_comparison_table(pairs: Sequence[tuple[StudyBench, StudyBench]], ref: str) -> str:
     """Markdown: each study on ``ref`` and on this code, measured in one run, with the ratio."""
     lines = [
@@ -439,12 +444,14 @@ def main(
     n_days: int = 60,
     workers: int | None = None,
     against: str | None = None,
+    rounds: int = 1,
 ) -> int:
     """Print the benchmark (``engage bench``): per-trial paths, then whole studies.
 
-    With ``against`` (a git revision), each study runs first on that revision's ``engage``
-    (:func:`checkout_engage`) and then on this one, back to back, and the table gives both and
-    their ratio: on a shared machine only ratios measured in one run mean anything.
+    With ``against`` (a git revision), each study runs on that revision's ``engage``
+    (:func:`checkout_engage`) and on this one, back to back, ``rounds`` times (the order
+    alternating, so a drift of the machine falls on both), and the table gives the median of
+    each and their ratio: on a shared machine only ratios measured in one run mean anything.
     """
     import torch
 
@@ -468,18 +475,22 @@ def main(
             print()
             results, pairs = [], []
             for label in tqdm(studies, desc="studies", unit="study", leave=False):
+                runs: dict[str, list[StudyBench]] = {"old": [], "new": []}
+                for r in range(rounds if against is not None else 1):
+                    order = ("old", "new") if r % 2 == 0 else ("new", "old")
+                    for side in order if against is not None else ("new",):
+                        code = old_code if side == "old" else None
+                        runs[side].append(bench_study(label, n_replicates, n_days, workers, code))
+                        where = f" at {against}" if side == "old" else ""
+                        print(f"- {label}{where}: {runs[side][-1].seconds:.1f} s", flush=True)
+                results.append(_median_run(runs["new"]))
                 if against is not None:
-                    old = bench_study(label, n_replicates, n_days, workers, code=old_code)
-                    print(f"- {label} at {against}: {old.seconds:.1f} s", flush=True)
-                results.append(bench_study(label, n_replicates, n_days, workers))
-                print(f"- {label}: {results[-1].seconds:.1f} s", flush=True)
-                if against is not None:
-                    pairs.append((old, results[-1]))
+                    pairs.append((_median_run(runs["old"]), results[-1]))
             print()
             print(format_study_table(results))
             print()
             if pairs:
-                print(f"## This code against {against}, measured in this run")
+                print(f"## This code against {against}, measured in this run (median of {rounds})")
                 print()
                 print(format_comparison_table(pairs, against))
                 print()

@@ -166,6 +166,12 @@ def build_parser() -> argparse.ArgumentParser:
         "ratio (make bench: the main this work started from)",
     )
     p.add_argument(
+        "--rounds",
+        type=_positive_int,
+        default=1,
+        help="with --against: run each pair this many times, order alternating; medians",
+    )
+    p.add_argument(
         "--study-replicates", type=_positive_int, default=300, help="replicates (default 300)"
     )
     p.add_argument("--study-days", type=_positive_int, default=60, help="days (default 60)")
@@ -483,6 +489,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         n_days=args.study_days,
         workers=args.workers,
         against=args.against,
+        rounds=args.rounds,
     )
 
 

@@ -60,7 +60,7 @@ def test_cli_bench_times_a_label(monkeypatch, capsys):
     monkeypatch.setattr(bench, "bench_update_paths", lambda sizes, repeats: [])
     monkeypatch.setattr(bench, "format_table", lambda rows: "")
 
-    def fake(label, n_replicates, n_days, workers):
+    def fake(label, n_replicates, n_days, workers, code=None):
         timed.append(label)
         return bench.StudyBench(label, n_replicates, n_days, 1, 1.0, 10, 1)
 
@@ -148,3 +148,15 @@ def test_bench_against_runs_each_study_on_both_versions(monkeypatch, capsys, tmp
     assert [code is None for _, code in calls] == [False, True, False, True]
     out = capsys.readouterr().out
     assert "## This code against rev0" in out and out.count("| 0.50× |") == 2
+    calls.clear()
+    assert bench.main(sizes=[], studies=["random"], against="rev0", rounds=3) == 0
+    assert [code is None for _, code in calls] == [False, True, True, False, False, True]
+    assert "(median of 3)" in capsys.readouterr().out
+
+
+def test_median_run_is_the_run_of_median_wall_time():
+    from engage.bench import StudyBench, _median_run
+
+    runs = [StudyBench("random", 1, 1, 1, s, 10, 1) for s in (9.0, 3.0, 5.0)]
+    assert _median_run(runs).seconds == 5.0
+    assert _median_run(runs[:2]).seconds == 9.0
