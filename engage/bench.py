@@ -306,7 +306,7 @@ def bench_study(
         argv = ["study", "--strategy", strategy, "--replicates", str(n_replicates)]
         argv += ["--days", str(n_days), "--seed", str(seed), "--out", folder]
         argv += ["--workers", str(workers), "--quiet"]
-        code = f"import sys; from engage.cli import main; sys.exit(main({argv!r}))"
+        command = f"import sys; from engage.cli import main; sys.exit(main({argv!r}))"
         env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
         env["MKL_NUM_THREADS"] = "1"
         if code is not None:
@@ -315,7 +315,11 @@ def bench_study(
             )
         start = time.perf_counter()
         child = subprocess.Popen(
-            [sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True
+            [sys.executable, "-c", command],
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=folder,  # not the caller's: ``-c`` puts the working folder first on sys.path
         )
         peak = [0]
         done = threading.Event()
@@ -480,7 +484,8 @@ def main(
                     order = ("old", "new") if r % 2 == 0 else ("new", "old")
                     for side in order if against is not None else ("new",):
                         code = old_code if side == "old" else None
-                        runs[side].append(bench_study(label, n_replicates, n_days, workers, code))
+                        run = bench_study(label, n_replicates, n_days, workers, code=code)
+                        runs[side].append(run)
                         where = f" at {against}" if side == "old" else ""
                         print(f"- {label}{where}: {runs[side][-1].seconds:.1f} s", flush=True)
                 results.append(_median_run(runs["new"]))

@@ -160,3 +160,18 @@ def test_median_run_is_the_run_of_median_wall_time():
     runs = [StudyBench("random", 1, 1, 1, s, 10, 1) for s in (9.0, 3.0, 5.0)]
     assert _median_run(runs).seconds == 5.0
     assert _median_run(runs[:2]).seconds == 9.0
+
+
+def test_bench_study_runs_the_engage_it_is_given(tmp_path):
+    """``code=`` puts that folder's ``engage`` first: here a stand-in that fails on purpose."""
+    from engage.bench import bench_study
+
+    fake = tmp_path / "engage"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("")
+    (fake / "cli.py").write_text(
+        "import sys\n\ndef main(argv):\n    print('the stand-in ran', file=sys.stderr)\n"
+        "    return 3\n"
+    )
+    with pytest.raises(RuntimeError, match="the stand-in ran"):
+        bench_study("random", n_replicates=1, n_days=1, workers=1, code=tmp_path)
