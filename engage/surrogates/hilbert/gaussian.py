@@ -151,7 +151,8 @@ class HilbertGP(BasisSurrogate):
     def _rebuild_posterior(self, *, from_prior: bool = False) -> None:
         """Rebuild ``Sigma`` (or ``R``) and ``mu`` exactly from the statistics, ``O(M^3)`` a model.
 
-        With ``A_v = I + D G D / sigma^2 = L L^T``: ``Sigma = D A_v^-1 D = (D L^-T)(D L^-T)^T`` and
+        With ``A_v = I + D G D / sigma^2 = L L^T``: ``Sigma = D A_v^-1 D`` (covariance form;
+        ``A_v^-1`` from ``L``), ``R = D L^-T`` (root form) and
         ``mu = Sigma (Phi^T y - c Phi^T 1) / sigma^2``.
         """
         if from_prior:
@@ -164,15 +165,21 @@ class HilbertGP(BasisSurrogate):
         a = scale.unsqueeze(-1) * self.gram_ * (scale / noise.unsqueeze(-1)).unsqueeze(-2)
         a.diagonal(dim1=-2, dim2=-1).add_(1.0)
         chol = torch.linalg.cholesky(a)
-        eye = torch.eye(m, dtype=DTYPE).expand(len(a), m, m)
-        inv_chol_t = torch.linalg.solve_triangular(chol, eye, upper=False).transpose(-1, -2)
-        root = (scale.unsqueeze(-1) * inv_chol_t).contiguous()
+        del a  # K x M x M each: the fewer alive at once, the lower a refit's peak memory
         rhs = (self.phi_y_ - c.unsqueeze(-1) * self.phi_one_) / noise.unsqueeze(-1)
-        mean = torch.bmm(root, torch.bmm(root.transpose(-1, -2), rhs.unsqueeze(-1))).squeeze(-1)
         if self.posterior_form == "root":
-            self._set_posterior(mean, None, root)
+            eye = torch.eye(m, dtype=DTYPE).expand(len(chol), m, m)
+            inv_chol_t = torch.linalg.solve_triangular(chol, eye, upper=False).transpose(-1, -2)
+            del chol
+            root = (scale.unsqueeze(-1) * inv_chol_t).contiguous()
+            del inv_chol_t
+            tmp = torch.bmm(root.transpose(-1, -2), rhs.unsqueeze(-1))
+            self._set_posterior(torch.bmm(root, tmp).squeeze(-1), None, root)
         else:
-            self._set_posterior(mean, (root @ root.transpose(-1, -2)).contiguous(), None)
+            cov = torch.cholesky_inverse(chol)  # A_v^-1, then D A_v^-1 D in place
+            del chol
+            cov.mul_(scale.unsqueeze(-1)).mul_(scale.unsqueeze(-2))
+            self._set_posterior(torch.bmm(cov, rhs.unsqueeze(-1)).squeeze(-1), cov, None)
 
     def _rebuild(self) -> None:
         self._rebuild_posterior()
