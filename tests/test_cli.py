@@ -1,6 +1,5 @@
 import json
 import os
-import subprocess
 import sys
 
 import pandas as pd
@@ -244,13 +243,3 @@ def test_simulate_onto_a_full_disk_is_one_line_and_leaves_no_file(tmp_path):
     assert done.returncode == 2
     assert done.stderr == f"engage: error: {out}: cannot write: File too large (EFBIG)\n"
     assert list(tmp_path.iterdir()) == []
-
-
-def test_the_command_line_builds_its_parser_without_the_ope_estimators():
-    """``engage ope``'s options are in every command's parser; its SciPy-heavy modules are not."""
-    code = (
-        "import sys; from engage.cli import build_parser; build_parser(); "
-        "print(sorted(m for m in sys.modules if m.startswith('engage.ope.')))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "['engage.ope.commands']"

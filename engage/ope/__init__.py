@@ -21,60 +21,15 @@ pieces, bottom to top:
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING
-
-#: Where each public name lives; imported on first use (PEP 562), so that ``engage ope``'s
-#: argument parser, which every ``engage`` command builds, costs no SciPy import.
-_HOMES = {
-    "Interval": "bootstrap",
-    "day_bootstrap": "bootstrap",
-    "CalibrationConfig": "calibration",
-    "calibration_runs": "calibration",
-    "calibration_table": "calibration",
-    "compare_targets": "compare",
-    "OPESums": "estimators",
-    "doubly_robust": "estimators",
-    "effective_sample_size": "estimators",
-    "ips": "estimators",
-    "snips": "estimators",
-    "Evaluation": "evaluate",
-    "evaluate": "evaluate",
-    "evaluate_target": "evaluate",
-    "OPELog": "logdata",
-    "ope_log": "logdata",
-    "CrossFitRewardModel": "reward_model",
-    "FrozenTarget": "targets",
-    "fit_target": "targets",
-    "smoothed_value": "truth",
-    "true_value": "truth",
-}
-
-if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
-    from engage.ope.bootstrap import Interval, day_bootstrap
-    from engage.ope.calibration import CalibrationConfig, calibration_runs, calibration_table
-    from engage.ope.compare import compare_targets
-    from engage.ope.estimators import OPESums, doubly_robust, effective_sample_size, ips, snips
-    from engage.ope.evaluate import Evaluation, evaluate, evaluate_target
-    from engage.ope.logdata import OPELog, ope_log
-    from engage.ope.reward_model import CrossFitRewardModel
-    from engage.ope.targets import FrozenTarget, fit_target
-    from engage.ope.truth import smoothed_value, true_value
-
-
-def __getattr__(name: str) -> object:
-    """Import a public name from its submodule on first use."""
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'engage.ope' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"engage.ope.{home}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_HOMES])
-
+from engage.ope.bootstrap import Interval, day_bootstrap
+from engage.ope.calibration import CalibrationConfig, calibration_runs, calibration_table
+from engage.ope.compare import compare_targets
+from engage.ope.estimators import OPESums, doubly_robust, effective_sample_size, ips, snips
+from engage.ope.evaluate import Evaluation, evaluate, evaluate_target
+from engage.ope.logdata import OPELog, ope_log
+from engage.ope.reward_model import CrossFitRewardModel
+from engage.ope.targets import FrozenTarget, fit_target
+from engage.ope.truth import smoothed_value, true_value
 
 __all__ = [
     "CalibrationConfig",
