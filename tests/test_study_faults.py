@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pandas as pd
 import psutil
@@ -49,6 +50,35 @@ def _wait_for_units(folder, count, timeout=120):
             pass
         time.sleep(0.05)
     raise AssertionError(f"{folder}: fewer than {count} units after {timeout} s")
+
+
+def _ignores_sigint(pid: int) -> bool:
+    """Whether process ``pid`` ignores SIGINT (the ``SigIgn`` mask of ``/proc/PID/status``)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True  # gone: nothing left to signal
+    mask = next(line.split()[1] for line in status.splitlines() if line.startswith("SigIgn:"))
+    return bool(int(mask, 16) & (1 << (signal.SIGINT - 1)))
+
+
+def _start_slow_study_on_two_workers(folder):
+    """``engage study`` of :data:`SLOW` in its own process group, once its first unit is done.
+
+    Returns the process (stderr piped, warnings shown: a clean stop writes one line) and its
+    worker processes.
+    """
+    process = subprocess.Popen(
+        _study_command(folder, *SLOW_ARGS, "--workers", "2"),
+        env=os.environ | {"PYTHONDONTWRITEBYTECODE": "1"},
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    _wait_for_units(folder, 1)
+    workers = psutil.Process(process.pid).children(recursive=True)
+    assert workers, "the study should run in worker processes"
+    return process, workers
 
 
 @pytest.fixture(scope="module")
@@ -89,16 +119,7 @@ def test_a_signal_stops_the_workers_keeps_the_units_and_exits_128_plus_n(
     tmp_path, slow_clean, signal_number, status, to_group
 ):
     folder = tmp_path / "s"
-    process = subprocess.Popen(
-        _study_command(folder, *SLOW_ARGS, "--workers", "2"),
-        env=os.environ | {"PYTHONDONTWRITEBYTECODE": "1"},  # warnings shown: stderr is one line
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    _wait_for_units(folder, 1)
-    workers = psutil.Process(process.pid).children(recursive=True)
-    assert workers, "the study should run in worker processes"
+    process, workers = _start_slow_study_on_two_workers(folder)
     if to_group:
         os.killpg(process.pid, signal_number)
     else:
@@ -128,16 +149,14 @@ def test_workers_ignore_sigint_the_parent_alone_answers_it(tmp_path, slow_clean)
     own (seen once, when the signal caught a worker between two tasks).
     """
     folder = tmp_path / "s"
-    process = subprocess.Popen(
-        _study_command(folder, *SLOW_ARGS, "--workers", "2"),
-        env=os.environ | {"PYTHONDONTWRITEBYTECODE": "1"},
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    _wait_for_units(folder, 1)
-    workers = psutil.Process(process.pid).children(recursive=True)
-    assert workers, "the study should run in worker processes"
+    process, workers = _start_slow_study_on_two_workers(folder)
+    # A worker still starting (importing torch) has not run the initializer yet; Ctrl-C then
+    # reaches the parent too, which stops everything. Here only workers past it are signalled.
+    deadline = time.time() + 60
+    while not all(_ignores_sigint(w.pid) for w in workers) and time.time() < deadline:
+        time.sleep(0.05)
+        workers = psutil.Process(process.pid).children(recursive=True)
+    assert all(_ignores_sigint(w.pid) for w in workers), "every worker should ignore SIGINT"
     for _ in range(5):
         for worker in workers:
             try:

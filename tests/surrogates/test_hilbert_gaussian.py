@@ -282,6 +282,10 @@ def test_per_model_hyperparameters_equal_separate_models():
 # -- the two posterior forms ------------------------------------------------------------------
 
 
+#: The suite's second world's domains: a 16-hour day, 0.5-4 m.
+OTHER_T_BOUNDS, OTHER_D_BOUNDS = (6.0, 22.0), (0.5, 4.0)
+
+
 def _long_run(gp, n_steps: int, seed: int = 0) -> None:
     """``n_steps`` batched trials, each replicate at a random position, time and distance."""
     rng = np.random.default_rng(seed)
@@ -289,40 +293,43 @@ def _long_run(gp, n_steps: int, seed: int = 0) -> None:
     for _ in range(n_steps):
         gp.observe(
             rng.integers(0, p, b),
-            rng.uniform(*T_BOUNDS, b),
-            rng.uniform(*D_BOUNDS, b),
+            rng.uniform(*gp.time_bounds_h_, b),
+            rng.uniform(*gp.distance_bounds_m_, b),
             (rng.random(b) < 0.4).astype(float),
             rng.random(b) < 0.9,
         )
 
 
 @pytest.mark.parametrize(
-    ("engine", "hp", "basis"),
+    ("engine", "hp", "basis", "domain"),
     [
-        (HilbertGP, PAPER_HYPERPARAMETERS, PAPER_BASIS),
-        (HilbertGP, FIT_A, FITTED_BASIS),
-        (BernoulliHilbertGP, PAPER_HYPERPARAMETERS, PAPER_BASIS),
+        (HilbertGP, PAPER_HYPERPARAMETERS, PAPER_BASIS, (T_BOUNDS, D_BOUNDS)),
+        (HilbertGP, FIT_A, FITTED_BASIS, (T_BOUNDS, D_BOUNDS)),
+        (BernoulliHilbertGP, PAPER_HYPERPARAMETERS, PAPER_BASIS, (T_BOUNDS, D_BOUNDS)),
+        (HilbertGP, PAPER_HYPERPARAMETERS, None, (OTHER_T_BOUNDS, OTHER_D_BOUNDS)),
     ],
-    ids=["gaussian-paper", "gaussian-fitted", "bernoulli"],
+    ids=["gaussian-paper", "gaussian-fitted", "bernoulli", "gaussian-other-world"],
 )
-def test_covariance_and_root_forms_agree_after_a_long_run(engine, hp, basis):
+def test_covariance_and_root_forms_agree_after_a_long_run(engine, hp, basis, domain):
     """1,350 trials a model: Sigma kept by rank-1 steps, R by Potter's, one posterior to 1e-10."""
+    (t0, t1), (d0, d1) = domain
+    distances = np.linspace(d0, d1, 51)
     forms = []
     for root in (False, True):
         gp = engine(hp, basis=basis)
         if root:
             gp.keep_square_root()
-        gp.start(3, 2, T_BOUNDS, D_BOUNDS)
-        gp.predict_grid(np.full(3, 6.0), GRID_DISTANCES)  # a cached grid, updated all along
+        gp.start(3, 2, *domain)
+        gp.predict_grid(np.full(3, 0.5 * (t0 + t1)), distances)  # a cached grid, kept updated
         _long_run(gp, 1000)
         forms.append(gp)
     assert forms[0].posterior_form == "covariance" and forms[1].posterior_form == "root"
-    for t in GRID_TIMES:
+    for t in np.linspace(t0, t1, 7):
         times = np.full(3, t)
-        (m0, v0), (m1, v1) = (gp.predict_grid(times, GRID_DISTANCES) for gp in forms)
+        (m0, v0), (m1, v1) = (gp.predict_grid(times, distances) for gp in forms)
         np.testing.assert_allclose(m0, m1, rtol=0, atol=1e-10)
         np.testing.assert_allclose(v0, v1, rtol=0, atol=1e-10)
-    x = np.random.default_rng(1).uniform((0, 0), (12, 5), (3, 2, 4, 2))
+    x = np.random.default_rng(1).uniform((t0, d0), (t1, d1), (3, 2, 4, 2))
     (m0, c0), (m1, c1) = (gp.joint_points(x) for gp in forms)
     np.testing.assert_allclose(m0, m1, rtol=0, atol=1e-10)
     np.testing.assert_allclose(c0, c1, rtol=0, atol=1e-10)
