@@ -37,11 +37,7 @@ from engage.surrogates.hilbert.basis import (
 from engage.surrogates.hilbert.sizing import BasisSpec
 from engage.surrogates.hilbert.statistics import hyperparameter_tensor, tensor_to_hyperparameters
 
-__all__ = ["POSTERIOR_FORMS", "BasisSurrogate", "WeightGridCache"]
-
-
-#: How a weight posterior's covariance is kept (:attr:`BasisSurrogate.posterior_form`).
-POSTERIOR_FORMS = ("covariance", "root")
+__all__ = ["BasisSurrogate", "WeightGridCache"]
 
 
 class WeightGridCache:
