@@ -222,25 +222,25 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
 
     # -- the posterior: its two forms -----------------------------------------------------
 
-    def _set_posterior(self, mean: Tensor, cov: Tensor | None, root: Tensor | None) -> None:
-        """Replace ``mu`` and ``Sigma`` (given as ``cov`` or as ``root``) and rebuild the caches."""
+    def _set_posterior(self, mean: Tensor, spread: Tensor) -> None:
+        """Replace ``mu`` and ``Sigma`` and rebuild the grid caches.
+
+        ``spread`` is in this surrogate's :attr:`posterior_form`: ``Sigma`` or its root ``R``.
+        """
         self.mean_ = mean
         if self.posterior_form == "root":
-            self.root_ = root if root is not None else self._factor(cov)
+            self.root_ = spread
         else:
-            self.cov_ = cov if cov is not None else root @ root.transpose(-1, -2)
-        self._gather_buffer = None
+            self.cov_ = spread
         self._rebuild_grids()
 
     def _set_prior(self) -> None:
         """Every model at its prior ``N(0, Lambda)`` (``Lambda``: the spectral densities)."""
         k, m = self.hp_.shape[0], self.basis_.n_features
         scale = torch.exp(0.5 * self.basis_.log_spectral_density(self.hp_))
-        mean = torch.zeros(k, m, dtype=DTYPE)
-        if self.posterior_form == "root":
-            self._set_posterior(mean, None, torch.diag_embed(scale).contiguous())
-        else:
-            self._set_posterior(mean, torch.diag_embed(scale * scale).contiguous(), None)
+        if self.posterior_form != "root":
+            scale = scale * scale
+        self._set_posterior(torch.zeros(k, m, dtype=DTYPE), torch.diag_embed(scale).contiguous())
 
     @staticmethod
     def _factor(cov: Tensor) -> Tensor:

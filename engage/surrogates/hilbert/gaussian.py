@@ -174,12 +174,12 @@ class HilbertGP(BasisSurrogate):
             root = (scale.unsqueeze(-1) * inv_chol_t).contiguous()
             del inv_chol_t
             tmp = torch.bmm(root.transpose(-1, -2), rhs.unsqueeze(-1))
-            self._set_posterior(torch.bmm(root, tmp).squeeze(-1), None, root)
+            self._set_posterior(torch.bmm(root, tmp).squeeze(-1), root)
         else:
             cov = torch.cholesky_inverse(chol)  # A_v^-1, then D A_v^-1 D in place
             del chol
             cov.mul_(scale.unsqueeze(-1)).mul_(scale.unsqueeze(-2))
-            self._set_posterior(torch.bmm(cov, rhs.unsqueeze(-1)).squeeze(-1), cov, None)
+            self._set_posterior(torch.bmm(cov, rhs.unsqueeze(-1)).squeeze(-1), cov)
 
     def _rebuild(self) -> None:
         self._rebuild_posterior()
