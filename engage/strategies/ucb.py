@@ -183,7 +183,7 @@ class UCBStrategy(LearningStrategy):
 
     def _acquisition(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
         n_rep, n_pos = self.n_replicates_, self.scenario_.n_positions
-        grid = torch.as_tensor(self.grid_.distances, dtype=torch.float64)
+        grid = torch.tensor(self.grid_.distances, dtype=torch.float64)  # a copy: it is read-only
         time = torch.as_tensor(np.asarray(time_h, dtype=np.float64))
         X = torch.stack(
             torch.broadcast_tensors(time[None, :, None], grid[:, None, None]), dim=-1
