@@ -116,6 +116,10 @@ class SimulationConfig:
         return round(self.position_interval_minutes / self.step_minutes)
 
 
+#: The dtype of the branch columns while a day runs; widened if a strategy names a longer branch.
+_BRANCH_DTYPE = np.dtype("<U16")
+
+
 def _require_int(name: str, value: object, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ConfigError(f"{name} = {value!r}: must be an integer >= {minimum}")
@@ -255,40 +259,43 @@ def _simulate(
         decision_time = t0 + decision_step * step_h
 
         day_cols = {
-            "position": np.zeros((n, width), np.int64),
-            "distance_m": np.zeros((n, width)),
-            "success": np.zeros((n, width), bool),
-            "p_true": np.zeros((n, width)),
-            "position_prob": np.zeros((n, width)),
-            "distance_density": np.zeros((n, width)),
-            "position_branch": np.empty((n, width), object),
-            "distance_branch": np.empty((n, width), object),
+            "position": np.zeros((width, n), np.int64),
+            "distance_m": np.zeros((width, n)),
+            "success": np.zeros((width, n), bool),
+            "p_true": np.zeros((width, n)),
+            "position_prob": np.zeros((width, n)),
+            "distance_density": np.zeros((width, n)),
+            "position_branch": np.zeros((width, n), _BRANCH_DTYPE),
+            "distance_branch": np.zeros((width, n), _BRANCH_DTYPE),
         }
         position = np.zeros(n, np.int64)
         position_prob = np.zeros(n)
-        position_branch = np.full(n, "", dtype=object)
+        position_branch = np.zeros(n, _BRANCH_DTYPE)
         for k in range(width):
             active = mask[:, k]
             u = strategy_u[:, k]
             new = active if k == 0 else active & (decision_step[:, k] != decision_step[:, k - 1])
             if new.any():
                 chosen = strategy.choose_position(decision_time[:, k], u)
-                position = np.where(new, chosen.value, position)
-                position_prob = np.where(new, chosen.probability, position_prob)
-                position_branch = np.where(new, chosen.branch, position_branch)
+                np.copyto(position, chosen.value, where=new)
+                np.copyto(position_prob, chosen.probability, where=new)
+                branch = _branch_names(chosen.branch, day_cols, "position_branch")
+                position_branch = position_branch.astype(branch.dtype, copy=False)
+                np.copyto(position_branch, branch, where=new)
             t = time_h[:, k]
             dist = strategy.choose_distance(position, t, u)
+            _branch_names(dist.branch, day_cols, "distance_branch")
             p = scenario.probability(position, t, dist.value)
             success = outcome_u[:, k] < p
             strategy.observe(position, t, dist.value, success, active)
-            day_cols["position"][:, k] = position
-            day_cols["distance_m"][:, k] = dist.value
-            day_cols["success"][:, k] = success
-            day_cols["p_true"][:, k] = p
-            day_cols["position_prob"][:, k] = position_prob
-            day_cols["distance_density"][:, k] = dist.probability
-            day_cols["position_branch"][:, k] = position_branch
-            day_cols["distance_branch"][:, k] = dist.branch
+            day_cols["position"][k] = position  # rows of width x n: one contiguous write each
+            day_cols["distance_m"][k] = dist.value
+            day_cols["success"][k] = success
+            day_cols["p_true"][k] = p
+            day_cols["position_prob"][k] = position_prob
+            day_cols["distance_density"][k] = dist.probability
+            day_cols["position_branch"][k] = position_branch
+            day_cols["distance_branch"][k] = dist.branch
         strategy.end_day(day)
 
         rows = np.nonzero(mask)
@@ -297,10 +304,10 @@ def _simulate(
         columns["trial"].append(trials_so_far[rows[0]] + rows[1])
         columns["time_h"].append(time_h[rows])
         for name, values in day_cols.items():
-            columns[name].append(values[rows])
+            columns[name].append(values.T[rows])
         trials_so_far += counts
-        successes += int(day_cols["success"][mask].sum())
-        total += int(mask.sum())
+        successes += int(columns["success"][-1].sum())
+        total += rows[0].size
         days.set_postfix(success=f"{successes / max(total, 1):.3f}")
 
     return _assemble(columns, strategy.name)
@@ -321,8 +328,24 @@ def _assemble(columns: dict[str, list[np.ndarray]], strategy_name: str) -> pd.Da
             "strategy": pd.Categorical([strategy_name] * len(data["day"])),
             "position_prob": data["position_prob"],
             "distance_density": data["distance_density"],
-            "position_branch": pd.Categorical(data["position_branch"].astype(str)),
-            "distance_branch": pd.Categorical(data["distance_branch"].astype(str)),
+            "position_branch": _categorical(data["position_branch"]),
+            "distance_branch": _categorical(data["distance_branch"]),
         }
     )
     return frame.sort_values(["replicate", "trial"], kind="stable").reset_index(drop=True)
+
+
+def _categorical(names: NDArray[np.str_]) -> pd.Categorical:
+    """``pd.Categorical(names)`` (categories sorted), from the few distinct names' codes."""
+    categories, codes = np.unique(names, return_inverse=True)
+    return pd.Categorical.from_codes(codes.reshape(-1), categories.tolist())
+
+
+def _branch_names(branch: NDArray, day_cols: dict[str, NDArray], name: str) -> NDArray[np.str_]:
+    """``branch`` as a string array; widens ``day_cols[name]`` if its names are longer."""
+    branch = np.asarray(branch)
+    if branch.dtype.kind != "U":
+        branch = branch.astype(str)
+    if branch.dtype.itemsize > day_cols[name].dtype.itemsize:
+        day_cols[name] = day_cols[name].astype(branch.dtype)
+    return branch

@@ -7,6 +7,7 @@ from engage.errors import ConfigError
 from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.simulation import LOG_COLUMNS, SimulationConfig, simulate
 from engage.strategies import OracleStrategy, RandomStrategy
+from engage.strategies.base import Decision
 
 
 def run(world, strategy, **kw):
@@ -26,6 +27,30 @@ def test_log_columns_and_types(paper_world):
     for _, g in log.groupby("replicate"):
         assert g["trial"].tolist() == list(range(len(g)))
         assert g["time_h"].groupby(g["day"]).apply(lambda s: s.is_monotonic_increasing).all()
+
+
+class _LongBranchNames(RandomStrategy):
+    """Random choices logged under branch names longer than the loop's 16 characters, as a list."""
+
+    name = "long-branches"
+
+    def choose_position(self, time_h, u):
+        decision = super().choose_position(time_h, u)
+        names = ["position-branch-number-" + str(int(v)) for v in decision.value]
+        return Decision(decision.value, decision.probability, np.array(names, dtype=object))
+
+    def choose_distance(self, position, time_h, u):
+        decision = super().choose_distance(position, time_h, u)
+        names = np.full(len(position), "a-distance-branch-of-33-characters")
+        return Decision(decision.value, decision.probability, names)
+
+
+def test_branch_names_are_logged_whole_whatever_their_length_and_type(other_scenario):
+    log = run(other_scenario, _LongBranchNames(), n_days=2, n_replicates=3)
+    expected = ["position-branch-number-" + str(p - 1) for p in log["position"]]
+    assert log["position_branch"].astype(str).tolist() == expected
+    assert set(log["distance_branch"]) == {"a-distance-branch-of-33-characters"}
+    assert list(log["position_branch"].cat.categories) == sorted(set(expected))
 
 
 def test_time_is_on_the_step_grid(paper_world):
