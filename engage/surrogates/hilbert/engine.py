@@ -51,6 +51,7 @@ class WeightGridCache:
     def __init__(self, distances: NDArray[np.float64], phi_d: Tensor) -> None:
         self.distances = distances
         self.phi_d = phi_d
+        self.phi_d_t = phi_d.T.contiguous().numpy()  # m_d x G, for the compiled prediction
         self.v: Tensor | None = None
 
     def update(self, idx: Tensor, w: Tensor, kappa: Tensor, m_time: int) -> None:
@@ -73,7 +74,9 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     ``Sigma -= kappa w w^T``, ``mu += step w``, ``w = Sigma phi``; the engine's likelihood gives
     ``kappa`` and ``step``). The covariance form reads and writes ``Sigma`` directly: one
     matrix-vector product per trial, and a grid prediction reads only the ``m_t x M`` time rows
-    of ``Sigma``. The root form (Potter's step, ``R -= g w a^T``) needs two products per trial and
+    of ``Sigma``; both are compiled loops that work in place
+    (:mod:`engage.surrogates.hilbert.kernels`, imported at their first use). The root form
+    (Potter's step, ``R -= g w a^T``) needs two products per trial and
     all ``M x M`` entries of ``R`` per prediction, but keeps ``R``, which a weight-space sampler
     (:meth:`sample_grid`) multiplies by its normals every step; in the covariance form
     :meth:`sample_grid` factorises ``Sigma`` each call. Thompson sampling therefore asks for the
@@ -227,11 +230,11 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
 
         ``spread`` is in this surrogate's :attr:`posterior_form`: ``Sigma`` or its root ``R``.
         """
-        self.mean_ = mean
+        self.mean_ = mean.contiguous()  # the compiled steps write into NumPy views of these
         if self.posterior_form == "root":
             self.root_ = spread
         else:
-            self.cov_ = spread
+            self.cov_ = spread.contiguous()
         self._rebuild_grids()
 
     def _set_prior(self) -> None:
@@ -274,26 +277,28 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             ``w`` (``n x M``) and ``kappa`` (``n``).
         """
         n, m = len(idx), self.basis_.n_features
+        if self.posterior_form != "root":  # in place, no gather (engage.surrogates.hilbert.kernels)
+            from engage.surrogates.hilbert.kernels import covariance_products, rank_one_update
+
+            cov, rows = self.cov_.numpy(), idx.numpy()
+            w = torch.empty(n, m, dtype=DTYPE)
+            v = covariance_products(cov, rows, phi.contiguous().numpy(), w.numpy())
+            kappa, step = moments(torch.from_numpy(v))
+            kappa, step = kappa.contiguous(), step.contiguous()
+            rank_one_update(cov, self.mean_.numpy(), rows, w.numpy(), kappa.numpy(), step.numpy())
+            return w, kappa
         buffer = self._gather_buffer
         if buffer is None or buffer.shape[0] < n:
             # One reused buffer: a fresh one per call is a new mmap, page-faulted every time.
             buffer = self._gather_buffer = torch.empty(n, m, m, dtype=DTYPE)
-        if self.posterior_form == "root":
-            root = torch.index_select(self.root_, 0, idx, out=buffer[:n])
-            a = torch.bmm(phi.unsqueeze(1), root)  # (R^T phi)^T
-            w = torch.bmm(a, root.transpose(1, 2))  # (R a)^T = (Sigma phi)^T
-            v = (a * a).sum((1, 2))
-            kappa, step = moments(v)
-            g = kappa / (1.0 + torch.sqrt((1.0 - kappa * v).clamp_min(0.0)))
-            root.baddbmm_(w.transpose(1, 2) * g[:, None, None], a, alpha=-1.0)
-            self.root_.index_copy_(0, idx, root)
-        else:
-            cov = torch.index_select(self.cov_, 0, idx, out=buffer[:n])
-            w = torch.bmm(phi.unsqueeze(1), cov)  # (Sigma phi)^T, Sigma symmetric
-            v = (w.squeeze(1) * phi).sum(-1)
-            kappa, step = moments(v)
-            cov.baddbmm_(w.transpose(1, 2) * kappa[:, None, None], w, alpha=-1.0)
-            self.cov_.index_copy_(0, idx, cov)
+        root = torch.index_select(self.root_, 0, idx, out=buffer[:n])
+        a = torch.bmm(phi.unsqueeze(1), root)  # (R^T phi)^T
+        w = torch.bmm(a, root.transpose(1, 2))  # (R a)^T = (Sigma phi)^T
+        v = (a * a).sum((1, 2))
+        kappa, step = moments(v)
+        g = kappa / (1.0 + torch.sqrt((1.0 - kappa * v).clamp_min(0.0)))
+        root.baddbmm_(w.transpose(1, 2) * g[:, None, None], a, alpha=-1.0)
+        self.root_.index_copy_(0, idx, root)
         w = w.squeeze(1)
         self.mean_.index_add_(0, idx, w * step.unsqueeze(-1))
         return w, kappa
@@ -354,16 +359,27 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         grid = self._grid(d)
         b, p, m_t = self.n_replicates, self.n_positions, self.basis_.m_time
         phi_t = self._time_features(t)
+        if self.posterior_form != "root":  # one compiled pass (engage.surrogates.hilbert.kernels)
+            from engage.surrogates.hilbert.kernels import grid_moments
+
+            mean = torch.empty(b * p, len(d), dtype=DTYPE)
+            var = torch.empty_like(mean)
+            grid_moments(
+                self.cov_.numpy(),
+                self.mean_.numpy(),
+                self.hp_[:, 5].contiguous().numpy(),
+                phi_t.contiguous().numpy(),
+                grid.phi_d_t,
+                grid.v.contiguous().numpy(),
+                mean.numpy(),
+                var.numpy(),
+            )
+            return mean.view(b, p, -1), var.view(b, p, -1)
         mean = self._grid_mean(phi_t, grid)
         phi_k = phi_t.repeat_interleave(p, 0).unsqueeze(1)  # K x 1 x m_t
-        if self.posterior_form == "root":
-            u = torch.bmm(phi_k, self.root_[:, :m_t, :])  # (R_t^T phi^t)^T
-            cross = torch.bmm(u, self.root_[:, m_t:, :].transpose(1, 2)).squeeze(1)  # R_d u
-            time_var = (u * u).sum((1, 2)).unsqueeze(-1)
-        else:
-            rows = torch.bmm(phi_k, self.cov_[:, :m_t, :]).squeeze(1)  # phi^t' [S_tt S_td]
-            time_var = (rows[:, :m_t] * phi_k.squeeze(1)).sum(-1, keepdim=True)
-            cross = rows[:, m_t:]  # S_dt phi^t
+        u = torch.bmm(phi_k, self.root_[:, :m_t, :])  # (R_t^T phi^t)^T
+        cross = torch.bmm(u, self.root_[:, m_t:, :].transpose(1, 2)).squeeze(1)  # R_d u
+        time_var = (u * u).sum((1, 2)).unsqueeze(-1)
         var = time_var + 2.0 * cross @ grid.phi_d.T + grid.v
         return mean, var.view(b, p, -1).clamp_min_(0.0)
 
