@@ -239,6 +239,7 @@ def _simulate(
     n_u = strategy.n_uniforms
 
     columns: dict[str, list[np.ndarray]] = {c: [] for c in LOG_COLUMNS if c != "strategy"}
+    branches = {name: _Names() for name in ("position_branch", "distance_branch")}
     trials_so_far = np.zeros(n, dtype=np.int64)
     successes = total = 0
     days = tqdm(range(1, config.n_days + 1), desc=strategy.name, unit="day", disable=not progress)
@@ -304,41 +305,65 @@ def _simulate(
         columns["trial"].append(trials_so_far[rows[0]] + rows[1])
         columns["time_h"].append(time_h[rows])
         for name, values in day_cols.items():
-            columns[name].append(values.T[rows])
+            if name in branches:  # a few names: kept as codes, not 64-byte strings per trial
+                columns[name].append(branches[name].encode(values.T[rows]))
+            else:
+                columns[name].append(values.T[rows])
         trials_so_far += counts
         successes += int(columns["success"][-1].sum())
         total += rows[0].size
         days.set_postfix(success=f"{successes / max(total, 1):.3f}")
 
-    return _assemble(columns, strategy.name)
+    return _assemble(columns, branches, strategy.name)
 
 
-def _assemble(columns: dict[str, list[np.ndarray]], strategy_name: str) -> pd.DataFrame:
-    data = {name: np.concatenate(parts) for name, parts in columns.items()}
-    frame = pd.DataFrame(
-        {
-            "replicate": data["replicate"].astype(np.int64),
-            "day": data["day"].astype(np.int64),
-            "trial": data["trial"].astype(np.int64),
-            "time_h": data["time_h"],
-            "position": data["position"].astype(np.int64) + 1,
-            "distance_m": data["distance_m"],
-            "success": data["success"].astype(bool),
-            "p_true": data["p_true"],
-            "strategy": pd.Categorical([strategy_name] * len(data["day"])),
-            "position_prob": data["position_prob"],
-            "distance_density": data["distance_density"],
-            "position_branch": _categorical(data["position_branch"]),
-            "distance_branch": _categorical(data["distance_branch"]),
-        }
-    )
-    return frame.sort_values(["replicate", "trial"], kind="stable").reset_index(drop=True)
+def _assemble(
+    columns: dict[str, list[np.ndarray]], branches: dict[str, _Names], strategy_name: str
+) -> pd.DataFrame:
+    """The log, sorted by (replicate, trial): one column at a time, each day's parts freed."""
+    replicate = np.concatenate(columns.pop("replicate")).astype(np.int64)
+    trial = np.concatenate(columns.pop("trial")).astype(np.int64)
+    order = np.lexsort((trial, replicate))  # stable, as sort_values(kind="stable")
+    n = order.size
+
+    def column(name: str) -> NDArray:
+        return np.concatenate(columns.pop(name))[order]
+
+    data: dict[str, object] = {"replicate": replicate[order], "day": column("day")}
+    data["trial"] = trial[order]
+    del replicate, trial
+    data["time_h"] = column("time_h")
+    data["position"] = column("position").astype(np.int64) + 1
+    data["distance_m"] = column("distance_m")
+    data["success"] = column("success").astype(bool)
+    data["p_true"] = column("p_true")
+    data["strategy"] = pd.Categorical.from_codes(np.zeros(n, np.int8), [strategy_name])
+    data["position_prob"] = column("position_prob")
+    data["distance_density"] = column("distance_density")
+    for name, names in branches.items():
+        data[name] = names.categorical(column(name))
+    data["day"] = data["day"].astype(np.int64)
+    return pd.DataFrame(data)
 
 
-def _categorical(names: NDArray[np.str_]) -> pd.Categorical:
-    """``pd.Categorical(names)`` (categories sorted), from the few distinct names' codes."""
-    categories, codes = np.unique(names, return_inverse=True)
-    return pd.Categorical.from_codes(codes.reshape(-1), categories.tolist())
+class _Names:
+    """A column of a few distinct strings (the branches), kept as codes while a run goes on."""
+
+    def __init__(self) -> None:
+        self.names: dict[str, int] = {}
+
+    def encode(self, values: NDArray[np.str_]) -> NDArray[np.int16]:
+        """Codes of ``values``; a name not seen before gets the next code."""
+        distinct, inverse = np.unique(values, return_inverse=True)
+        ids = np.array([self.names.setdefault(str(v), len(self.names)) for v in distinct])
+        return ids.astype(np.int16)[inverse.reshape(-1)]
+
+    def categorical(self, codes: NDArray[np.int16]) -> pd.Categorical:
+        """``pd.Categorical`` of the names the codes stand for (categories sorted, as pandas)."""
+        ordered = sorted(self.names)
+        recode = np.empty(max(len(self.names), 1), np.int16)
+        recode[[self.names[v] for v in ordered]] = np.arange(len(ordered))
+        return pd.Categorical.from_codes(recode[codes] if codes.size else codes, ordered)
 
 
 def _branch_names(branch: NDArray, day_cols: dict[str, NDArray], name: str) -> NDArray[np.str_]:
