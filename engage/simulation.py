@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
 from engage.arrivals import sample_arrivals
@@ -114,10 +114,6 @@ class SimulationConfig:
         if self.position_interval_minutes is None:
             return 1
         return round(self.position_interval_minutes / self.step_minutes)
-
-
-#: The dtype of the branch columns while a day runs; widened if a strategy names a longer branch.
-_BRANCH_DTYPE = np.dtype("<U16")
 
 
 def _require_int(name: str, value: object, minimum: int) -> None:
@@ -266,12 +262,12 @@ def _simulate(
             "p_true": np.zeros((width, n)),
             "position_prob": np.zeros((width, n)),
             "distance_density": np.zeros((width, n)),
-            "position_branch": np.zeros((width, n), _BRANCH_DTYPE),
-            "distance_branch": np.zeros((width, n), _BRANCH_DTYPE),
+            "position_branch": np.zeros((width, n), np.int16),  # codes of branches' names
+            "distance_branch": np.zeros((width, n), np.int16),
         }
         position = np.zeros(n, np.int64)
         position_prob = np.zeros(n)
-        position_branch = np.zeros(n, _BRANCH_DTYPE)
+        position_branch = np.zeros(n, np.int16)
         for k in range(width):
             active = mask[:, k]
             u = strategy_u[:, k]
@@ -280,12 +276,10 @@ def _simulate(
                 chosen = strategy.choose_position(decision_time[:, k], u)
                 np.copyto(position, chosen.value, where=new)
                 np.copyto(position_prob, chosen.probability, where=new)
-                branch = _branch_names(chosen.branch, day_cols, "position_branch")
-                position_branch = position_branch.astype(branch.dtype, copy=False)
-                np.copyto(position_branch, branch, where=new)
+                codes = branches["position_branch"].encode(chosen.branch)
+                np.copyto(position_branch, codes, where=new)
             t = time_h[:, k]
             dist = strategy.choose_distance(position, t, u)
-            _branch_names(dist.branch, day_cols, "distance_branch")
             p = scenario.probability(position, t, dist.value)
             success = outcome_u[:, k] < p
             strategy.observe(position, t, dist.value, success, active)
@@ -296,7 +290,7 @@ def _simulate(
             day_cols["position_prob"][k] = position_prob
             day_cols["distance_density"][k] = dist.probability
             day_cols["position_branch"][k] = position_branch
-            day_cols["distance_branch"][k] = dist.branch
+            day_cols["distance_branch"][k] = branches["distance_branch"].encode(dist.branch)
         strategy.end_day(day)
 
         rows = np.nonzero(mask)
@@ -305,10 +299,7 @@ def _simulate(
         columns["trial"].append(trials_so_far[rows[0]] + rows[1])
         columns["time_h"].append(time_h[rows])
         for name, values in day_cols.items():
-            if name in branches:  # a few names: kept as codes, not 64-byte strings per trial
-                columns[name].append(branches[name].encode(values.T[rows]))
-            else:
-                columns[name].append(values.T[rows])
+            columns[name].append(values.T[rows])
         trials_so_far += counts
         successes += int(columns["success"][-1].sum())
         total += rows[0].size
@@ -347,14 +338,20 @@ def _assemble(
 
 
 class _Names:
-    """A column of a few distinct strings (the branches), kept as codes while a run goes on."""
+    """A column of a few distinct names (a decision's branches), kept as codes during a run."""
 
     def __init__(self) -> None:
         self.names: dict[str, int] = {}
 
-    def encode(self, values: NDArray[np.str_]) -> NDArray[np.int16]:
-        """Codes of ``values``; a name not seen before gets the next code."""
-        distinct, inverse = np.unique(values, return_inverse=True)
+    def encode(self, values: ArrayLike) -> NDArray[np.int16]:
+        """Codes of the names ``values``; a name not seen before gets the next code."""
+        names = np.asarray(values)
+        if names.dtype.kind != "U":  # e.g. a list or an object array of str
+            names = names.astype(str)
+        if names.size and (names == names[0]).all():  # one branch for all (most steps)
+            code = self.names.setdefault(str(names[0]), len(self.names))
+            return np.full(names.shape, code, np.int16)
+        distinct, inverse = np.unique(names, return_inverse=True)
         ids = np.array([self.names.setdefault(str(v), len(self.names)) for v in distinct])
         return ids.astype(np.int16)[inverse.reshape(-1)]
 
@@ -364,13 +361,3 @@ class _Names:
         recode = np.empty(max(len(self.names), 1), np.int16)
         recode[[self.names[v] for v in ordered]] = np.arange(len(ordered))
         return pd.Categorical.from_codes(recode[codes] if codes.size else codes, ordered)
-
-
-def _branch_names(branch: NDArray, day_cols: dict[str, NDArray], name: str) -> NDArray[np.str_]:
-    """``branch`` as a string array; widens ``day_cols[name]`` if its names are longer."""
-    branch = np.asarray(branch)
-    if branch.dtype.kind != "U":
-        branch = branch.astype(str)
-    if branch.dtype.itemsize > day_cols[name].dtype.itemsize:
-        day_cols[name] = day_cols[name].astype(branch.dtype)
-    return branch
