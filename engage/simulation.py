@@ -312,28 +312,29 @@ def _assemble(
     columns: dict[str, list[np.ndarray]], branches: dict[str, _Names], strategy_name: str
 ) -> pd.DataFrame:
     """The log, sorted by (replicate, trial): one column at a time, each day's parts freed."""
-    replicate = np.concatenate(columns.pop("replicate")).astype(np.int64)
-    trial = np.concatenate(columns.pop("trial")).astype(np.int64)
+    replicate = np.concatenate(columns.pop("replicate")).astype(np.int64, copy=False)
+    trial = np.concatenate(columns.pop("trial")).astype(np.int64, copy=False)
     order = np.lexsort((trial, replicate))  # stable, as sort_values(kind="stable")
-    n = order.size
 
     def column(name: str) -> NDArray:
         return np.concatenate(columns.pop(name))[order]
 
-    data: dict[str, object] = {"replicate": replicate[order], "day": column("day")}
-    data["trial"] = trial[order]
+    data: dict[str, object] = {
+        "replicate": replicate[order],
+        "day": column("day").astype(np.int64, copy=False),
+        "trial": trial[order],
+    }
     del replicate, trial
     data["time_h"] = column("time_h")
-    data["position"] = column("position").astype(np.int64) + 1
+    data["position"] = column("position").astype(np.int64, copy=False) + 1
     data["distance_m"] = column("distance_m")
-    data["success"] = column("success").astype(bool)
+    data["success"] = column("success").astype(bool, copy=False)
     data["p_true"] = column("p_true")
-    data["strategy"] = pd.Categorical.from_codes(np.zeros(n, np.int8), [strategy_name])
+    data["strategy"] = pd.Categorical.from_codes(np.zeros(order.size, np.int8), [strategy_name])
     data["position_prob"] = column("position_prob")
     data["distance_density"] = column("distance_density")
     for name, names in branches.items():
         data[name] = names.categorical(column(name))
-    data["day"] = data["day"].astype(np.int64)
     return pd.DataFrame(data)
 
 
@@ -358,6 +359,6 @@ class _Names:
     def categorical(self, codes: NDArray[np.int16]) -> pd.Categorical:
         """``pd.Categorical`` of the names the codes stand for (categories sorted, as pandas)."""
         ordered = sorted(self.names)
-        recode = np.empty(max(len(self.names), 1), np.int16)
+        recode = np.empty(len(ordered), np.int16)
         recode[[self.names[v] for v in ordered]] = np.arange(len(ordered))
-        return pd.Categorical.from_codes(recode[codes] if codes.size else codes, ordered)
+        return pd.Categorical.from_codes(recode[codes], ordered)
