@@ -39,9 +39,11 @@ from engage.files import atomic_write
 __all__ = [
     "CATEGORICAL_COLUMNS",
     "LOG_SUFFIXES",
+    "PER_TRIAL_COLUMNS",
     "REQUIRED_COLUMNS",
     "check_log_destination",
     "log_format",
+    "parquet_bytes",
     "read_log",
     "validate_log",
     "write_log",
@@ -103,6 +105,27 @@ def check_log_destination(out: str | Path, option: str = "--out") -> Path:
     return path
 
 
+#: Trial-log columns that hold a different value for nearly every trial. Parquet's dictionary
+#: encoding gives up on them after its first megabyte, but only after building (and keeping, to
+#: the end of the column) a hash table of their values: written plainly, a 150-replicate,
+#: 60-day unit needs 56 MB instead of 102 MB on top of the log, and its file is 13 MB, not 14.
+PER_TRIAL_COLUMNS: tuple[str, ...] = ("distance_m", "p_true", "distance_density")
+
+
+def parquet_bytes(log: pd.DataFrame) -> bytes:
+    """``log`` as Parquet bytes: dictionary-encoded, except :data:`PER_TRIAL_COLUMNS`.
+
+    Example:
+        >>> frame = pd.DataFrame({"day": [1, 1, 2], "distance_m": [0.7, 1.9, 2.4]})
+        >>> pd.read_parquet(io.BytesIO(parquet_bytes(frame))).equals(frame)
+        True
+    """
+    buffer = io.BytesIO()
+    dictionary = [str(c) for c in log.columns if c not in PER_TRIAL_COLUMNS]
+    log.to_parquet(buffer, index=False, use_dictionary=dictionary)
+    return buffer.getvalue()
+
+
 def write_log(log: pd.DataFrame, path: str | Path) -> None:
     """Write ``log`` to ``path`` atomically (temporary file, then rename), in its ending's format.
 
@@ -112,12 +135,13 @@ def write_log(log: pd.DataFrame, path: str | Path) -> None:
     """
     path = Path(path)
     kind, compression = log_format(path)
-    buffer = io.BytesIO()
     if kind == "csv":
+        buffer = io.BytesIO()
         log.to_csv(buffer, index=False, compression=compression)
+        data = buffer.getvalue()
     else:
-        log.to_parquet(buffer, index=False)
-    atomic_write(path, buffer.getvalue())
+        data = parquet_bytes(log)
+    atomic_write(path, data)
 
 
 def read_log(

@@ -41,6 +41,7 @@ from tqdm.auto import tqdm
 
 from engage.arrivals import sample_arrivals
 from engage.errors import ConfigError
+from engage.heap import release_free_memory
 from engage.scenario import Scenario
 from engage.strategies.base import Strategy
 from engage.threads import single_threaded
@@ -317,7 +318,9 @@ def _assemble(
     order = np.lexsort((trial, replicate))  # stable, as sort_values(kind="stable")
 
     def column(name: str) -> NDArray:
-        return np.concatenate(columns.pop(name))[order]
+        values = np.concatenate(columns.pop(name))[order]
+        release_free_memory()  # the day's parts of this column, freed, leave the process
+        return values
 
     data: dict[str, object] = {
         "replicate": replicate[order],
@@ -335,7 +338,7 @@ def _assemble(
     data["distance_density"] = column("distance_density")
     for name, names in branches.items():
         data[name] = names.categorical(column(name))
-    return pd.DataFrame(data)
+    return pd.DataFrame(data, copy=False)  # one block per column: no consolidating copy
 
 
 class _Names:

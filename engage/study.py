@@ -45,6 +45,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
@@ -56,6 +57,7 @@ from engage.errors import (
 )
 from engage.files import atomic_write, check_writable, remove_temporaries, sha256, storage_error
 from engage.interrupts import Interrupt, ignore_interrupts, stop_on_signals
+from engage.logs import parquet_bytes
 from engage.simulation import SimulationConfig, simulate
 from engage.study_manifest import (
     MANIFEST,
@@ -357,13 +359,13 @@ def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> UnitOutcome
         config.simulation_config(),
         replicates=range(unit.start, unit.stop),
     )
-    log["strategy"] = pd.Categorical([unit.strategy] * len(log))
+    log["strategy"] = pd.Categorical.from_codes(np.zeros(len(log), np.int8), [unit.strategy])
     path = Path(folder) / TRIALS / unit.filename
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise storage_error(path.parent, err, "cannot create folder") from None
-    data = log.to_parquet(index=False)
+    data = parquet_bytes(log)
     atomic_write(path, data)
     return UnitOutcome(
         unit=unit,

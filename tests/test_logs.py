@@ -109,3 +109,28 @@ def test_a_parquet_named_file_that_is_a_gzip_says_what_its_ending_claims(tmp_pat
 def test_an_empty_file_name_is_refused(tmp_path):
     with pytest.raises(LogFormatError, match="empty file name"):
         read_log("")
+
+
+def test_parquet_bytes_round_trips_a_simulated_log_and_skips_dictionaries_per_trial(paper_world):
+    """Every column comes back as it was (categoricals included); the columns with a value per
+    trial are written plainly, the others (but the boolean) dictionary-encoded."""
+    import io
+
+    import pyarrow.parquet as pq
+
+    from engage.logs import PER_TRIAL_COLUMNS, parquet_bytes
+    from engage.simulation import SimulationConfig, simulate
+    from engage.strategies import make_strategy
+
+    log = simulate(paper_world, make_strategy("paper-mixed"), SimulationConfig(n_days=2, seed=3))
+    data = parquet_bytes(log)
+    pd.testing.assert_frame_equal(pd.read_parquet(io.BytesIO(data)), log)
+    meta = pq.ParquetFile(io.BytesIO(data)).metadata
+    group = meta.row_group(0)
+    encodings = {
+        meta.schema.column(i).name: group.column(i).encodings for i in range(group.num_columns)
+    }
+    assert set(PER_TRIAL_COLUMNS) <= set(encodings)
+    for name, used in encodings.items():
+        if log[name].dtype != bool:  # Parquet has no dictionaries of booleans
+            assert ("RLE_DICTIONARY" in used) == (name not in PER_TRIAL_COLUMNS), (name, used)
