@@ -348,16 +348,19 @@ class _Names:
         self.names: dict[str, int] = {}
 
     def encode(self, values: ArrayLike) -> NDArray[np.int16]:
-        """Codes of the names ``values``; a name not seen before gets the next code."""
+        """Codes of the names ``values``; names not seen before get the next codes (sorted)."""
         names = np.asarray(values)
         if names.dtype.kind != "U":  # e.g. a list or an object array of str
             names = names.astype(str)
-        if names.size and (names == names[0]).all():  # one branch for all (most steps)
-            code = self.names.setdefault(str(names[0]), len(self.names))
-            return np.full(names.shape, code, np.int16)
-        distinct, inverse = np.unique(names, return_inverse=True)
-        ids = np.array([self.names.setdefault(str(v), len(self.names)) for v in distinct])
-        return ids.astype(np.int16)[inverse.reshape(-1)]
+        codes = np.full(names.shape, -1, np.int16)
+        for name, code in self.names.items():  # a few known names: one comparison each
+            codes[names == name] = code
+        unseen = codes < 0
+        if unseen.any():
+            distinct, inverse = np.unique(names[unseen], return_inverse=True)
+            ids = [self.names.setdefault(str(v), len(self.names)) for v in distinct]
+            codes[unseen] = np.asarray(ids, np.int16)[inverse.reshape(-1)]
+        return codes
 
     def categorical(self, codes: NDArray[np.int16]) -> pd.Categorical:
         """``pd.Categorical`` of the names the codes stand for (categories sorted, as pandas)."""
