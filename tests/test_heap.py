@@ -11,18 +11,19 @@ from engage.heap import release_free_memory
 
 
 @pytest.mark.skipif(engage.heap._malloc_trim() is None, reason="the C library has no malloc_trim")
-def test_freed_heap_parts_leave_the_process():
-    """1,000 arrays of 80 KB (below glibc's mmap threshold: heap), freed, stay resident until
-    :func:`release_free_memory`, which returns at least half of their 80 MB."""
+def test_freed_heap_parts_leave_the_process_only_when_asked():
+    """Every other one of 1,000 arrays of 80 KB (below glibc's mmap threshold: on the heap) is
+    freed: 40 MB of holes between live arrays, which ``free`` cannot hand back from the top of
+    the heap. They stay resident until :func:`release_free_memory`, which returns most of them."""
     process = psutil.Process()
     release_free_memory()
     parts = [np.ones(10_000) for _ in range(1_000)]
-    held = process.memory_info().rss
-    del parts
+    del parts[::2]
     freed_but_kept = process.memory_info().rss
     assert release_free_memory() is True
     after = process.memory_info().rss
-    assert held - after > 40e6, (held, freed_but_kept, after)
+    assert freed_but_kept - after > 30e6, (freed_but_kept, after)
+    assert len(parts) == 500 and all(float(p[-1]) == 1.0 for p in parts)  # the others are intact
 
 
 def test_without_malloc_trim_it_does_nothing(monkeypatch):
