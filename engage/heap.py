@@ -6,8 +6,9 @@ log is assembled the parts are freed, but glibc keeps the freed pages mapped, an
 memory of a study worker stays as if the parts were still there (measured: 60 MB of a
 150-replicate, 60-day unit). :func:`release_free_memory` asks the allocator to return them
 (glibc's ``malloc_trim(0)``, which also releases free pages inside the heap), the same remedy as
-Dask's ``trim_memory`` for its workers. Elsewhere (another C library, another system) it does
-nothing.
+Dask's ``trim_memory`` for its workers. :mod:`engage.memory` calls it before each reading, so
+that a leak is not hidden in memory freed earlier. Elsewhere (another C library, another system)
+it does nothing.
 """
 
 from __future__ import annotations

@@ -43,7 +43,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import ctypes
 import dataclasses
 import gc
 import math
@@ -56,6 +55,7 @@ import pandas as pd
 import psutil
 
 from engage.errors import ConfigError
+from engage.heap import release_free_memory
 from engage.scenario import Scenario
 from engage.scenario_file import load_scenario
 from engage.simulation import SimulationConfig, simulate
@@ -114,16 +114,6 @@ def scaled_arrivals(scenario: Scenario, factor: float) -> Scenario:
     arrivals = scenario.arrivals
     rates = tuple(rate * factor for rate in arrivals.rates)
     return dataclasses.replace(scenario, arrivals=dataclasses.replace(arrivals, rates=rates))
-
-
-def _malloc_trim() -> Callable[[], object] | None:
-    """The C library's ``malloc_trim(0)`` (glibc), or ``None`` where it has none."""
-    try:
-        trim = ctypes.CDLL(None).malloc_trim
-    except (AttributeError, OSError):
-        return None
-    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
-    return lambda: trim(0)
 
 
 def _rss_mb(process: psutil.Process, trim: Callable[[], object] | None) -> float:
@@ -186,7 +176,7 @@ def memory_profile(
     world = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     world = scaled_arrivals(world, arrival_scale)
     process = psutil.Process()
-    trimmer = _malloc_trim() if trim else None
+    trimmer = release_free_memory if trim else None
     rows = []
     for label in labels:
         start, trials = time.perf_counter(), 0
