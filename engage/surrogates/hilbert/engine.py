@@ -129,14 +129,12 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         self.n_ = np.zeros(k, dtype=np.int64)
         self._log: list[tuple[NDArray, NDArray, NDArray, NDArray]] = []
         self._grids: GridCaches[WeightGridCache] = GridCaches(self.max_cached_grids)
-        self._gather_buffer: Tensor | None = None
         self._last_time_features: tuple[NDArray, Tensor] | None = None
         return k
 
     def __getstate__(self) -> dict:
-        """The attributes less the scratch space (the gather buffer, the last time features)."""
+        """The attributes less the scratch space (the last time features)."""
         state = dict(self.__dict__)
-        state.pop("_gather_buffer", None)
         state.pop("_last_time_features", None)
         return state
 
@@ -144,7 +142,6 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         """Restore the attributes; the scratch space starts empty."""
         self.__dict__.update(state)
         if "basis_" in state:
-            self._gather_buffer = None
             self._last_time_features = None
 
     def _time_features(self, t: NDArray[np.float64]) -> Tensor:
@@ -287,20 +284,25 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             kappa, step = kappa.contiguous(), step.contiguous()
             rank_one_update(cov, self.mean_.numpy(), rows, w.numpy(), kappa.numpy(), step.numpy())
             return w, kappa
-        buffer = self._gather_buffer
-        if buffer is None or buffer.shape[0] < n:
-            # One reused buffer: a fresh one per call is a new mmap, page-faulted every time.
-            buffer = self._gather_buffer = torch.empty(n, m, m, dtype=DTYPE)
-        root = torch.index_select(self.root_, 0, idx, out=buffer[:n])
-        a = torch.bmm(phi.unsqueeze(1), root)  # (R^T phi)^T
-        w = torch.bmm(a, root.transpose(1, 2))  # (R a)^T = (Sigma phi)^T
-        v = (a * a).sum((1, 2))
+        # the root form, in place likewise (engage.surrogates.hilbert.root_kernels)
+        from engage.surrogates.hilbert.root_kernels import root_products, root_update
+
+        root, rows = self.root_.numpy(), idx.numpy()
+        a, w = torch.empty(n, m, dtype=DTYPE), torch.empty(n, m, dtype=DTYPE)
+        v = torch.from_numpy(
+            root_products(root, rows, phi.contiguous().numpy(), a.numpy(), w.numpy())
+        )
         kappa, step = moments(v)
         g = kappa / (1.0 + torch.sqrt((1.0 - kappa * v).clamp_min(0.0)))
-        root.baddbmm_(w.transpose(1, 2) * g[:, None, None], a, alpha=-1.0)
-        self.root_.index_copy_(0, idx, root)
-        w = w.squeeze(1)
-        self.mean_.index_add_(0, idx, w * step.unsqueeze(-1))
+        root_update(
+            root,
+            self.mean_.numpy(),
+            rows,
+            a.numpy(),
+            w.numpy(),
+            g.contiguous().numpy(),
+            step.contiguous().numpy(),
+        )
         return w, kappa
 
     def _update_grids(self, idx: Tensor, w: Tensor, kappa: Tensor) -> None:
@@ -438,16 +440,25 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         """
         t, d = self._checked_grid(time_h, distances_m)
         grid = self._grid(d)
-        b, p, m, m_t = self.n_replicates, self.n_positions, self.n_features, self.basis_.m_time
+        b, p, m = self.n_replicates, self.n_positions, self.n_features
         z_t = torch.as_tensor(z, dtype=DTYPE)
         if z_t.shape[-3:] != (b, p, m):
             raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
-        root = self._square_root().reshape(b, p, m, m)
-        weights = self.mean_.reshape(b, p, m) + (root @ z_t.unsqueeze(-1)).squeeze(-1)
-        phi_t = self._time_features(t)
-        c = self.hp_[:, 5].reshape(b, p, 1)
-        time_part = (weights[..., :m_t] * phi_t.unsqueeze(1)).sum(-1, keepdim=True)
-        return (c + time_part + weights[..., m_t:] @ grid.phi_d.T).numpy()
+        from engage.surrogates.hilbert.root_kernels import root_grid_draws
+
+        lead = z_t.shape[:-3]
+        normals = z_t.reshape(-1, b * p, m).contiguous().numpy()
+        out = np.empty((normals.shape[0], b * p, len(d)))
+        root_grid_draws(
+            self._square_root().contiguous().numpy(),
+            self.mean_.numpy(),
+            self.hp_[:, 5].contiguous().numpy(),
+            normals,
+            self._time_features(t).contiguous().numpy(),
+            grid.phi_d_t,
+            out,
+        )
+        return out.reshape(*lead, b, p, len(d))
 
     def _point_features(self, x: NDArray[np.float64]) -> Tensor:
         xt = torch.from_numpy(x)
