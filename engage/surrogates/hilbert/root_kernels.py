@@ -32,11 +32,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["root_grid_draws", "root_products", "root_update"]
+# the draw takes the covariance form's prediction's liberties (reordered sums, fused multiply-adds)
+from engage.surrogates.hilbert.kernels import _REORDER
 
-#: As the covariance form's prediction: reordered sums and fused multiply-adds, so that the
-#: draw's loops vectorise.
-_REORDER = {"reassoc", "contract"}
+__all__ = ["root_grid_draws", "root_products", "root_update"]
 
 
 @njit(cache=True, nogil=True)
