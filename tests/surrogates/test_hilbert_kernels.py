@@ -36,7 +36,7 @@ def test_the_rank_one_step_is_the_batched_torch_step(k, m, n):
     np.testing.assert_allclose(v, v_torch.numpy(), rtol=0, atol=1e-12)
     others = np.setdiff1d(np.arange(k), idx)
     untouched = cov[others].copy(), mean[others].copy()
-    rank_one_update(cov, mean, idx, w, kappa, step)
+    rank_one_update(cov, mean, idx, w, w, kappa, step)
     np.testing.assert_allclose(cov[idx], cov_torch.numpy(), rtol=0, atol=1e-12)
     np.testing.assert_allclose(mean[idx], mean_torch.numpy(), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(cov[others], untouched[0])  # only the observed models move

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from engage.surrogates.hilbert.root_kernels import root_grid_draws, root_products, root_update
+from engage.surrogates.hilbert.kernels import rank_one_update
+from engage.surrogates.hilbert.root_kernels import root_grid_draws, root_products
 
 
 @pytest.mark.parametrize(("k", "m", "n"), [(6, 5, 3), (450, 48, 150), (40, 17, 1)])
@@ -32,7 +33,7 @@ def test_potters_step_is_the_batched_torch_step(k, m, n):
     np.testing.assert_allclose(v, v_torch.numpy(), rtol=0, atol=1e-12)
     others = np.setdiff1d(np.arange(k), idx)
     untouched = root[others].copy(), mean[others].copy()
-    root_update(root, mean, idx, a, w, g.numpy(), step)
+    rank_one_update(root, mean, idx, w, a, g.numpy(), step)
     np.testing.assert_allclose(root[idx], root_torch.numpy(), rtol=0, atol=1e-12)
     np.testing.assert_allclose(mean[idx], mean_torch.numpy(), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(root[others], untouched[0])  # only the observed models move

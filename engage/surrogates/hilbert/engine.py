@@ -279,13 +279,15 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
 
             cov, rows = self.cov_.numpy(), idx.numpy()
             w = torch.empty(n, m, dtype=DTYPE)
-            v = covariance_products(cov, rows, phi.contiguous().numpy(), w.numpy())
+            w_np = w.numpy()
+            v = covariance_products(cov, rows, phi.contiguous().numpy(), w_np)
             kappa, step = moments(torch.from_numpy(v))
             kappa, step = kappa.contiguous(), step.contiguous()
-            rank_one_update(cov, self.mean_.numpy(), rows, w.numpy(), kappa.numpy(), step.numpy())
+            rank_one_update(cov, self.mean_.numpy(), rows, w_np, w_np, kappa.numpy(), step.numpy())
             return w, kappa
         # the root form, in place likewise (engage.surrogates.hilbert.root_kernels)
-        from engage.surrogates.hilbert.root_kernels import root_products, root_update
+        from engage.surrogates.hilbert.kernels import rank_one_update
+        from engage.surrogates.hilbert.root_kernels import root_products
 
         root, rows = self.root_.numpy(), idx.numpy()
         a, w = torch.empty(n, m, dtype=DTYPE), torch.empty(n, m, dtype=DTYPE)
@@ -294,12 +296,12 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         )
         kappa, step = moments(v)
         g = kappa / (1.0 + torch.sqrt((1.0 - kappa * v).clamp_min(0.0)))
-        root_update(
+        rank_one_update(  # R -= g w a^T
             root,
             self.mean_.numpy(),
             rows,
-            a.numpy(),
             w.numpy(),
+            a.numpy(),
             g.contiguous().numpy(),
             step.contiguous().numpy(),
         )

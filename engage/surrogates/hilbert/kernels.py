@@ -27,7 +27,7 @@ Example:
     >>> covariance_products(cov, np.array([1]), np.array([[1.0, 0.0]]), w), w
     (array([2.]), array([[2., 0.]]))
     >>> mean = np.zeros((2, 2))
-    >>> rank_one_update(cov, mean, np.array([1]), w, np.array([0.25]), np.array([0.5]))
+    >>> rank_one_update(cov, mean, np.array([1]), w, w, np.array([0.25]), np.array([0.5]))
     >>> cov[1].tolist(), mean[1].tolist()
     ([[1.0, 0.0], [0.0, 2.0]], [1.0, 0.0])
 """
@@ -81,33 +81,38 @@ def covariance_products(
 
 @njit(cache=True, nogil=True)
 def rank_one_update(
-    cov: NDArray[np.float64],
+    matrix: NDArray[np.float64],
     mean: NDArray[np.float64],
     idx: NDArray[np.int64],
     w: NDArray[np.float64],
-    kappa: NDArray[np.float64],
+    right: NDArray[np.float64],
+    factor: NDArray[np.float64],
     step: NDArray[np.float64],
 ) -> None:
-    """``Sigma_k -= kappa[i] w[i] w[i]^T`` and ``mu_k += step[i] w[i]`` in place, ``k = idx[i]``.
+    """``X_k -= factor[i] w[i] right[i]^T`` and ``mu_k += step[i] w[i]`` in place, ``k = idx[i]``.
 
-    The models ``idx`` must be distinct (one trial per replicate and step).
+    The covariance form's step is ``right = w``, ``factor = kappa`` (``Sigma -= kappa w w^T``);
+    the root form's (:mod:`engage.surrogates.hilbert.root_kernels`) is ``X = R``, ``right = a``,
+    ``factor = g`` (Potter's ``R -= g w a^T``). The models ``idx`` must be distinct (one trial
+    per replicate and step).
 
     Args:
-        cov: ``K x M x M`` covariances, updated in place.
+        matrix: ``K x M x M`` covariances or square roots, updated in place.
         mean: ``K x M`` means, updated in place.
         idx: ``n`` distinct model indices.
         w: ``n x M`` vectors ``Sigma_k phi`` (:func:`covariance_products`).
-        kappa: ``n`` variance factors.
+        right: ``n x M`` right-hand vectors of the outer products.
+        factor: ``n`` factors of the outer products.
         step: ``n`` mean steps.
     """
     n, m = w.shape
     for i in range(n):
         k = idx[i]
-        sigma = cov[k]
+        x = matrix[k]
         for a in range(m):
-            scaled = kappa[i] * w[i, a]
+            scaled = factor[i] * w[i, a]
             for b in range(m):
-                sigma[a, b] -= scaled * w[i, b]
+                x[a, b] -= scaled * right[i, b]
             mean[k, a] += step[i] * w[i, a]
 
 

@@ -12,7 +12,9 @@ observed models:
 
 Batched torch gathered the observed ``R`` into a buffer, multiplied, updated and scattered them
 back (each read three times and written twice), and the draw formed every ``u`` before its grid
-product. Here the step reads each observed ``R`` once for ``a, w`` and once to update it in place,
+product. Here the step reads each observed ``R`` once for ``a, w`` (:func:`root_products`) and
+once to update it in place (the covariance form's
+:func:`~engage.surrogates.hilbert.kernels.rank_one_update` with ``right = a``),
 and the draw reads each ``R`` once, with no intermediate ``K x M`` weights. As in
 :mod:`engage.surrogates.hilbert.kernels` (the covariance form's loops), the functions work on
 NumPy views of the engine's tensors and the likelihood's part stays in torch; they are checked
@@ -35,7 +37,7 @@ from numpy.typing import NDArray
 # the draw takes the covariance form's prediction's liberties (reordered sums, fused multiply-adds)
 from engage.surrogates.hilbert.kernels import _REORDER
 
-__all__ = ["root_grid_draws", "root_products", "root_update"]
+__all__ = ["root_grid_draws", "root_products"]
 
 
 @njit(cache=True, nogil=True)
@@ -74,38 +76,6 @@ def root_products(
             total += a[i, j] * a[i, j]
         v[i] = total
     return v
-
-
-@njit(cache=True, nogil=True)
-def root_update(
-    root: NDArray[np.float64],
-    mean: NDArray[np.float64],
-    idx: NDArray[np.int64],
-    a: NDArray[np.float64],
-    w: NDArray[np.float64],
-    g: NDArray[np.float64],
-    step: NDArray[np.float64],
-) -> None:
-    """``R_k -= g[i] w[i] a[i]^T`` and ``mean_k += step[i] w[i]`` in place, ``k = idx[i]``.
-
-    Args:
-        root: ``K x M x M`` square roots, updated.
-        mean: ``K x M`` means, updated.
-        idx: ``n`` distinct model indices.
-        a: ``n x M`` from :func:`root_products`.
-        w: ``n x M`` from :func:`root_products`.
-        g: ``n`` Potter factors.
-        step: ``n`` mean steps.
-    """
-    n, m = w.shape
-    for i in range(n):
-        k = idx[i]
-        r = root[k]
-        for row in range(m):
-            scaled = g[i] * w[i, row]
-            for j in range(m):
-                r[row, j] -= scaled * a[i, j]
-            mean[k, row] += step[i] * w[i, row]
 
 
 @njit(cache=True, nogil=True, fastmath=_REORDER)
