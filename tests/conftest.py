@@ -13,6 +13,23 @@ import torch  # noqa: E402
 
 torch.set_num_threads(1)
 
+#: Modules started first whatever their names, besides those with a test marked ``slow``: the
+#: notebooks in smoke mode (17-45 s each).
+LONG_MODULES = ("tests/test_notebooks.py",)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(config, items):
+    """Run the modules holding the longest tests first, each module's tests kept together.
+
+    In collection (alphabetical) order the longest tests -- notebooks, memory, studies under
+    signals -- come last, and the two xdist workers ended the suite one long test at a time. A
+    stable sort on the module keeps its tests in order and its module-scoped fixtures set up once.
+    """
+    long = {item.nodeid.split("::")[0] for item in items if item.get_closest_marker("slow")}
+    long.update(LONG_MODULES)
+    items.sort(key=lambda item: item.nodeid.split("::")[0] not in long)
+
 
 #: Debian's chromium, which the browser tests drive (make install adds it, as root).
 CHROMIUM = Path("/usr/bin/chromium")
