@@ -75,10 +75,13 @@ lab: install
 	$(BIN)/jupyter lab --notebook-dir=notebooks $(ALLOW_ROOT)
 
 ## Print the benchmark of GP update paths and studies (one run, ratios to the GPyTorch rebuild),
-## every study also on BENCH_AGAINST (the main issue 16 started from) with the ratio.
+## every study also on BENCH_AGAINST (the main issue 16 started from) with the ratio; the studies
+## are also drawn into BENCH_PLOT.
 BENCH_AGAINST ?= 9ffd9fa
+BENCH_PLOT ?= reports/figures/bench-studies.png
 bench: install
-	$(BIN)/engage bench --against $(BENCH_AGAINST)
+	mkdir -p $(dir $(BENCH_PLOT))
+	$(BIN)/engage bench --against $(BENCH_AGAINST) --plot $(BENCH_PLOT)
 
 ## Lint and check formatting with ruff.
 lint: install

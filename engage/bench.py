@@ -440,6 +440,28 @@ DEFAULT_STUDIES = (
 )
 
 
+#: The paper study's peak-memory target (GB), the dashed line of ``--plot``'s memory panel.
+PEAK_MEMORY_TARGET_GB = 1.5
+
+
+def _write_figure(
+    path: str | Path,
+    new: Sequence[StudyBench],
+    old: Sequence[StudyBench] | None,
+    against: str | None,
+) -> None:
+    """Draw the whole studies (:func:`~engage.plots.bench.plot_study_comparison`) into ``path``."""
+    import io
+
+    from engage.files import atomic_write
+    from engage.plots.bench import plot_study_comparison
+
+    fig = plot_study_comparison(new, old, against=against, memory_target_gb=PEAK_MEMORY_TARGET_GB)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=Path(path).suffix[1:], dpi=150)
+    atomic_write(path, buffer.getvalue())
+
+
 def main(
     sizes: Sequence[int] = (100, 400, 1600),
     repeats: int = 5,
@@ -449,6 +471,7 @@ def main(
     workers: int | None = None,
     against: str | None = None,
     rounds: int = 1,
+    plot: str | Path | None = None,
 ) -> int:
     """Print the benchmark (``engage bench``): per-trial paths, then whole studies.
 
@@ -456,6 +479,9 @@ def main(
     (:func:`checkout_engage`) and on this one, back to back, ``rounds`` times (the order
     alternating, so a drift of the machine falls on both), and the table gives the median of
     each and their ratio: on a shared machine only ratios measured in one run mean anything.
+    With ``plot`` (a ``.png``, ``.svg`` or ``.pdf`` path), the whole studies are also drawn there
+    (:func:`engage.plots.bench.plot_study_comparison`, the peak-memory target
+    :data:`PEAK_MEMORY_TARGET_GB` marked), written atomically once every study has run.
     """
     import torch
 
@@ -498,6 +524,10 @@ def main(
                 print(f"## This code against {against}, measured in this run (median of {rounds})")
                 print()
                 print(format_comparison_table(pairs, against))
+                print()
+            if plot is not None:
+                _write_figure(plot, results, [old for old, _ in pairs] or None, against)
+                print(f"figure: {plot}")
                 print()
     elapsed = time.perf_counter() - start
     print(f"torch threads: {torch.get_num_threads()}; benchmark wall time {elapsed:.1f} s")

@@ -35,6 +35,7 @@ import os
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 from engage.argtypes import int_at_least, scenario_option
 from engage.errors import ConfigError, EngageError
@@ -170,6 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_int,
         default=1,
         help="with --against: run each pair this many times, order alternating; medians",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="PATH",
+        default=None,
+        help="also draw the whole studies (wall time, peak memory; with --against, both "
+        "revisions and their ratio) into PATH (.png, .svg or .pdf)",
     )
     p.add_argument(
         "--study-replicates", type=_positive_int, default=300, help="replicates (default 300)"
@@ -481,6 +489,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         studies = list(DEFAULT_STUDIES)
     if args.against is not None and not studies:
         raise ConfigError("--against compares whole studies: drop --no-studies")
+    if args.plot is not None:
+        _check_plot_path(args.plot, studies)
     return bench_main(
         [] if args.no_paths else args.sizes,
         args.repeats,
@@ -490,7 +500,32 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         workers=args.workers,
         against=args.against,
         rounds=args.rounds,
+        plot=args.plot,
     )
+
+
+#: What ``engage bench --plot`` can write.
+_PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def _check_plot_path(path: str, studies: list[str]) -> None:
+    """Refuse a ``--plot`` path before anything is timed (a bench can run for an hour)."""
+    from engage.files import check_writable
+
+    target = Path(path)
+    if not studies:
+        raise ConfigError("--plot draws the whole studies: drop --no-studies")
+    if target.suffix.lower() not in _PLOT_SUFFIXES:
+        raise ConfigError(
+            f"--plot {path!r}: the suffix {target.suffix or '(none)'!r} is not one engage "
+            f"writes; valid: {', '.join(_PLOT_SUFFIXES)}"
+        )
+    if not target.parent.is_dir():
+        raise ConfigError(f"--plot {path!r}: the folder {str(target.parent)!r} does not exist")
+    if target.is_dir():
+        raise ConfigError(f"--plot {path!r} is a folder; give a file name ending in .png")
+    check_writable(target.parent)
+    check_writable(target, "file")
 
 
 def _cmd_robot(args: argparse.Namespace) -> int:

@@ -175,3 +175,62 @@ def test_bench_study_runs_the_engage_it_is_given(tmp_path):
     )
     with pytest.raises(RuntimeError, match="the stand-in ran"):
         bench_study("random", n_replicates=1, n_days=1, workers=1, code=tmp_path)
+
+
+def test_cli_bench_plot_writes_the_figure_of_both_revisions(monkeypatch, capsys, tmp_path):
+    import engage.bench as bench
+    from engage.cli import main
+
+    def fake_study(label, n_replicates, n_days, workers, code=None):
+        seconds = 10.0 if code is not None else 6.0
+        return bench.StudyBench(label, n_replicates, n_days, 2, seconds, 100, 10**9, 0.5)
+
+    monkeypatch.setattr(bench, "bench_study", fake_study)
+    monkeypatch.setattr(bench, "checkout_engage", lambda ref, into: Path(into))
+    path = tmp_path / "studies.png"
+    argv = ["bench", "--no-paths", "--study", "random", "--against", "rev0", "--plot", str(path)]
+    assert main(argv) == 0
+    assert f"figure: {path}" in capsys.readouterr().out
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["studies.png"]  # no temporary left
+
+
+@pytest.mark.parametrize(
+    ("plot", "extra", "message"),
+    [
+        ("{tmp}/studies.txt", [], "the suffix '.txt' is not one engage writes; valid: .png, "
+         ".svg, .pdf"),
+        ("{tmp}/studies", [], "the suffix '(none)'"),
+        ("{tmp}/missing/studies.png", [], "the folder '{tmp}/missing' does not exist"),
+        ("{tmp}/studies.png", ["--no-studies"], "--plot draws the whole studies"),
+        ("{tmp}/folder.png", [], "is a folder"),
+    ],
+)  # fmt: skip
+def test_cli_bench_refuses_a_bad_plot_path_before_timing(
+    monkeypatch, capsys, tmp_path, plot, extra, message
+):
+    import engage.bench as bench
+    from engage.cli import main
+
+    (tmp_path / "folder.png").mkdir()
+    monkeypatch.setattr(bench, "main", lambda *a, **k: pytest.fail("nothing should be timed"))
+    plot = plot.format(tmp=tmp_path)
+    assert main(["bench", "--no-paths", "--plot", plot, *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message.format(tmp=tmp_path) in err
+    assert [p.name for p in tmp_path.iterdir()] == ["folder.png"]  # nothing written
+
+
+def test_cli_bench_refuses_a_read_only_plot_folder(monkeypatch, capsys, tmp_path):
+    import engage.bench as bench
+    from engage.cli import main
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    monkeypatch.setattr(bench, "main", lambda *a, **k: pytest.fail("nothing should be timed"))
+    try:
+        assert main(["bench", "--no-paths", "--plot", str(folder / "s.png")]) == 2
+    finally:
+        folder.chmod(0o755)
+    assert "read-only" in capsys.readouterr().err and not any(folder.iterdir())

@@ -18,6 +18,7 @@ replicates. The statistics behind them live elsewhere (:mod:`engage.analysis`,
   (:mod:`engage.world_ranking`): ranks as a heat map, regret per world;
 - :mod:`engage.plots.sensitivity` -- the time constant under each reading of the paper's open
   choices, and the time constants its anchors allow (notebook 09, :mod:`engage.sensitivity`);
+- :mod:`engage.plots.bench` -- ``engage bench``'s whole studies, old code beside new;
 - :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explore.Explorer.show`;
 - :mod:`engage.plots.style` -- the shared colours.
 
@@ -37,6 +38,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from engage.paths import figures_dir
+from engage.plots.bench import plot_study_comparison
 from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
 from engage.plots.hyperparameters import plot_hyperparameter_trajectories, plot_paired_regret
@@ -104,6 +106,7 @@ __all__ = [
     "plot_estimates",
     "plot_robot_week",
     "plot_sharpening",
+    "plot_study_comparison",
     "plot_surfaces",
     "plot_time_constant",
     "plot_time_constant_by_reading",
