@@ -48,18 +48,22 @@ $(STAMP): pyproject.toml
 ## Create the virtual environment .venv (torch 2.13.0 CPU, then engage[dev]); idempotent.
 install: $(STAMP)
 
+# Both cores; a worker that runs out of tests takes some from the other's queue (worksteal):
+# with the default load scheduling one worker sat idle for the last ~150 s of the suite.
+XDIST := -n 2 --dist worksteal
+
 ## Run the whole test suite (notebooks in smoke mode, slow tests included), on both cores.
 test: install
-	$(BIN)/python -m pytest -q -n 2 -m "not soak"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not soak"
 
 ## Run the soak tests: the longest runs (memory over 300 full paper days, 5,000 trials on both
 ## worlds...), left out of `make test` to keep it inside 10 minutes.
 test-soak: install
-	$(BIN)/python -m pytest -q -n 2 -m soak
+	$(BIN)/python -m pytest -q $(XDIST) -m soak
 
 ## Run the test suite without the tests marked slow.
 test-fast: install
-	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not slow"
 
 ## Execute every notebook with papermill into reports/ and write reports/index.md (SMOKE=1: tiny runs; JOBS=2 side by side).
 report: install
