@@ -141,7 +141,10 @@ def memory_profile(
     label (:func:`~engage.strategies.registry.strategy_from_label`, as a study worker does per
     unit), simulate that one replicate (:func:`~engage.simulation.simulate` with
     ``replicates=[r]``), drop both; after every ``every``-th replicate, ``gc.collect()`` and read
-    the process's RSS.
+    the process's RSS. What the process held before the first replicate is frozen out of those
+    collections (``gc.freeze()``, undone at the end; skipped if the caller has frozen objects
+    itself): a leak is made of objects the replicates create, and a full collection over every
+    module torch, pandas and the rest have loaded costs 0.2-0.4 s a reading.
 
     Args:
         labels: Strategy labels, measured in this order in this process.
@@ -178,16 +181,24 @@ def memory_profile(
     process = psutil.Process()
     trimmer = release_free_memory if trim else None
     rows = []
-    for label in labels:
-        start, trials = time.perf_counter(), 0
-        for replicate in range(n_replicates):
-            strategy = strategy_from_label(label)
-            trials += len(simulate(world, strategy, config, replicates=[replicate]))
-            del strategy
-            if (replicate + 1) % every == 0:
-                rss = _rss_mb(process, trimmer)
-                seconds = time.perf_counter() - start
-                rows.append((label, replicate + 1, trials, rss, seconds))
+    gc.collect()
+    freeze = gc.get_freeze_count() == 0  # a caller's own frozen objects stay as they are
+    if freeze:
+        gc.freeze()
+    try:
+        for label in labels:
+            start, trials = time.perf_counter(), 0
+            for replicate in range(n_replicates):
+                strategy = strategy_from_label(label)
+                trials += len(simulate(world, strategy, config, replicates=[replicate]))
+                del strategy
+                if (replicate + 1) % every == 0:
+                    rss = _rss_mb(process, trimmer)
+                    seconds = time.perf_counter() - start
+                    rows.append((label, replicate + 1, trials, rss, seconds))
+    finally:
+        if freeze:
+            gc.unfreeze()
     return pd.DataFrame(rows, columns=list(PROFILE_COLUMNS))
 
 

@@ -98,3 +98,37 @@ def test_the_bound_catches_a_leak_of_one_strategy_per_replicate(monkeypatch):
     assert len(kept) == 60
     assert row["slope_kb_per_replicate"] > MAX_SLOPE_KB
     assert row["growth_mb"] > 50 * MAX_SLOPE_KB / 1024  # 50 replicates at the slope bound
+
+
+def test_the_profile_freezes_what_came_before_and_leaves_the_collector_as_it_was():
+    """Collections skip the objects that existed before the first replicate (a full collection
+    over every loaded module costs 0.2-0.4 s a reading), and only for the profile's duration; a
+    caller's own frozen objects are left frozen."""
+    import gc
+
+    seen = []
+    collect = engage.memory.gc.collect
+
+    def counting_collect(*args):
+        seen.append(gc.get_freeze_count())
+        return collect(*args)
+
+    def profile():
+        return memory_profile(["random"], 2, every=1, arrival_scale=0.05)
+
+    assert gc.get_freeze_count() == 0
+    try:
+        engage.memory.gc.collect = counting_collect
+        assert len(profile()) == 2
+        assert seen[0] == 0 and all(count > 0 for count in seen[1:])  # the readings' collections
+        assert gc.get_freeze_count() == 0
+        seen.clear()
+        gc.freeze()  # the caller froze its own objects: they stay frozen, nothing more is
+        frozen = gc.get_freeze_count()
+        profile()
+        # not frozen again (that would add the profile's own objects); freed ones leave
+        assert seen and all(0 < count <= frozen for count in seen)
+        assert 0 < gc.get_freeze_count() <= frozen
+    finally:
+        engage.memory.gc.collect = collect
+        gc.unfreeze()
