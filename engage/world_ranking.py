@@ -45,8 +45,9 @@ from engage.worlds import generate_worlds
 __all__ = [
     "EXPLOIT_SHARE", "FINAL_DAYS", "NEAR_CEILING", "PAIR_COLUMNS", "RANKING_COLUMNS",
     "REPORT_STRATEGIES", "WORLD_FEATURES", "RankingConfig", "conclusion_summary",
-    "feature_correlations", "load_world_ranking", "paper_conclusion", "rank_strategies",
-    "ranking_flips", "regret_table", "run_world_ranking", "win_counts", "world_features",
+    "feature_correlations", "load_world_ranking", "paper_conclusion", "rank_comparison",
+    "rank_strategies", "ranking_flips", "regret_table", "run_world_ranking", "win_counts",
+    "world_features",
 ]  # fmt: skip
 
 #: The report's strategy set: the paper's policy, its variants, two other learners, the baselines.
@@ -196,7 +197,11 @@ def world_features(scenario: Scenario) -> dict[str, float]:
 
 
 def run_world_ranking(
-    config: RankingConfig, folder: str | Path, workers: int = 1, progress: bool = True
+    config: RankingConfig,
+    folder: str | Path,
+    workers: int = 1,
+    progress: bool = True,
+    worlds: Sequence[Scenario] | None = None,
 ) -> pd.DataFrame:
     """Run (or resume) every world's study into ``folder`` and rank the strategies in each.
 
@@ -209,6 +214,9 @@ def run_world_ranking(
         folder: Output folder (created if missing).
         workers: Worker processes for each study.
         progress: Show a tqdm bar over the worlds.
+        worlds: Rank in these worlds instead of the generated ones (``config.worlds()``), with
+            the same study in each: e.g. ``[load_scenario("paper")]`` for a reference beside
+            the family (names must differ; they name the folders).
 
     Returns:
         One row per (world, strategy), in seed and config order; the columns
@@ -223,32 +231,62 @@ def run_world_ranking(
         StorageError: A write failed.
         StudyInterruptedError: SIGINT or SIGTERM arrived (the finished units are kept).
     """
-    return _collect(config, folder, workers, progress, run=True)
+    return _collect(config, folder, workers, progress, run=True, worlds=worlds)
 
 
-def load_world_ranking(config: RankingConfig, folder: str | Path) -> pd.DataFrame:
+def load_world_ranking(
+    config: RankingConfig, folder: str | Path, worlds: Sequence[Scenario] | None = None
+) -> pd.DataFrame:
     """The table of :func:`run_world_ranking`, read from ``folder`` without running anything.
+
+    Args:
+        config: The ranking.
+        folder: The folder :func:`run_world_ranking` wrote.
+        worlds: The worlds it was given (``None``: the generated ones).
 
     Raises:
         ConfigError: A world's study is missing, of another configuration or unfinished.
         StudyIntegrityError: A unit file is damaged.
     """
-    return _collect(config, folder, 1, False, run=False)
+    return _collect(config, folder, 1, False, run=False, worlds=worlds)
+
+
+def _check_worlds(worlds: Sequence[Scenario]) -> list[Scenario]:
+    """``worlds`` as a list if it is a non-empty sequence of scenarios with distinct names."""
+    if isinstance(worlds, Scenario | str) or not isinstance(worlds, Sequence) or not worlds:
+        raise ConfigError(f"worlds = {worlds!r}: must be a non-empty list of scenarios")
+    for i, world in enumerate(worlds):
+        if not isinstance(world, Scenario):
+            raise ConfigError(f"worlds[{i}] = {world!r}: must be a Scenario (load_scenario)")
+    names = [world.name for world in worlds]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ConfigError(
+            f"worlds: the name {repeated[0]!r} is given {names.count(repeated[0])} times; each "
+            "world needs its own name (it names the world's study folder)"
+        )
+    return list(worlds)
 
 
 def _collect(
-    config: RankingConfig, folder: str | Path, workers: int, progress: bool, run: bool
+    config: RankingConfig,
+    folder: str | Path,
+    workers: int,
+    progress: bool,
+    run: bool,
+    worlds: Sequence[Scenario] | None = None,
 ) -> pd.DataFrame:
     """Every world's rows, each study run first (``run``) or checked finished, then ranked."""
+    chosen = config.worlds() if worlds is None else _check_worlds(worlds)
     folder = check_study_folder(folder, "ranking folder")
     tables = []
-    for world in tqdm(config.worlds(), desc="worlds", unit="world", disable=not progress):
+    for world in tqdm(chosen, desc="worlds", unit="world", disable=not progress):
         path, study = folder.absolute() / WORLDS / f"{world.name}.toml", folder / world.name
         if run:
             _write_world(path, world)
             run_study(config.study_config(str(path)), study, workers=workers, progress=False)
         else:
-            world = _check_study(config, path, study)
+            world = _check_study(config, path, study, world)
         log = load_study(study, config.strategies)
         log = log[log["replicate"] < config.n_replicates]  # a study extended beyond the config
         done = log.groupby("strategy", observed=False)["replicate"].nunique().to_dict()
@@ -261,12 +299,18 @@ def _collect(
     return table[[*RANKING_COLUMNS, *WORLD_FEATURES]]
 
 
-def _check_study(config: RankingConfig, path: Path, study: Path) -> Scenario:
-    """The world of ``study`` if it is one of ``config``'s; ``ConfigError`` otherwise."""
+def _check_study(config: RankingConfig, path: Path, study: Path, world: Scenario) -> Scenario:
+    """The world of ``study`` if it is ``world`` under ``config``; ``ConfigError`` otherwise."""
     expected = config.study_config(str(path))
     if not path.is_file() or load_manifest(study)["config_hash"] != expected.hash():
         raise ConfigError(f"{study}: holds no study of this configuration; run run_world_ranking")
-    return load_scenario(path)
+    written = load_scenario(path)
+    if written != world:
+        raise ConfigError(
+            f"{path}: holds another world named {world.name!r} than the one given; "
+            "run run_world_ranking in another folder"
+        )
+    return written
 
 
 def _write_world(path: Path, world: Scenario) -> None:
@@ -358,6 +402,58 @@ def win_counts(table: pd.DataFrame) -> pd.DataFrame:
     )
     out = out.astype({"wins": int, "clear_wins": int, "worst_rank": int})
     return out.sort_values("mean_rank", kind="stable").reset_index()
+
+
+def rank_comparison(table: pd.DataFrame, reference: pd.DataFrame) -> pd.DataFrame:
+    """The family's ranking beside one in each reference world, run the same way.
+
+    Tells a change of world from a change of horizon: the report ranks the strategies on the
+    paper's world over 60 days (notebook 04), the family over a shorter run; the paper's world
+    ranked over that same run (:func:`run_world_ranking` with ``worlds=[load_scenario("paper")]``)
+    says which of the two moved the ranking.
+
+    Args:
+        table: The family's ranking table.
+        reference: A ranking table of the reference worlds (the same strategies).
+
+    Returns:
+        :func:`win_counts` of ``table`` (sorted by mean rank), then for each reference world
+        ``W``: ``W_rank`` and ``W_regret`` with ``W_regret_ci_low`` / ``W_regret_ci_high``.
+
+    Raises:
+        ConfigError: The two tables rank different strategies, or a reference world is also
+            one of the family's.
+
+    Example:
+        >>> family = rank_strategies(pd.DataFrame({
+        ...     "world": ["w1", "w1", "w2", "w2"], "strategy": ["a", "b"] * 2,
+        ...     "cumulative_regret": [1.0, 2.0, 3.0, 2.5],
+        ...     "cumulative_regret_ci_low": [0.5, 1.5, 2.5, 2.0],
+        ...     "cumulative_regret_ci_high": [1.5, 2.5, 3.5, 3.0]}))
+        >>> paper = rank_strategies(family[family["world"] == "w1"].assign(world="paper"))
+        >>> rank_comparison(family, paper)[["strategy", "wins", "mean_rank", "paper_rank"]]
+          strategy  wins  mean_rank  paper_rank
+        0        a     1        1.5           1
+        1        b     1        1.5           2
+    """
+    ranked = table[table["strategy"] != ORACLE]
+    mine = list(dict.fromkeys(ranked["strategy"]))
+    theirs = list(dict.fromkeys(reference.loc[reference["strategy"] != ORACLE, "strategy"]))
+    if sorted(mine) != sorted(theirs):
+        raise ConfigError(
+            f"reference: ranks the strategies {theirs}, the family {mine}; run both with the "
+            "same RankingConfig"
+        )
+    shared = sorted(set(ranked["world"]) & set(reference["world"]))
+    if shared:
+        raise ConfigError(f"reference: the world {shared[0]!r} is also one of the family's")
+    out = win_counts(table)
+    for world, rows in reference.groupby("world", sort=False):
+        rows = rows.set_index("strategy").reindex(out["strategy"])
+        out[f"{world}_rank"] = rows["rank"].to_numpy()
+        for suffix in ("", "_ci_low", "_ci_high"):
+            out[f"{world}_regret{suffix}"] = rows[f"cumulative_regret{suffix}"].to_numpy()
+    return out
 
 
 def paper_conclusion(table: pd.DataFrame, strategy: str = "paper-mixed") -> pd.DataFrame:

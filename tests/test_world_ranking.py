@@ -4,12 +4,14 @@ One tiny real ranking (3 worlds x 3 strategies x 2 replicates x 2 days, run once
 the running, reading and resuming; hand-made tables, whose answers are known, for the summaries.
 """
 
+import dataclasses
 import itertools
 import re
 
 import numpy as np
 import pandas as pd
 import pytest
+from other_world import OTHER_WORLD_TOML
 from scipy import stats
 
 import engage.study
@@ -30,6 +32,7 @@ from engage.world_ranking import (
     feature_correlations,
     load_world_ranking,
     paper_conclusion,
+    rank_comparison,
     rank_strategies,
     ranking_flips,
     run_world_ranking,
@@ -267,6 +270,61 @@ def test_loading_refuses_a_missing_other_or_unfinished_study(ranked, tmp_path):
         load_world_ranking(more, folder)
 
 
+def test_a_reference_world_runs_the_same_study(ranked, tmp_path, monkeypatch):
+    _, table = ranked
+    paper, other = load_scenario("paper"), scenario_from_text(OTHER_WORLD_TOML)
+    reference = run_world_ranking(CONFIG, tmp_path, progress=False, worlds=[paper, other])
+    assert reference["world"].unique().tolist() == ["paper", other.name]
+    assert list(reference.columns) == list(table.columns)
+    assert (tmp_path / "worlds" / "paper.toml").is_file()
+    study = load_study(tmp_path / "paper")
+    assert set(study["strategy"].astype(str)) == set(STRATEGIES)
+    assert study["day"].max() == CONFIG.n_days
+    assert load_manifest(tmp_path / "paper")["config"]["n_replicates"] == CONFIG.n_replicates
+    features = reference.drop_duplicates("world").set_index("world")
+    assert features.loc["paper", "n_positions"] == 3
+    assert features.loc[other.name, "n_positions"] == other.n_positions
+    # Read back without running; a different world of the same name is refused.
+    monkeypatch.setattr(engage.study, "run_unit", None)
+    pd.testing.assert_frame_equal(
+        load_world_ranking(CONFIG, tmp_path, worlds=[paper, other]), reference
+    )
+    impostor = dataclasses.replace(generate_world(3), name="paper")
+    with pytest.raises(ConfigError, match="holds another world named 'paper'"):
+        load_world_ranking(CONFIG, tmp_path, worlds=[impostor])
+
+
+@pytest.mark.parametrize(
+    "worlds, message",
+    [
+        ([], "worlds = \\[\\]: must be a non-empty list of scenarios"),
+        ("paper", "worlds = 'paper': must be a non-empty list of scenarios"),
+        (["paper"], "worlds\\[0\\] = 'paper': must be a Scenario"),
+        ("twice", "the name 'generated-3' is given 2 times"),
+    ],
+)
+def test_invalid_reference_worlds_are_refused_before_anything_runs(worlds, message, tmp_path):
+    if worlds == "twice":
+        worlds = [generate_world(3), generate_world(3)]
+    with pytest.raises(ConfigError, match=message):
+        run_world_ranking(CONFIG, tmp_path / "out", progress=False, worlds=worlds)
+    assert not (tmp_path / "out").exists()
+
+
+def test_rank_comparison_of_a_run(ranked, tmp_path):
+    _, table = ranked
+    reference = run_world_ranking(CONFIG, tmp_path, progress=False, worlds=[load_scenario("paper")])
+    comparison = rank_comparison(table, reference)
+    pd.testing.assert_frame_equal(comparison[list(win_counts(table).columns)], win_counts(table))
+    rows = reference.set_index("strategy").loc[comparison["strategy"]]
+    assert comparison["paper_rank"].tolist() == rows["rank"].tolist()
+    for suffix in ("", "_ci_low", "_ci_high"):
+        expected = rows[f"cumulative_regret{suffix}"].to_numpy()
+        assert comparison[f"paper_regret{suffix}"].to_numpy() == pytest.approx(expected)
+    with pytest.raises(ConfigError, match="also one of the family's"):
+        rank_comparison(table, table[table["world"] == WORLD_NAMES[0]])
+
+
 def test_an_empty_folder_name_is_refused():
     with pytest.raises(ConfigError, match="ranking folder '': empty"):
         run_world_ranking(CONFIG, "", progress=False)
@@ -373,6 +431,32 @@ def test_win_counts_by_hand():
     best = np.min([REGRET[s] for s in ("ucb", "thompson", "paper-mixed")], axis=0)
     assert got.loc["ucb", "mean_regret_ratio"] == pytest.approx(np.mean(REGRET["ucb"] / best))
     assert (got["worlds"] == 5).all()
+
+
+def test_rank_comparison_by_hand():
+    family = hand_table()
+    # One reference world whose order is the reverse of w1's (ucb < paper-mixed < thompson).
+    regrets = {"ucb": 30.0, "paper-mixed": 20.0, "thompson": 10.0, "random": 50.0, "oracle": 0.0}
+    reference = rank_strategies(
+        pd.DataFrame(
+            {
+                "world": "paper",
+                "strategy": list(regrets),
+                "cumulative_regret": list(regrets.values()),
+                "cumulative_regret_ci_low": [v - 1 for v in regrets.values()],
+                "cumulative_regret_ci_high": [v + 1 for v in regrets.values()],
+            }
+        )
+    )
+    got = rank_comparison(family, reference)
+    assert got["strategy"].tolist() == ["ucb", "paper-mixed", "thompson", "random"]  # family order
+    assert got["paper_rank"].tolist() == [3, 2, 1, 4]
+    assert got["paper_regret"].tolist() == [30.0, 20.0, 10.0, 50.0]
+    assert got["paper_regret_ci_low"].tolist() == [29.0, 19.0, 9.0, 49.0]
+    assert got["paper_regret_ci_high"].tolist() == [31.0, 21.0, 11.0, 51.0]
+    fewer = reference[reference["strategy"] != "thompson"]
+    with pytest.raises(ConfigError, match="ranks the strategies .*same RankingConfig"):
+        rank_comparison(family, fewer)
 
 
 def test_paper_conclusion_by_hand():
