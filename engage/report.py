@@ -57,7 +57,11 @@ _INDEX_TABLES: tuple[tuple[str, str], ...] = (
         "Strategies across generated worlds: cumulative regret [95% interval] (rank)",
         "09-across-worlds",
     ),
-    ("How often each strategy wins across worlds", "09-win-counts"),
+    (
+        "How often each strategy wins across worlds, and its rank in the paper's world over the "
+        "same run",
+        "09-rank-comparison",
+    ),
 )
 _PACKAGES = ("engage", "torch", "gpytorch", "botorch", "numpy", "scipy", "pandas", "papermill")
 

@@ -36,6 +36,7 @@ from engage.errors import ConfigError
 from engage.expected import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.files import atomic_write
 from engage.intervals import Interval, mean_interval
+from engage.report import Comparison
 from engage.scenario import BumpModel, GridModel, Scenario
 from engage.scenario_file import load_scenario, scenario_to_toml
 from engage.strategies import MixedPolicy
@@ -44,10 +45,10 @@ from engage.worlds import generate_worlds
 
 __all__ = [
     "EXPLOIT_SHARE", "FINAL_DAYS", "NEAR_CEILING", "PAIR_COLUMNS", "RANKING_COLUMNS",
-    "REPORT_STRATEGIES", "WORLD_FEATURES", "RankingConfig", "conclusion_summary",
-    "feature_correlations", "load_world_ranking", "paper_conclusion", "rank_comparison",
-    "rank_strategies", "ranking_flips", "regret_table", "run_world_ranking", "win_counts",
-    "world_features",
+    "REPORT_STRATEGIES", "WORLD_FEATURES", "RankingConfig", "conclusion_comparison",
+    "conclusion_summary", "feature_correlations", "load_world_ranking", "paper_conclusion",
+    "rank_comparison", "rank_comparison_table", "rank_strategies", "ranking_flips",
+    "regret_table", "run_world_ranking", "win_counts", "world_features",
 ]  # fmt: skip
 
 #: The report's strategy set: the paper's policy, its variants, two other learners, the baselines.
@@ -456,6 +457,37 @@ def rank_comparison(table: pd.DataFrame, reference: pd.DataFrame) -> pd.DataFram
     return out
 
 
+def rank_comparison_table(comparison: pd.DataFrame) -> pd.DataFrame:
+    """:func:`rank_comparison` for the report: one column per question, regrets as text.
+
+    Example:
+        >>> comparison = pd.DataFrame({"strategy": ["ucb"], "worlds": [20], "wins": [3],
+        ...     "clear_wins": [1], "mean_rank": [1.85], "median_rank": [2.0], "worst_rank": [3],
+        ...     "mean_regret_ratio": [1.1], "paper_rank": [2], "paper_regret": [141.02],
+        ...     "paper_regret_ci_low": [137.7], "paper_regret_ci_high": [144.34]})
+        >>> rank_comparison_table(comparison).iloc[0].to_dict()  # doctest: +NORMALIZE_WHITESPACE
+        {'strategy': 'ucb', 'wins (of 20)': 3, 'clear wins': 1, 'mean rank': 1.85,
+         'worst rank': 3, "rank in the paper's world": 2,
+         "regret in the paper's world": '141.0 [137.7, 144.3]'}
+    """
+    out = pd.DataFrame({"strategy": comparison["strategy"]})
+    worlds = comparison["worlds"].max() if len(comparison) else 0
+    out[f"wins (of {worlds})"] = comparison["wins"]
+    out["clear wins"] = comparison["clear_wins"]
+    out["mean rank"] = comparison["mean_rank"]
+    out["worst rank"] = comparison["worst_rank"]
+    for column in comparison.columns:
+        if column.endswith("_regret") and f"{column}_ci_low" in comparison:
+            world = _world_label(column.removesuffix("_regret"))
+            out[f"rank in {world}"] = comparison[f"{column.removesuffix('_regret')}_rank"]
+            out[f"regret in {world}"] = [
+                f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
+                for m, lo, hi in zip(comparison[column], comparison[f"{column}_ci_low"],
+                                     comparison[f"{column}_ci_high"], strict=True)
+            ]  # fmt: skip
+    return out
+
+
 def paper_conclusion(table: pd.DataFrame, strategy: str = "paper-mixed") -> pd.DataFrame:
     """Per world: does ``strategy`` end near its ceiling, and above random?
 
@@ -509,6 +541,75 @@ def conclusion_summary(conclusion: pd.DataFrame) -> dict[str, int | float | str]
     )
     counts = {"worlds": n, "near_ceiling": near, "above_random": above}
     return counts | {"median_over_random": median, "summary": summary}
+
+
+def conclusion_comparison(
+    conclusion: pd.DataFrame, config: RankingConfig, reference: pd.DataFrame | None = None
+) -> Comparison:
+    """The report's row on whether the paper's conclusion holds across the generated worlds.
+
+    The paper (Sec. IV): its policy ends near ``(.81)61% + (.19)13%``, what is left when it still
+    picks a random position and a random distance 10% of the time each, far above random.
+
+    Args:
+        conclusion: :func:`paper_conclusion` of the family's run.
+        config: The run's configuration (its robots and days are quoted).
+        reference: :func:`paper_conclusion` of the same run in reference worlds (e.g. the
+            paper's), quoted beside the family.
+
+    Returns:
+        A :class:`~engage.report.Comparison` row, key ``"paper_conclusion_worlds"``.
+
+    Example:
+        >>> table = pd.DataFrame({
+        ...     "world": ["a", "b", "c"], "strategy": "paper-mixed", "final_rate": [0.5, 0.3, 0.2],
+        ...     "final_over_ceiling": [0.95, 0.6, 0.8], "over_random": [3.0, 2.0, 1.5],
+        ...     "near_ceiling": [True, False, False], "above_random": [True, True, True]})
+        >>> row = conclusion_comparison(table, RankingConfig(n_worlds=3, n_days=40))
+        >>> held, others = row.note.split(": ")
+        >>> held
+        'holds in 1 of 3 worlds after 40 days'
+        >>> others
+        'in the other 2 it ends at 70% of its ceiling (median; 60-80%)'
+    """
+    counts = conclusion_summary(conclusion)
+    n, near = counts["worlds"], counts["near_ceiling"]
+    share = conclusion["final_over_ceiling"]
+    engage = (
+        f"{counts['summary']}; {config.n_replicates} robots x {config.n_days} days per world, "
+        f"final rate {_percent_range(share)} of the ceiling"
+    )
+    if reference is not None and len(reference):
+        engage += "; " + "; ".join(
+            f"in {_world_label(row['world'])}: {row['final_rate']:.1%}, "
+            f"{row['final_over_ceiling']:.0%} of its ceiling, {row['over_random']:.1f}x random"
+            for _, row in reference.iterrows()
+        )
+    short = share[~conclusion["near_ceiling"].to_numpy(dtype=bool)]
+    note = f"holds in {near} of {n} worlds after {config.n_days} days"
+    if len(short) == 1:
+        note += f": in the other world it ends at {short.iloc[0]:.0%} of its ceiling"
+    elif len(short):
+        note += (
+            f": in the other {len(short)} it ends at {short.median():.0%} of its ceiling "
+            f"(median; {_percent_range(short)})"
+        )
+    paper = "ends near (.81)61% + (.19)13% ≈ 52%, about 4x random (Sec. IV)"
+    return Comparison("paper_conclusion_worlds", _CONCLUSION_ROW, paper, engage, note)
+
+
+def _world_label(name: str) -> str:
+    """How a world is named in the report's text: ``"the paper's world"`` or ``"world NAME"``."""
+    return "the paper's world" if name == "paper" else f"world {name}"
+
+
+def _percent_range(values: pd.Series) -> str:
+    """``"75-93%"``: the smallest and largest of ``values`` as whole percentages."""
+    return f"{100 * values.min():.0f}-{100 * values.max():.0f}%"
+
+
+#: The "paper vs engage" row :func:`conclusion_comparison` fills.
+_CONCLUSION_ROW = "The paper's policy ends near its ceiling, across generated worlds (notebook 09)"
 
 
 def feature_correlations(

@@ -28,11 +28,13 @@ from engage.world_ranking import (
     REPORT_STRATEGIES,
     WORLD_FEATURES,
     RankingConfig,
+    conclusion_comparison,
     conclusion_summary,
     feature_correlations,
     load_world_ranking,
     paper_conclusion,
     rank_comparison,
+    rank_comparison_table,
     rank_strategies,
     ranking_flips,
     run_world_ranking,
@@ -454,6 +456,31 @@ def test_rank_comparison_by_hand():
     assert got["paper_regret"].tolist() == [30.0, 20.0, 10.0, 50.0]
     assert got["paper_regret_ci_low"].tolist() == [29.0, 19.0, 9.0, 49.0]
     assert got["paper_regret_ci_high"].tolist() == [31.0, 21.0, 11.0, 51.0]
+    shown = rank_comparison_table(got)
+    assert list(shown.columns) == [
+        "strategy",
+        "wins (of 5)",
+        "clear wins",
+        "mean rank",
+        "worst rank",
+        "rank in the paper's world",
+        "regret in the paper's world",
+    ]
+    assert shown["regret in the paper's world"].tolist() == [
+        "30.0 [29.0, 31.0]",
+        "20.0 [19.0, 21.0]",
+        "10.0 [9.0, 11.0]",
+        "50.0 [49.0, 51.0]",
+    ]
+    assert shown["rank in the paper's world"].tolist() == [3, 2, 1, 4]
+    assert shown["wins (of 5)"].tolist() == got["wins"].tolist()
+    two = rank_comparison(family, pd.concat([reference, reference.assign(world="mall-2")]))
+    assert [c for c in rank_comparison_table(two).columns if "world" in c] == [
+        "rank in the paper's world",
+        "regret in the paper's world",
+        "rank in world mall-2",
+        "regret in world mall-2",
+    ]
     fewer = reference[reference["strategy"] != "thompson"]
     with pytest.raises(ConfigError, match="ranks the strategies .*same RankingConfig"):
         rank_comparison(family, fewer)
@@ -475,6 +502,36 @@ def test_paper_conclusion_by_hand():
         "paper-mixed ends near its ceiling (>= 90% of it) in 3 of 5 worlds and clearly above "
         "random in 4 of 5"
     )
+
+
+def test_conclusion_comparison_by_hand():
+    conclusion = paper_conclusion(hand_table())
+    config = RankingConfig(n_worlds=5, n_replicates=10, n_days=40)
+    row = conclusion_comparison(conclusion, config)
+    assert row.key == "paper_conclusion_worlds"
+    assert "(.81)61% + (.19)13%" in row.paper
+    assert row.engage.startswith(conclusion_summary(conclusion)["summary"])
+    # final / ceiling = 0.92, 0.80, 0.975, 0.75, 0.967: the short worlds are w2 and w4.
+    assert "10 robots x 40 days per world, final rate 75-98% of the ceiling" in row.engage
+    short = conclusion.loc[~conclusion["near_ceiling"], "final_over_ceiling"]
+    assert short.median() == pytest.approx(0.775)  # 77.5%: printed 77% or 78% by rounding
+    assert row.note == (
+        "holds in 3 of 5 worlds after 40 days: in the other 2 it ends at "
+        f"{short.median():.0%} of its ceiling (median; 75-80%)"
+    )
+    paper = paper_conclusion(hand_table().assign(world="paper").iloc[[0, 5, 10, 15, 20]])
+    with_paper = conclusion_comparison(conclusion, config, reference=paper)
+    assert with_paper.engage.endswith(
+        "; in the paper's world: 46.0%, 92% of its ceiling, 4.6x random"
+    )
+    other = conclusion_comparison(conclusion, config, reference=paper.assign(world="mall-2"))
+    assert other.engage.endswith("; in world mall-2: 46.0%, 92% of its ceiling, 4.6x random")
+    one_short = conclusion[conclusion["world"] != "w4"]
+    assert conclusion_comparison(one_short, config).note == (
+        "holds in 3 of 4 worlds after 40 days: in the other world it ends at 80% of its ceiling"
+    )
+    everywhere = conclusion[conclusion["near_ceiling"]]
+    assert conclusion_comparison(everywhere, config).note == "holds in 3 of 3 worlds after 40 days"
 
 
 def test_paper_conclusion_needs_its_strategy_and_random():
