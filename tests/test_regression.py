@@ -6,6 +6,11 @@ the fast engine's rewritten in issue 16, see that script):
 every learning strategy x preset x engine x likelihood (and the position-shared model), and the
 two baselines, on the paper's scenario with a fixed seed. A refactoring must reproduce each of
 them exactly: every time, position, distance, outcome, propensity and policy branch.
+
+Exact holds per CPU class (AVX-512 or AVX2: the vector kernels round differently in the last
+bit, and a tie of the flat prior turns that into another decision), so each class has its own
+fixture; this machine's is ``make_regression_logs.fixture_path()``. The two fixtures agree to
+1e-12 everywhere but in three logs, a test below says which.
 """
 
 from __future__ import annotations
@@ -19,7 +24,14 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent / "fixtures"))
 import make_regression_logs as fixture  # noqa: E402
 
-_REFERENCE = pd.read_parquet(fixture.FIXTURE)
+_PATH = fixture.fixture_path()
+if _PATH is None:
+    pytest.skip(
+        f"no regression fixture for this CPU class ({fixture.platform()}): the logs are exact per "
+        "class; write one with tests/fixtures/make_regression_logs.py",
+        allow_module_level=True,
+    )
+_REFERENCE = pd.read_parquet(_PATH)
 
 
 def _plain(frame: pd.DataFrame) -> pd.DataFrame:
@@ -29,8 +41,33 @@ def _plain(frame: pd.DataFrame) -> pd.DataFrame:
     )
 
 
-def test_fixture_holds_every_case():
-    assert sorted(_REFERENCE["case"].unique()) == sorted(label for label, _, _ in fixture.cases())
+#: The logs whose values depend on the CPU class: the fitted preset's fast Gaussian learner,
+#: where the prior's ties are broken by the last bit (the densities of the first trials' distances;
+#: UCB's third distance, between two equal bounds, and all that follows from it).
+PLATFORM_DEPENDENT = {
+    f"{name}:preset=fitted,engine=fast,likelihood=gaussian"
+    for name in ("paper-mixed", "decaying-mixed", "ucb")
+}
+
+
+@pytest.mark.parametrize("platform", sorted(fixture.FIXTURES))
+def test_every_fixture_holds_every_case(platform):
+    logs = pd.read_parquet(fixture.FIXTURES[platform])
+    assert sorted(logs["case"].unique()) == sorted(label for label, _, _ in fixture.cases())
+
+
+def test_the_platforms_fixtures_agree_but_where_a_tie_is_broken_by_rounding():
+    first, second = (pd.read_parquet(fixture.FIXTURES[name]) for name in ("avx512", "avx2"))
+    differ = set()
+    for label, _, _ in fixture.cases():
+        a = _plain(first[first["case"] == label].reset_index(drop=True))
+        b = _plain(second[second["case"] == label].reset_index(drop=True))
+        assert a.shape == b.shape
+        try:
+            pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-12, atol=0.0)
+        except AssertionError:
+            differ.add(label)
+    assert differ == PLATFORM_DEPENDENT
 
 
 @pytest.mark.parametrize(

@@ -283,7 +283,9 @@ def test_baselines_ignore_learner_defaults():
 def test_a_label_builds_the_same_trial_log_as_the_fixture():
     """The label path reproduces the regression fixture of a shared-model case exactly."""
     label = "ucb:preset=paper,engine=exact,likelihood=gaussian,position_correlation=0.5"
-    reference = pd.read_parquet(fixture.FIXTURE)
+    if fixture.fixture_path() is None:
+        pytest.skip(f"no regression fixture for this CPU class ({fixture.platform()})")
+    reference = pd.read_parquet(fixture.fixture_path())
     expected = reference[reference["case"] == label].drop(columns="case").reset_index(drop=True)
     got = simulate(load_scenario("paper"), strategy_from_label(label), fixture.CONFIG)
     pd.testing.assert_frame_equal(_plain(got), _plain(expected), check_exact=True)
