@@ -46,9 +46,9 @@ from engage.worlds import generate_worlds
 __all__ = [
     "EXPLOIT_SHARE", "FINAL_DAYS", "NEAR_CEILING", "PAIR_COLUMNS", "RANKING_COLUMNS",
     "REPORT_STRATEGIES", "WORLD_FEATURES", "RankingConfig", "conclusion_comparison",
-    "conclusion_summary", "feature_correlations", "load_world_ranking", "paper_conclusion",
-    "rank_comparison", "rank_comparison_table", "rank_strategies", "ranking_flips",
-    "regret_table", "run_world_ranking", "win_counts", "world_features",
+    "conclusion_features", "conclusion_summary", "feature_correlations", "load_world_ranking",
+    "paper_conclusion", "rank_comparison", "rank_comparison_table", "rank_strategies",
+    "ranking_flips", "regret_table", "run_world_ranking", "win_counts", "world_features",
 ]  # fmt: skip
 
 #: The report's strategy set: the paper's policy, its variants, two other learners, the baselines.
@@ -541,6 +541,46 @@ def conclusion_summary(conclusion: pd.DataFrame) -> dict[str, int | float | str]
     )
     counts = {"worlds": n, "near_ceiling": near, "above_random": above}
     return counts | {"median_over_random": median, "summary": summary}
+
+
+def conclusion_features(conclusion: pd.DataFrame, table: pd.DataFrame) -> pd.DataFrame:
+    """Which world features go with the paper's policy ending short of its ceiling.
+
+    The Spearman correlation (:func:`scipy.stats.spearmanr`) across worlds of
+    ``final_over_ceiling`` with each of :data:`WORLD_FEATURES`: a negative ``rho`` means the
+    policy ends further below its ceiling as the feature grows. Uncorrected p-values; with a
+    few tens of worlds, leads rather than findings.
+
+    Args:
+        conclusion: :func:`paper_conclusion`'s table.
+        table: The ranking table it came from (for the worlds' features).
+
+    Returns:
+        One row per feature the table has, strongest first: ``feature``, ``rho``, ``p_value``
+        (NaN where the feature is constant across the worlds or under 3 worlds compare).
+
+    Raises:
+        ConfigError: A world of ``conclusion`` is not in ``table``.
+    """
+    names = [f for f in WORLD_FEATURES if f in table.columns]
+    features = table.drop_duplicates("world").set_index("world")[names]
+    missing = sorted(set(conclusion["world"]) - set(features.index))
+    if missing:
+        raise ConfigError(f"conclusion: the world {missing[0]!r} is not in the ranking table")
+    share = conclusion.set_index("world")["final_over_ceiling"].astype(float)
+    rows = []
+    for name in names:
+        x = features.loc[share.index, name].astype(float)
+        rho = p = float("nan")
+        if len(share) >= 3 and x.nunique() > 1 and share.nunique() > 1:
+            result = stats.spearmanr(share.to_numpy(), x.to_numpy())
+            rho, p = float(result.statistic), float(result.pvalue)
+        rows.append({"feature": name, "rho": rho, "p_value": p})
+    out = pd.DataFrame(rows, columns=["feature", "rho", "p_value"])
+    strength = out["rho"].abs().fillna(-1.0)
+    return out.iloc[strength.sort_values(ascending=False, kind="stable").index].reset_index(
+        drop=True
+    )
 
 
 def conclusion_comparison(

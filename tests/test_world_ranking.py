@@ -29,6 +29,7 @@ from engage.world_ranking import (
     WORLD_FEATURES,
     RankingConfig,
     conclusion_comparison,
+    conclusion_features,
     conclusion_summary,
     feature_correlations,
     load_world_ranking,
@@ -532,6 +533,28 @@ def test_conclusion_comparison_by_hand():
     )
     everywhere = conclusion[conclusion["near_ceiling"]]
     assert conclusion_comparison(everywhere, config).note == "holds in 3 of 3 worlds after 40 days"
+
+
+def test_conclusion_features_are_scipys_strongest_first():
+    table = hand_table()
+    conclusion = paper_conclusion(table)
+    got = conclusion_features(conclusion, table).set_index("feature")
+    assert set(got.index) == set(FEATURES)
+    share = conclusion["final_over_ceiling"].to_numpy()
+    for name, values in FEATURES.items():
+        if name == "grid_positions":  # constant across the worlds
+            assert np.isnan(got.loc[name, "rho"]) and np.isnan(got.loc[name, "p_value"])
+            continue
+        expected = stats.spearmanr(share, values)
+        assert got.loc[name, "rho"] == pytest.approx(expected.statistic)
+        assert got.loc[name, "p_value"] == pytest.approx(expected.pvalue)
+    strength = got["rho"].abs().fillna(-1.0).to_numpy()
+    assert (np.diff(strength) <= 0).all()
+    assert got.index[-1] == "grid_positions"
+    with pytest.raises(ConfigError, match="the world 'w5' is not in the ranking table"):
+        conclusion_features(conclusion, table[table["world"] != "w5"])
+    few = conclusion_features(conclusion.iloc[:2], table)
+    assert few["rho"].isna().all()
 
 
 def test_paper_conclusion_needs_its_strategy_and_random():
