@@ -37,6 +37,7 @@ from engage.expected import arrivals_per_day_expected, optimal_expected, random_
 from engage.files import atomic_write
 from engage.intervals import Interval, mean_interval
 from engage.report import Comparison
+from engage.reproduction import format_interval
 from engage.scenario import BumpModel, GridModel, Scenario
 from engage.scenario_file import load_scenario, scenario_to_toml
 from engage.strategies import MixedPolicy
@@ -481,10 +482,8 @@ def rank_comparison_table(comparison: pd.DataFrame) -> pd.DataFrame:
             world = _world_label(column.removesuffix("_regret"))
             out[f"rank in {world}"] = comparison[f"{column.removesuffix('_regret')}_rank"]
             out[f"regret in {world}"] = [
-                f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
-                for m, lo, hi in zip(comparison[column], comparison[f"{column}_ci_low"],
-                                     comparison[f"{column}_ci_high"], strict=True)
-            ]  # fmt: skip
+                format_interval(row, column, fmt=".1f") for _, row in comparison.iterrows()
+            ]
     return out
 
 
@@ -570,11 +569,7 @@ def conclusion_features(conclusion: pd.DataFrame, table: pd.DataFrame) -> pd.Dat
     share = conclusion.set_index("world")["final_over_ceiling"].astype(float)
     rows = []
     for name in names:
-        x = features.loc[share.index, name].astype(float)
-        rho = p = float("nan")
-        if len(share) >= 3 and x.nunique() > 1 and share.nunique() > 1:
-            result = stats.spearmanr(share.to_numpy(), x.to_numpy())
-            rho, p = float(result.statistic), float(result.pvalue)
+        rho, p = _spearman(share, features.loc[share.index, name].astype(float))
         rows.append({"feature": name, "rho": rho, "p_value": p})
     out = pd.DataFrame(rows, columns=["feature", "rho", "p_value"])
     strength = out["rho"].abs().fillna(-1.0)
@@ -694,15 +689,23 @@ def feature_correlations(
         values = (a, b, len(diff), *wins, min(wins) > 0, float(diff.mean()))
         base = dict(zip(PAIR_COLUMNS, values, strict=True))
         for name in names:
-            x = features.loc[diff.index, name].astype(float)
-            rho = p = float("nan")
-            if len(diff) >= 3 and np.ptp(diff) > 1e-12 * diff.abs().max() and x.nunique() > 1:
-                result = stats.spearmanr(diff.to_numpy(), x.to_numpy())
-                rho, p = float(result.statistic), float(result.pvalue)
+            rho, p = _spearman(diff, features.loc[diff.index, name].astype(float))
             rows.append(base | {"feature": name, "rho": rho, "p_value": p})
         if not names:
             rows.append(base | {"feature": None, "rho": float("nan"), "p_value": float("nan")})
     return pd.DataFrame(rows, columns=[*PAIR_COLUMNS, "feature", "rho", "p_value"])
+
+
+def _spearman(y: pd.Series, x: pd.Series) -> tuple[float, float]:
+    """Spearman's ``(rho, p)`` of ``y`` with ``x`` across worlds (:func:`scipy.stats.spearmanr`).
+
+    NaN for both where fewer than 3 worlds compare, ``x`` is constant, or ``y`` is constant to
+    rounding (its range under 1e-12 of its largest magnitude).
+    """
+    if len(y) < 3 or x.nunique() < 2 or not np.ptp(y) > 1e-12 * y.abs().max():
+        return float("nan"), float("nan")
+    result = stats.spearmanr(y.to_numpy(), x.to_numpy())
+    return float(result.statistic), float(result.pvalue)
 
 
 def ranking_flips(
