@@ -561,14 +561,13 @@ def conclusion_features(conclusion: pd.DataFrame, table: pd.DataFrame) -> pd.Dat
     Raises:
         ConfigError: A world of ``conclusion`` is not in ``table``.
     """
-    names = [f for f in WORLD_FEATURES if f in table.columns]
-    features = table.drop_duplicates("world").set_index("world")[names]
+    features = _world_feature_frame(table)
     missing = sorted(set(conclusion["world"]) - set(features.index))
     if missing:
         raise ConfigError(f"conclusion: the world {missing[0]!r} is not in the ranking table")
     share = conclusion.set_index("world")["final_over_ceiling"].astype(float)
     rows = []
-    for name in names:
+    for name in features.columns:
         rho, p = _spearman(share, features.loc[share.index, name].astype(float))
         rows.append({"feature": name, "rho": rho, "p_value": p})
     out = pd.DataFrame(rows, columns=["feature", "rho", "p_value"])
@@ -674,8 +673,8 @@ def feature_correlations(
         ConfigError: A pair names a strategy the table lacks.
     """
     wide = table.pivot(index="world", columns="strategy", values=column)
-    names = [f for f in WORLD_FEATURES if f in table.columns]
-    features = table.drop_duplicates("world").set_index("world")[names]
+    features = _world_feature_frame(table)
+    names = list(features.columns)
     present = list(dict.fromkeys(table["strategy"]))
     learners = [name for name in present if name not in (ORACLE, RANDOM)]
     pairs = list(itertools.combinations(learners, 2) if strategy_pairs is None else strategy_pairs)
@@ -694,6 +693,12 @@ def feature_correlations(
         if not names:
             rows.append(base | {"feature": None, "rho": float("nan"), "p_value": float("nan")})
     return pd.DataFrame(rows, columns=[*PAIR_COLUMNS, "feature", "rho", "p_value"])
+
+
+def _world_feature_frame(table: pd.DataFrame) -> pd.DataFrame:
+    """One row per world of ``table``: the :data:`WORLD_FEATURES` it has, indexed by world."""
+    names = [f for f in WORLD_FEATURES if f in table.columns]
+    return table.drop_duplicates("world").set_index("world")[names]
 
 
 def _spearman(y: pd.Series, x: pd.Series) -> tuple[float, float]:
