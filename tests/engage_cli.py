@@ -1,8 +1,8 @@
 """Run the ``engage`` command for a test: in this process (fast) or as a real subprocess.
 
 Starting an interpreter costs several seconds (torch, BoTorch); most tests only need
-:func:`engage.cli.main`'s exit status and output, so they run it in-process. Each CLI test module
-keeps at least one ``in_process=False`` call, which goes through the console entry for real.
+:func:`engage.cli.main.main`'s exit status and output, so they run it in-process. Each CLI test
+module keeps at least one ``in_process=False`` call, which goes through the console entry for real.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import subprocess
 import sys
 import warnings
 
-from engage.cli import main
+from engage.cli.main import main
 
 
 def run_cli(*args: object, in_process: bool = True) -> subprocess.CompletedProcess:
@@ -22,7 +22,7 @@ def run_cli(*args: object, in_process: bool = True) -> subprocess.CompletedProce
     argv = [str(a) for a in args]
     if not in_process:
         env = os.environ | {"PYTHONWARNINGS": "ignore"}
-        command = [sys.executable, "-m", "engage.cli", *argv]
+        command = [sys.executable, "-m", "engage.cli.main", *argv]
         return subprocess.run(command, capture_output=True, text=True, env=env)
     out, err = io.StringIO(), io.StringIO()
     with (

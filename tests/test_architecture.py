@@ -1,10 +1,14 @@
 """The package's shape, checked: the rules ``docs/architecture.md`` states hold in the code.
 
-- no import circle inside ``engage/`` (every import counts: module level, inside functions, and
-  under ``TYPE_CHECKING``);
+- the top level holds only the package's face (``__init__``) and the paper's numbers (``paper``);
+  everything else lives in a sub-package of one role;
+- **the layer rule**: the sub-packages stand in the order of :data:`LAYERS`, and no import goes
+  upward (every import counts: module level, inside functions, and under ``TYPE_CHECKING``);
+- no import circle inside ``engage/``;
 - no module longer than :data:`MAX_LINES`;
-- matplotlib and seaborn are imported only by ``engage/plots/`` and ``engage/explore.py``;
+- matplotlib and seaborn are imported only by ``engage/plots/`` and ``engage/explorer/``;
 - no private name (``_name``) is imported across a sub-package border;
+- two modules share a name only where :data:`SHARED_NAMES` says why;
 - nothing in the repository cites files outside it (the workplace's design notes).
 """
 
@@ -12,6 +16,7 @@ from __future__ import annotations
 
 import ast
 import subprocess
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -20,6 +25,43 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "engage"
 MAX_LINES = 900
 PLOTTING = ("matplotlib", "seaborn")
+
+#: The packages from the bottom up; a module may import from its own package and from the
+#: layers below its own, never from one above (packages on one line import neither way).
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("system", "paper"),
+    ("world",),
+    ("surrogates",),
+    ("strategies",),
+    ("runs",),
+    ("analysis",),
+    ("ope",),
+    ("robot",),
+    ("plots",),
+    ("bench", "explorer"),
+    ("report",),
+    ("cli",),
+)
+
+#: Module names that stand in more than one package, and why each is not two concepts under one
+#: name: the interface module of a component package, a command's entry, or a module that is
+#: the figure (``plots``), the command (``cli``) or the measurement (``bench``) of a concept whose
+#: home is the package or module of that name.
+SHARED_NAMES: dict[str, str] = {
+    "__init__": "a package's face",
+    "__main__": "python -m of a package",
+    "base": "the interface of a component package (surrogates.base, strategies.base)",
+    "bench": "plots.bench draws what engage.bench measures",
+    "explorer": "plots.explorer draws what engage.explorer shows",
+    "fidelity": "plots.fidelity draws analysis.fidelity",
+    "fixed_vs_fitted": "plots.fixed_vs_fitted draws analysis.fixed_vs_fitted",
+    "ope": "cli.ope is engage ope, plots.ope draws engage.ope",
+    "ranking": "plots.ranking draws analysis.ranking",
+    "robot": "cli.robot is engage robot, bench.robot times it, plots.robot draws its week",
+    "runs": "plots.runs draws engage.runs' logs",
+    "sensitivity": "plots.sensitivity draws analysis.sensitivity",
+    "world": "plots.world draws engage.world",
+}
 
 
 def _module_name(path: Path) -> str:
@@ -92,9 +134,58 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
+def _package(module: str) -> str:
+    """The top-level part of ``engage`` a module belongs to (``engage`` itself for the face)."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "engage"
+
+
+def _layer(package: str) -> int:
+    """The layer of ``package`` (the face is above every layer)."""
+    if package == "engage":
+        return len(LAYERS)
+    return next(i for i, names in enumerate(LAYERS) if package in names)
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """``"a -> b"`` for every import of ``graph`` that is not into the importer's own package
+    or a lower layer."""
+    found = []
+    for name, targets in sorted(graph.items()):
+        for target in sorted(targets):
+            a, b = _package(name), _package(target)
+            if a != b and _layer(a) <= _layer(b):
+                found.append(f"{name} -> {target}")
+    return found
+
+
 def test_cycle_finder_finds_a_circle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_the_layer_check_finds_an_upward_import():
+    graph = {"engage.runs.study": {"engage.report.index", "engage.world.scenario"}}
+    assert upward_imports(graph) == ["engage.runs.study -> engage.report.index"]
+    assert upward_imports({"engage.bench.suite": {"engage.explorer.session"}}) == [
+        "engage.bench.suite -> engage.explorer.session"  # one layer, neither way
+    ]
+    assert upward_imports({"engage.cli.main": {"engage.system.errors"}}) == []
+
+
+def test_every_package_has_a_layer():
+    packages = {_package(name) for name in MODULES} - {"engage"}
+    placed = {name for names in LAYERS for name in names}
+    assert packages == placed
+
+
+def test_the_top_level_holds_only_the_face_and_the_papers_numbers():
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert top == ["__init__.py", "paper.py"]
+
+
+def test_no_import_goes_upward():
+    assert upward_imports(_graph()) == []
 
 
 def test_no_import_circle():
@@ -107,13 +198,12 @@ def test_module_size(name):
     assert lines <= MAX_LINES, f"{MODULES[name].relative_to(ROOT)} has {lines} lines"
 
 
-def test_only_plots_draw():
-    allowed = {p for p in MODULES.values() if "plots" in p.relative_to(PACKAGE).parts[:1]}
-    allowed.add(PACKAGE / "explore.py")
+def test_only_plots_and_the_explorer_draw():
+    drawing = ("plots", "explorer")
     offenders = sorted(
         str(path.relative_to(ROOT))
         for path in MODULES.values()
-        if path not in allowed
+        if path.relative_to(PACKAGE).parts[0] not in drawing
         and any(module.split(".")[0] in PLOTTING for module, _ in _imports(path))
     )
     assert offenders == []
@@ -131,6 +221,19 @@ def test_no_private_name_crosses_a_subpackage_border():
                 continue
             crossings += [f"{name} <- {module}.{n}" for n in names if n.startswith("_")]
     assert crossings == []
+
+
+def test_module_names_are_distinct_but_for_the_stated_mirrors():
+    homes: dict[str, list[str]] = defaultdict(list)
+    for path in MODULES.values():
+        homes[path.stem].append(str(path.relative_to(PACKAGE)))
+    packages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
+    shared = {
+        stem: places
+        for stem, places in homes.items()
+        if len(places) > 1 or (stem in packages and stem not in ("__init__", "__main__"))
+    }
+    assert sorted(shared) == sorted(SHARED_NAMES), shared
 
 
 def test_nothing_cites_files_outside_the_repository():

@@ -6,7 +6,7 @@ same people, had it learned from the log's first ``D`` days and then been deploy
 pieces, bottom to top:
 
 - :mod:`~engage.ope.estimators` -- IPS, self-normalised IPS, doubly robust; mergeable sums;
-- :mod:`~engage.ope.kernels` -- boundary-corrected kernels for deterministic distance choices;
+- :mod:`~engage.ope.smoothing` -- boundary-corrected kernels for deterministic distance choices;
 - :mod:`~engage.ope.bootstrap` -- intervals that resample whole days;
 - :mod:`~engage.ope.bandwidth` -- the automatic bandwidth (plug-in MSE);
 - :mod:`~engage.ope.logdata` -- a log checked for evaluation (propensities, days, world);
@@ -16,7 +16,7 @@ pieces, bottom to top:
 - :mod:`~engage.ope.evaluate` -- weights, estimates, intervals and diagnostics;
 - :mod:`~engage.ope.compare` -- several targets on one log: which to deploy, how sure;
 - :mod:`~engage.ope.calibration` -- many simulated logs, each estimate beside its truth;
-- :mod:`~engage.ope.commands` -- ``engage ope``.
+- :mod:`~engage.cli.ope` -- ``engage ope``.
 """
 
 from __future__ import annotations

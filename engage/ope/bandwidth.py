@@ -2,7 +2,7 @@
 
 A target that chooses its distance deterministically (greedy, UCB, the oracle) or among grid
 points (Thompson) is evaluated by smoothing each of its point masses ``a`` with a kernel of
-bandwidth ``h`` (:mod:`engage.ope.kernels`). Smoothing trades bias for variance (Kallus & Zhou
+bandwidth ``h`` (:mod:`engage.ope.smoothing`). Smoothing trades bias for variance (Kallus & Zhou
 2018, Sec. 3): the estimator's bias is that of the smoothed reward,
 
 ``B(h) = E_x sum_k pi(k | x) sum_a m_a (E_{d ~ K_h(. - a) / M_h(a)} q(k, x, d) - q(k, x, a))``
@@ -30,8 +30,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from engage.errors import ConfigError
-from engage.ope.kernels import KERNELS
+from engage.ope.smoothing import KERNELS
+from engage.system.errors import ConfigError
 
 __all__ = ["bandwidth_grid", "clustered_variance", "select_bandwidth", "truncated_moments"]
 

@@ -38,8 +38,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from engage.errors import ConfigError
 from engage.ope.estimators import _checked, _dr_terms
+from engage.system.errors import ConfigError
 
 __all__ = [
     "ESTIMATORS",

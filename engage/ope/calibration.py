@@ -11,7 +11,7 @@ Wilson interval), the mean interval width and the mean effective sample size.
 exactly (no sampling): ``smoothed_value(h) - true_value`` for a deterministic target.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> config = CalibrationConfig(logging=("random",), targets=("random",), n_logs=2, n_days=2,
     ...                            fit_days=1, n_boot=100)
     >>> runs = calibration_runs(load_scenario("paper"), config)
@@ -32,17 +32,17 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from engage.errors import ConfigError
-from engage.logs import write_log
 from engage.ope.bootstrap import ESTIMATORS
 from engage.ope.evaluate import evaluate_target
 from engage.ope.logdata import ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
 from engage.ope.targets import FrozenTarget, fit_target
 from engage.ope.truth import TIME_PANELS, smoothed_value, true_value
-from engage.scenario import Scenario
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.logs import write_log
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.registry import strategy_from_label
+from engage.system.errors import ConfigError
+from engage.world.scenario import Scenario
 
 __all__ = [
     "CalibrationConfig",

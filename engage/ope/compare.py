@@ -9,8 +9,8 @@ resampled days) that it is the best of the candidates, and its difference from t
 policy's own success rate on the evaluation days (the on-policy mean, exact from the log).
 
 Example:
-    >>> from engage.scenario_file import load_scenario
-    >>> from engage.simulation import SimulationConfig, simulate
+    >>> from engage.world.scenario_file import load_scenario
+    >>> from engage.runs.simulation import SimulationConfig, simulate
     >>> from engage.strategies import strategy_from_label
     >>> world = load_scenario("paper")
     >>> log = simulate(world, strategy_from_label("paper-mixed"), SimulationConfig(n_days=4))
@@ -26,13 +26,13 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from engage.errors import ConfigError
 from engage.ope.bootstrap import Interval, resample_counts
 from engage.ope.evaluate import evaluate_target
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
 from engage.ope.targets import fit_target
-from engage.scenario import Scenario
+from engage.system.errors import ConfigError
+from engage.world.scenario import Scenario
 
 __all__ = ["compare_targets"]
 

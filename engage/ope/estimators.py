@@ -2,7 +2,7 @@
 
 Use these to score a frozen strategy (the *target* policy) on trials that another strategy (the
 *logging* policy) chose, once each trial's importance weight ``w_i`` is known -- the target's
-probability (a position) or smoothed density (a distance, :mod:`engage.ope.kernels`) over the
+probability (a position) or smoothed density (a distance, :mod:`engage.ope.smoothing`) over the
 logging one's, both recorded in the trial log. What to use when:
 
 * :func:`ips` -- inverse propensity scoring: unbiased when the weights are exact, but its variance
@@ -23,7 +23,7 @@ logging one's, both recorded in the trial log. What to use when:
 Intervals that respect the dependence of one day's trials are in :mod:`engage.ope.bootstrap`.
 
 Every function checks its arrays (1-D, one value per trial, finite, weights ``>= 0``) and raises
-:class:`~engage.errors.ConfigError` naming the argument; empty arrays give NaN estimates.
+:class:`~engage.system.errors.ConfigError` naming the argument; empty arrays give NaN estimates.
 
 Example:
     >>> ips([1.0, 0.0, 1.0], [2.0, 2.0, 0.25])
@@ -40,7 +40,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from engage.errors import ConfigError
+from engage.system.errors import ConfigError
 
 __all__ = [
     "OPESums",

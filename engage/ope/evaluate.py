@@ -14,7 +14,7 @@ policy's probability ``mu(k_i)`` and density ``mu(d_i)``), the frozen target
 - the distance part is the exact density ratio for the target's continuous part (the mixed
   policies' truncated Normals and uniform, the random baseline), and for its point masses
   (greedy, UCB, the oracle; Thompson's grid distances) the boundary-corrected kernel of Kallus &
-  Zhou (2018) (:mod:`engage.ope.kernels`) with the automatic bandwidth of
+  Zhou (2018) (:mod:`engage.ope.smoothing`) with the automatic bandwidth of
   :mod:`engage.ope.bandwidth`;
 - on a Thompson log (whose distances are grid points with logged probabilities) the distance part
   is the exact ratio of the two grid probabilities, and a target with a density is refused.
@@ -27,8 +27,8 @@ the largest weight, the share of trials with weight 0, the mean weight (1 in exp
 warnings when the log cannot support the target.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
-    >>> from engage.simulation import SimulationConfig, simulate
+    >>> from engage.world.scenario_file import load_scenario
+    >>> from engage.runs.simulation import SimulationConfig, simulate
     >>> from engage.strategies import RandomStrategy
     >>> world = load_scenario("paper")
     >>> log = simulate(world, RandomStrategy(), SimulationConfig(n_days=4, seed=3))
@@ -47,7 +47,6 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from engage.errors import ConfigError
 from engage.ope.bandwidth import (
     bandwidth_grid,
     clustered_variance,
@@ -56,14 +55,15 @@ from engage.ope.bandwidth import (
 )
 from engage.ope.bootstrap import ESTIMATORS, DaySums, Interval, day_bootstrap, day_sums
 from engage.ope.estimators import effective_sample_size, pareto_k
-from engage.ope.kernels import KERNELS, smoothed_weight
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
+from engage.ope.smoothing import KERNELS, smoothed_weight
 from engage.ope.targets import FrozenTarget, batch_columns, fit_target
 from engage.ope.truth import distance_rule
-from engage.scenario import Scenario
 from engage.strategies.laws import DistanceLaw
-from engage.threads import single_threaded
+from engage.system.errors import ConfigError
+from engage.system.threads import single_threaded
+from engage.world.scenario import Scenario
 
 __all__ = [
     "MIN_ESS",

@@ -18,7 +18,7 @@ keeps a flag per row.
 
 Example:
     >>> import pandas as pd
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> log = pd.DataFrame({
     ...     "day": [1, 2], "time_h": [9.0, 10.0], "position": [1, 3], "distance_m": [1.0, 2.0],
     ...     "success": [True, False], "position_prob": [1 / 3, 1 / 3],
@@ -37,14 +37,15 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from engage.errors import LogFormatError
-from engage.logs import validate_log
-from engage.scenario import Scenario
+from engage.runs.logs import validate_log
 from engage.strategies.laws import MASS_BRANCHES
+from engage.system.errors import LogFormatError
+from engage.world.scenario import Scenario
 
 __all__ = ["OPE_COLUMNS", "OPELog", "ope_log"]
 
-#: Columns off-policy evaluation needs beyond a learner's (:data:`engage.logs.REQUIRED_COLUMNS`).
+#: Columns off-policy evaluation needs beyond a learner's
+#   (:data:`engage.runs.logs.REQUIRED_COLUMNS`).
 OPE_COLUMNS = ("day", "position_prob", "distance_density")
 
 
@@ -100,7 +101,7 @@ def ope_log(log: pd.DataFrame, scenario: Scenario, label: str = "log") -> OPELog
     """Check ``log`` for off-policy evaluation in ``scenario`` and return its arrays.
 
     Args:
-        log: A trial log (columns of :data:`engage.simulation.LOG_COLUMNS`; ``replicate`` and
+        log: A trial log (columns of :data:`engage.runs.simulation.LOG_COLUMNS`; ``replicate`` and
             ``distance_branch`` are optional).
         scenario: The world the log was gathered in (its positions, ``T`` and ``D`` are checked).
         label: How to name the log in errors (e.g. its path).

@@ -12,9 +12,9 @@ refitted once on the fold's data); its posterior mean is clipped to ``[0, 1]``.
 All logs and folds are one batch of ``B x K`` surrogate rows.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> from engage.ope.logdata import ope_log
-    >>> from engage.simulation import SimulationConfig, simulate
+    >>> from engage.runs.simulation import SimulationConfig, simulate
     >>> from engage.strategies import RandomStrategy
     >>> world = load_scenario("paper")
     >>> log = ope_log(simulate(world, RandomStrategy(), SimulationConfig(n_days=4)), world)
@@ -31,12 +31,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from engage.errors import ConfigError
 from engage.ope.logdata import OPELog
 from engage.ope.targets import batch_columns
-from engage.scenario import Scenario
 from engage.surrogates import LearnerConfig
-from engage.threads import single_threaded
+from engage.system.errors import ConfigError
+from engage.system.threads import single_threaded
+from engage.world.scenario import Scenario
 
 __all__ = ["DEFAULT_FOLDS", "CrossFitRewardModel"]
 

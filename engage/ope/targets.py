@@ -12,8 +12,8 @@ only, the target never sees the data it is judged on (cross-fitting).
 Several logs (the replicates of a simulated log) are fitted at once, one batch row each.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
-    >>> from engage.simulation import SimulationConfig, simulate
+    >>> from engage.world.scenario_file import load_scenario
+    >>> from engage.runs.simulation import SimulationConfig, simulate
     >>> from engage.strategies import RandomStrategy
     >>> world = load_scenario("paper")
     >>> log = simulate(world, RandomStrategy(), SimulationConfig(n_days=2, n_replicates=2))
@@ -30,13 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from engage.errors import ConfigError
 from engage.ope.logdata import OPELog, ope_log  # noqa: F401  (ope_log: the doctest)
-from engage.scenario import Scenario
 from engage.strategies.base import Decision, Strategy
 from engage.strategies.laws import DistanceLaw
 from engage.strategies.registry import parse_label, strategy_from_label
-from engage.threads import single_threaded
+from engage.system.errors import ConfigError
+from engage.system.threads import single_threaded
+from engage.world.scenario import Scenario
 
 __all__ = ["FrozenStrategy", "FrozenTarget", "batch_columns", "fit_target"]
 
@@ -71,7 +71,7 @@ def _columns(
 class FrozenTarget:
     """A strategy fitted on days ``<= fit_days`` of each log, asked only for its laws from now on.
 
-    Call its laws inside :func:`engage.threads.single_threaded` when calling them many times
+    Call its laws inside :func:`engage.system.threads.single_threaded` when calling them many times
     (as :func:`~engage.ope.evaluate.evaluate` and :func:`~engage.ope.truth.true_value` do).
 
     Args:

@@ -6,20 +6,20 @@ rate per approach of a :class:`~engage.ope.targets.FrozenTarget` in the world th
 ``V(pi) = int w(t) sum_k pi(k | t) int_D pi(d | k, t) p(k, t, d) dd dt``,
 ``w(t) = lambda(t) / Lambda``,
 
-computed like :func:`engage.expected.random_expected` (Gauss-Legendre over ``T``, with panel
+computed like :func:`engage.world.baselines.random_expected` (Gauss-Legendre over ``T``, with panel
 breaks at the arrival profile's knots, weighted by the arrival rate; Gauss-Legendre over ``D`` for
 the law's density; the ground truth at its point masses). :func:`smoothed_value` is the same with
 every point mass ``a`` replaced by the boundary-corrected kernel ``K_h(d - a) / M_h(a)``: the
-expectation of the kernel estimators (:mod:`engage.ope.kernels`) with exact propensities, so
+expectation of the kernel estimators (:mod:`engage.ope.smoothing`) with exact propensities, so
 ``smoothed_value(h) - true_value`` is their smoothing bias, which shrinks like ``h^2`` for point
 masses inside ``D`` (Kallus & Zhou 2018, Theorem 1) and like ``h`` at its ends.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
-    >>> from engage.expected import random_expected
+    >>> from engage.world.scenario_file import load_scenario
+    >>> from engage.world.baselines import random_expected
     >>> from engage.ope.logdata import ope_log
     >>> from engage.ope.targets import fit_target
-    >>> from engage.simulation import SimulationConfig, simulate
+    >>> from engage.runs.simulation import SimulationConfig, simulate
     >>> from engage.strategies import RandomStrategy
     >>> world = load_scenario("paper")
     >>> log = simulate(world, RandomStrategy(), SimulationConfig(n_days=1, n_replicates=1))
@@ -33,11 +33,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from engage.expected import quadrature
-from engage.ope.kernels import boundary_mass, kernel
+from engage.ope.smoothing import boundary_mass, kernel
 from engage.ope.targets import FrozenTarget
-from engage.scenario import Scenario
-from engage.threads import single_threaded
+from engage.system.threads import single_threaded
+from engage.world.baselines import quadrature
+from engage.world.scenario import Scenario
 
 __all__ = ["distance_rule", "smoothed_value", "time_rule", "true_value"]
 

@@ -4,28 +4,30 @@ Every figure of the report is drawn in this package, so that notebooks stay thin
 consistent: one colour per strategy (:data:`STRATEGY_COLOURS`) and per position
 (:data:`POSITION_COLOURS`), one perceptually uniform colour map for success probabilities
 (:data:`SURFACE_CMAP`), axis labels with units, legends, and 95% bands wherever there are
-replicates. The statistics behind them live elsewhere (:mod:`engage.analysis`,
-:mod:`engage.fidelity`, :mod:`engage.hyperparameters`, :mod:`engage.inspection`).
+replicates. The statistics behind them live elsewhere (:mod:`engage.analysis.summary`,
+:mod:`engage.analysis.fidelity`, :mod:`engage.analysis.fixed_vs_fitted`,
+:mod:`engage.analysis.inspection`).
 
 - :mod:`engage.plots.world` -- the world: success surfaces (Fig. 3), arrivals, optimal policy;
 - :mod:`engage.plots.runs` -- runs: learned model (Fig. 5), learning curves, decisions,
   time constant, regret;
 - :mod:`engage.plots.fidelity` -- exact GP against the constant-cost engine (notebook 06);
-- :mod:`engage.plots.hyperparameters` -- fitted hyperparameters and paired regret (notebook 05);
+- :mod:`engage.plots.fixed_vs_fitted` -- fitted hyperparameters and paired regret (notebook 05);
 - :mod:`engage.plots.robot` -- a robot's week through ``engage serve`` (notebook 07);
 - :mod:`engage.plots.ope` -- off-policy estimates, their calibration and bandwidth (notebook 08);
 - :mod:`engage.plots.ranking` -- the strategies ranked across generated worlds
-  (:mod:`engage.world_ranking`): ranks as a heat map, regret per world;
+  (:mod:`engage.analysis.ranking`): ranks as a heat map, regret per world;
 - :mod:`engage.plots.sensitivity` -- the time constant under each reading of the paper's open
-  choices, and the time constants its anchors allow (notebook 09, :mod:`engage.sensitivity`);
+  choices, and the time constants its anchors allow (notebook 09,
+  :mod:`engage.analysis.sensitivity`);
 - :mod:`engage.plots.bench` -- ``engage bench``'s whole studies, old code beside new;
-- :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explore.Explorer.show`;
+- :mod:`engage.plots.explorer` -- the figure of :meth:`engage.explorer.session.Explorer.show`;
 - :mod:`engage.plots.style` -- the shared colours.
 
 Every figure function is re-exported here: ``from engage.plots import plot_surfaces``.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> fig = plot_surfaces(load_scenario("paper"))
     >>> len(fig.axes)  # three positions and a colour bar
     4
@@ -37,11 +39,10 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from engage.paths import figures_dir
 from engage.plots.bench import plot_study_comparison
 from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
-from engage.plots.hyperparameters import plot_hyperparameter_trajectories, plot_paired_regret
+from engage.plots.fixed_vs_fitted import plot_hyperparameter_trajectories, plot_paired_regret
 from engage.plots.ope import (
     plot_bandwidth_bias,
     plot_calibration,
@@ -75,6 +76,7 @@ from engage.plots.style import (
     strategy_colour,
 )
 from engage.plots.world import plot_arrivals, plot_optimal_policy, plot_surfaces
+from engage.system.paths import figures_dir
 
 __all__ = [
     "POSITION_COLOURS",

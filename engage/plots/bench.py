@@ -1,13 +1,13 @@
 """The figure of ``engage bench``'s whole studies: wall time and peak memory, old code beside new.
 
-:func:`plot_study_comparison` draws what :func:`engage.bench.format_comparison_table` prints, for
-a reader who would rather look than read: per study, one bar for the revision compared against
-(``--against REV``) and one for this code, with the ratio of their wall times written at the
+:func:`plot_study_comparison` draws what :func:`engage.bench.studies.format_comparison_table`
+prints, for a reader who would rather look than read: per study, one bar for the revision compared
+against (``--against REV``) and one for this code, with the ratio of their wall times written at the
 end, and the same for the peak memory of the study's process tree. Without a revision it draws
 this code's bars alone.
 
 Example:
-    >>> from engage.bench import StudyBench
+    >>> from engage.bench.studies import StudyBench
     >>> old = StudyBench("paper-mixed:preset=paper", 300, 60, 2, 95.4, 1_400_000, int(1.74e9))
     >>> new = StudyBench("paper-mixed:preset=paper", 300, 60, 2, 60.7, 1_400_000, int(1.25e9))
     >>> fig = plot_study_comparison([new], [old], against="9ffd9fa", memory_target_gb=1.5)
@@ -26,13 +26,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from engage.errors import ConfigError
+from engage.system.errors import ConfigError
 
 __all__ = ["StudyTiming", "plot_study_comparison"]
 
 
 class StudyTiming(Protocol):
-    """What the figure reads of a timed study (:class:`engage.bench.StudyBench` has it)."""
+    """What the figure reads of a timed study (:class:`engage.bench.studies.StudyBench` has it)."""
 
     strategy: str
     n_replicates: int

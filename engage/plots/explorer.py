@@ -1,7 +1,7 @@
 """The explorer's figure: one learner's model and decisions at a chosen day and time of day.
 
-:class:`engage.explore.Explorer` computes an :class:`ExplorerView` (posterior means on a grid,
-the band along distance at the chosen time, the decisions through the day) and
+:class:`engage.explorer.session.Explorer` computes an :class:`ExplorerView` (posterior means on a
+grid, the band along distance at the chosen time, the decisions through the day) and
 :func:`plot_explorer` draws it:
 
 - for every position, the learned posterior mean over time x distance after that day (the
@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from engage.plots.style import STRATEGY_COLOURS, SURFACE_CMAP, strategy_colour
-from engage.scenario import Scenario
+from engage.world.scenario import Scenario
 
 __all__ = ["BAND_YLIM", "ExplorerView", "plot_explorer"]
 
@@ -48,10 +48,10 @@ class ExplorerView:
         band_low: ``P x D`` lower end of its 95% band.
         band_high: ``P x D`` upper end of its 95% band.
         seen: The approaches made up to ``day`` (trial log rows; 1-based ``position``).
-        decisions: :func:`engage.inspection.decisions_through_day` with this model.
+        decisions: :func:`engage.analysis.inspection.decisions_through_day` with this model.
         chosen: The policy's median decision at ``time_h``
-            (:meth:`engage.explore.Explorer.decision_at`: ``position`` 1-based, ``distance_m``,
-            ``position_branch``, ``distance_branch``).
+            (:meth:`engage.explorer.session.Explorer.decision_at`: ``position`` 1-based,
+            ``distance_m``, ``position_branch``, ``distance_branch``).
     """
 
     strategy: str
@@ -72,7 +72,7 @@ class ExplorerView:
 
 
 def plot_explorer(world: Scenario, view: ExplorerView) -> Figure:
-    """Draw ``view`` of a model in ``world`` (see :meth:`engage.explore.Explorer.show`).
+    """Draw ``view`` of a model in ``world`` (see :meth:`engage.explorer.session.Explorer.show`).
 
     Returns:
         A Figure (not registered with pyplot): row 1 the posterior mean of every position over

@@ -1,12 +1,13 @@
 """Figures of the fidelity check (notebook 06): the exact GP against the constant-cost engine.
 
-:func:`plot_learning_curve_comparison` draws a :func:`engage.fidelity.compare_learning_curves`
-result (both learning curves and their paired difference), :func:`plot_posterior_error` a
-:func:`engage.fidelity.posterior_error_along_run` result.
+:func:`plot_learning_curve_comparison` draws a
+:func:`engage.analysis.fidelity.compare_learning_curves` result (both learning curves and their
+paired difference), :func:`plot_posterior_error` a
+:func:`engage.analysis.fidelity.posterior_error_along_run` result.
 
 Example:
     >>> import pandas as pd
-    >>> from engage.fidelity import compare_learning_curves
+    >>> from engage.analysis.fidelity import compare_learning_curves
     >>> log = pd.DataFrame({"replicate": [0, 0, 1, 1, 2, 2], "day": [1, 2] * 3,
     ...                     "success": [True, False, False, True, True, True]})
     >>> fig = plot_learning_curve_comparison(compare_learning_curves(log, log))
@@ -22,7 +23,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from engage.fidelity import POSTERIOR_TOLERANCE, LearningCurveComparison
+from engage.analysis.fidelity import POSTERIOR_TOLERANCE, LearningCurveComparison
 from engage.plots.style import RUN_COLOURS
 
 __all__ = ["plot_learning_curve_comparison", "plot_posterior_error"]
@@ -35,7 +36,7 @@ def plot_learning_curve_comparison(result: LearningCurveComparison) -> Figure:
     and the equivalence margin.
 
     Args:
-        result: A :func:`~engage.fidelity.compare_learning_curves` result.
+        result: A :func:`~engage.analysis.fidelity.compare_learning_curves` result.
     """
     daily = result.daily
     fig, (top, bottom) = plt.subplots(
@@ -99,7 +100,7 @@ def plot_posterior_error(errors: pd.DataFrame, tolerance: float = POSTERIOR_TOLE
     spread of the per-replicate largest errors (band, smallest to largest replicate).
 
     Args:
-        errors: A :func:`~engage.fidelity.posterior_error_along_run` result.
+        errors: A :func:`~engage.analysis.fidelity.posterior_error_along_run` result.
         tolerance: Drawn as a dashed reference line.
     """
     per_replicate = errors.groupby(["trials", "replicate"])[

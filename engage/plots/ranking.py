@@ -1,13 +1,13 @@
-"""Figures of the strategy ranking across generated worlds (:mod:`engage.world_ranking`).
+"""Figures of the strategy ranking across generated worlds (:mod:`engage.analysis.ranking`).
 
-Both take the ranking table (:func:`engage.world_ranking.run_world_ranking`, or any table through
-:func:`engage.world_ranking.rank_strategies`), leave the oracle out (its regret is 0 by
+Both take the ranking table (:func:`engage.analysis.ranking.run_world_ranking`, or any table through
+:func:`engage.analysis.ranking.rank_strategies`), leave the oracle out (its regret is 0 by
 construction), and order the worlds alike: by how much there is to learn in them
 (``optimal_over_random``) when the table has it, else as the table lists them.
 
 Example:
     >>> import pandas as pd
-    >>> from engage.world_ranking import rank_strategies
+    >>> from engage.analysis.ranking import rank_strategies
     >>> table = rank_strategies(pd.DataFrame({
     ...     "world": ["a", "a", "b", "b"], "strategy": ["ucb", "random"] * 2,
     ...     "cumulative_regret": [10.0, 40.0, 30.0, 20.0],
@@ -26,8 +26,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
 
+from engage.analysis.ranking import win_counts
 from engage.plots.style import strategy_colour
-from engage.world_ranking import win_counts
 
 __all__ = ["plot_rank_heatmap", "plot_regret_across_worlds"]
 
@@ -63,7 +63,7 @@ def plot_rank_heatmap(table: pd.DataFrame) -> Figure:
     """Each strategy's rank in each world, as a heat map annotated with the ranks.
 
     Rows are worlds (least to learn at the top, ``optimal / random`` in brackets), columns the
-    strategies in :func:`~engage.world_ranking.win_counts` order (best mean rank first). A rank
+    strategies in :func:`~engage.analysis.ranking.win_counts` order (best mean rank first). A rank
     marked ``*`` is a clear win: its regret interval lies below every other strategy's.
 
     Args:

@@ -1,9 +1,10 @@
 """Figures of runs: learned model, learning curves, decisions, time constant and regret.
 
 The learned model is Fig. 5, the learning curves Figs 4, 8 and 9, the decisions Figs 6 and 7.
-Each takes what :mod:`engage.analysis` or :mod:`engage.inspection` computes (a DataFrame) and
-returns a Figure: one colour per strategy (:data:`~engage.plots.style.STRATEGY_COLOURS`), axis
-labels with units, legends, and 95% bands wherever there are replicates.
+Each takes what :mod:`engage.analysis.summary` or :mod:`engage.analysis.inspection` computes (a
+DataFrame) and returns a Figure: one colour per strategy
+(:data:`~engage.plots.style.STRATEGY_COLOURS`), axis labels with units, legends, and 95% bands
+wherever there are replicates.
 
 Example:
     >>> import pandas as pd
@@ -44,7 +45,7 @@ def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) 
     """Fig. 5: the learned model beside the ground truth, with its uncertainty.
 
     Args:
-        frame: Output of :func:`engage.inspection.posterior_grid`.
+        frame: Output of :func:`engage.analysis.inspection.posterior_grid`.
         trials: Optional trial log of the same replicate; its approaches are overlaid as dots on
             the uncertainty row.
 
@@ -98,7 +99,7 @@ def plot_daily_success(
 
     Args:
         daily: Columns ``strategy``, ``day``, ``success_rate`` and optionally ``ci_low``,
-            ``ci_high`` (e.g. :func:`engage.analysis.summarize_days`).
+            ``ci_high`` (e.g. :func:`engage.analysis.summary.summarize_days`).
         references: Horizontal reference lines, e.g. ``{"random": 0.13, "optimal": 0.61}``
             (exact expectations), drawn dashed in the strategy's colour.
         title: Axes title.
@@ -174,7 +175,8 @@ def plot_approaches_per_day(curves: pd.DataFrame, expected: float | None = None)
 
     Args:
         curves: Columns ``strategy``, ``day``, ``approaches`` and optionally
-            ``approaches_ci_low`` / ``approaches_ci_high`` (:func:`engage.analysis.summarize_days`).
+            ``approaches_ci_low`` / ``approaches_ci_high``
+            (:func:`engage.analysis.summary.summarize_days`).
         expected: The expected number a day (``int lambda(t) dt``), drawn dashed.
     """
     fig, ax = plt.subplots(figsize=(7.5, 3.6), constrained_layout=True)
@@ -220,7 +222,8 @@ def plot_cumulative_regret(curves: pd.DataFrame) -> Figure:
     """Cumulative expected regret against the oracle by day, mean and 95% band per strategy.
 
     Args:
-        curves: :func:`engage.analysis.learning_curves` with a scenario (columns ``strategy``,
+        curves: :func:`engage.analysis.summary.learning_curves` with a scenario (columns
+        ``strategy``,
             ``day``, ``cumulative_regret``, ``cumulative_regret_ci_low/high``).
     """
     fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)

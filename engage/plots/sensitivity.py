@@ -47,7 +47,7 @@ def plot_time_constant_by_reading(table: pd.DataFrame) -> Figure:
     anchors each reading meets.
 
     Args:
-        table: :func:`engage.sensitivity.run_sensitivity` (columns ``reading``, ``group``,
+        table: :func:`engage.analysis.sensitivity.run_sensitivity` (columns ``reading``, ``group``,
             ``time_constant_days`` and ``time_constant_approaches`` with ``_ci_low`` /
             ``_ci_high``, ``anchors_met``, ``anchors``).
     """
@@ -109,7 +109,8 @@ def plot_anchor_bounds(
     """The time constants each paper anchor allows, for one or more assumed ceilings.
 
     Args:
-        bounds: ``{label: rows}`` with rows from :func:`engage.reproduction.anchor_tau_bounds`
+        bounds: ``{label: rows}`` with rows from
+        :func:`engage.analysis.reproduction.anchor_tau_bounds`
             (one panel row per anchor; one colour per label, e.g. per ceiling).
         tau: engage's measured time constant (days), drawn as a vertical line; ``None``: none.
     """
@@ -153,7 +154,7 @@ def plot_curve_against_anchors(
     """A measured mean learning curve beside exponentials with the paper's time constants.
 
     Args:
-        curve: One strategy's rows of :func:`engage.analysis.learning_curves` (``day``,
+        curve: One strategy's rows of :func:`engage.analysis.summary.learning_curves` (``day``,
             ``success_rate``, ``ci_low``, ``ci_high``).
         taus: Time constants (days) of the exponentials ``r_inf - (r_inf - r_1)
             exp(-(d - 1) / tau)`` to draw.

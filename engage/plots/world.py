@@ -1,7 +1,7 @@
 """Figures of the world: the success surfaces (Fig. 3), the arrivals (Fig. 9), the optimal policy.
 
 Example:
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> fig = plot_surfaces(load_scenario("paper"))
     >>> len(fig.axes)  # three positions and a colour bar
     4
@@ -15,7 +15,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from engage.plots.style import STRATEGY_COLOURS, SURFACE_CMAP, position_colour
-from engage.scenario import Scenario
+from engage.world.scenario import Scenario
 
 __all__ = ["plot_arrivals", "plot_optimal_policy", "plot_surfaces"]
 
@@ -50,7 +50,7 @@ def plot_arrivals(scenario: Scenario, daily_counts: pd.Series | np.ndarray | Non
         daily_counts: Optional approaches per simulated day (one value per replicate-day); shown
             as a histogram against the Poisson expectation.
     """
-    from engage.expected import arrivals_per_day_expected
+    from engage.world.baselines import arrivals_per_day_expected
 
     ncols = 1 if daily_counts is None else 2
     fig, axes = plt.subplots(1, ncols, figsize=(5.5 * ncols, 3.6), constrained_layout=True)

@@ -7,8 +7,8 @@
 * :mod:`engage.robot.service` -- ``engage serve``: the learner over HTTP (FastAPI), with the
   operator page of :mod:`engage.robot.page` drawn from :mod:`engage.robot.views`;
   :mod:`engage.robot.client` is its Python client.
-* :mod:`engage.robot.commands` -- ``engage robot ...``; :mod:`engage.robot.verify` -- replay and
-  compare a whole folder; :mod:`engage.robot.bench` -- ``engage bench --robot``;
+* :mod:`engage.cli.robot` -- ``engage robot ...``; :mod:`engage.robot.verify` -- replay and
+  compare a whole folder; :mod:`engage.bench.robot` -- ``engage bench --robot``;
   :mod:`engage.robot.demo` -- servers forked warm, killed and restarted (notebook 07).
 """
 

@@ -5,13 +5,13 @@
 plus ``abandon``, ``status``, ``healthz`` and ``surface``; each returns the server's JSON answer
 as a dict, the answer a :class:`~engage.robot.learner.Learner` would give.
 
-Errors. A 4xx answer raises :class:`~engage.errors.RequestError` with the server's message,
+Errors. A 4xx answer raises :class:`~engage.system.errors.RequestError` with the server's message,
 field and status (422, 404, 409) -- the error a learner would raise. A server that cannot be
 reached (refused or dropped connection, a timeout) or that answers 502/503/504 is retried with a
 growing pause (50 ms doubling to 1 s) until ``retry_for_s`` seconds have passed, so a client
 carries on across a server restart; then :class:`ServiceUnavailableError` is raised (or, for a 503,
-:class:`~engage.errors.StateError` with the server's message). Any other answer (a 500) raises
-:class:`ServiceError` at once.
+:class:`~engage.system.errors.StateError` with the server's message). Any other answer (a 500)
+raises :class:`ServiceError` at once.
 
 Retrying is safe. A position or approach request always carries a ``request_id`` -- the
 caller's, or one the client makes up (a UUID) -- and the server answers a repeated id with the
@@ -37,7 +37,7 @@ from typing import Any
 
 import httpx
 
-from engage.errors import EngageError, RequestError, StateError
+from engage.system.errors import EngageError, RequestError, StateError
 
 __all__ = ["RETRIED_STATUSES", "RobotClient", "ServiceError", "ServiceUnavailableError"]
 

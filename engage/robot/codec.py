@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from engage.errors import EngageError
+from engage.system.errors import EngageError
 
 __all__ = ["SnapshotError", "decode", "encode"]
 

@@ -3,12 +3,12 @@
 :class:`RobotCore` is what :class:`~engage.robot.learner.Learner` persists: it turns requests --
 ``position``, ``approach``, ``outcome``, ``abandon`` -- into answers, using the same strategy
 objects, in the same order of calls, as the simulator's Algorithm 1 with one replicate
-(:func:`engage.simulation.simulate`). It never reads a clock or a file, so applying the same
+(:func:`engage.runs.simulation.simulate`). It never reads a clock or a file, so applying the same
 requests to a fresh core gives the same answers and the same model, bit for bit: recovery after a
 crash is a replay of the event log.
 
 Randomness. The strategy consumes rows of ``n_uniforms`` uniforms from the strategy stream of
-replicate 0 (:func:`engage.simulation.replicate_generators`), as the simulator does: a position
+replicate 0 (:func:`engage.runs.simulation.replicate_generators`), as the simulator does: a position
 decision draws a new row; an approach uses the row of the position decision just made if no
 distance has used it yet (the simulator's first arrival of a decision interval), and draws a new
 row otherwise. Driven with the simulator's arrivals, the robot therefore makes the simulator's
@@ -32,12 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from engage.errors import RequestError
-from engage.scenario import Scenario
-from engage.simulation import replicate_generators
+from engage.runs.simulation import replicate_generators
 from engage.strategies.base import Strategy
 from engage.strategies.registry import strategy_from_label
-from engage.threads import one_torch_thread
+from engage.system.errors import RequestError
+from engage.system.threads import one_torch_thread
+from engage.world.scenario import Scenario
 
 __all__ = ["OVERRIDE_BRANCH", "RobotCore", "json_float", "position_answer"]
 
@@ -62,7 +62,7 @@ class RobotCore:
         seed: The root seed; the strategy stream is replicate 0's of ``engage simulate``.
 
     Example:
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> core = RobotCore("random", load_scenario("paper"), seed=0)
         >>> p = core.apply("position", {"day": 1, "time_h": 9.0})
         >>> a = core.apply("approach", {"day": 1, "time_h": 9.1})

@@ -26,7 +26,7 @@ Example:
     >>> import tempfile, pathlib
     >>> from engage.robot import Learner
     >>> from engage.robot.people import SimulatedPeople
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> folder = pathlib.Path(tempfile.mkdtemp()) / "robot"
     >>> with Learner.create(folder, "random", seed=2) as robot:
     ...     recording = RecordingRobot(robot)
@@ -89,7 +89,7 @@ RECORD_COLUMNS = (
     "answer",
 )
 #: What the forkserver of :class:`RobotServer` imports once, for every server process it forks.
-_PRELOAD = ("engage.cli", "engage.robot.service")
+_PRELOAD = ("engage.robot.service",)
 #: Debian's Chromium, which :func:`screenshot_operator_page` drives.
 CHROMIUM = Path("/usr/bin/chromium")
 
@@ -105,7 +105,7 @@ class RobotServer:
     """``engage serve FOLDER --port PORT`` in a process of its own, started and ended here.
 
     Each server process is forked from a ``forkserver`` that has imported engage once, and runs
-    the command line's own entry point (:func:`engage.cli.main`, ``serve FOLDER --port PORT``),
+    the command line's own entry point (:func:`engage.cli.main.main`, ``serve FOLDER --port PORT``),
     single-threaded. The first start pays for the imports (torch: several seconds) in the
     forkserver; a restart after a SIGKILL then takes a fraction of a second, as with a supervisor
     that keeps a warm standby. :meth:`start` returns at once (the first start finishes in a
@@ -144,9 +144,11 @@ class RobotServer:
             raise RuntimeError(f"{self.url}: the server is already running")
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(list(_PRELOAD))
-        argv = ["serve", str(self.folder), "--port", str(self.port)]
         self.process = context.Process(
-            target=_serve_main, args=(argv, str(self.log)), daemon=True, name="engage serve"
+            target=_serve_main,
+            args=(str(self.folder), self.port, str(self.log)),
+            daemon=True,
+            name="engage serve",
         )
         self._spawned = time.perf_counter()
         self._start_error = None
@@ -222,10 +224,15 @@ class RobotServer:
         return self.process
 
 
-def _serve_main(argv: list[str], log: str) -> None:
-    """A server process: stderr to ``log``, then ``engage serve`` (single-threaded)."""
-    from engage.cli import main
-    from engage.threads import single_threaded
+def _serve_main(folder: str, port: int, log: str) -> None:
+    """A server process: stderr to ``log``, then ``engage serve FOLDER --port PORT`` (one thread).
+
+    Exits as the command would: 0 when served to the end, 2 with one line ``engage: error: ...``
+    when the folder cannot be served (the test of a failed start reads it in ``log``).
+    """
+    from engage.robot.service import serve
+    from engage.system.errors import EngageError
+    from engage.system.threads import single_threaded
 
     fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 2)
@@ -234,8 +241,12 @@ def _serve_main(argv: list[str], log: str) -> None:
     os.dup2(null, 1)
     os.close(null)
     with single_threaded():
-        status = main(argv)
-    sys.exit(status)
+        try:
+            serve(folder, port=port)
+        except EngageError as err:
+            print(f"engage: error: {err}", file=sys.stderr, flush=True)
+            sys.exit(2)
+    sys.exit(0)
 
 
 class RecordingRobot:

@@ -16,7 +16,7 @@ A crash can interrupt only the last ``write``: a final line without its newline 
 acknowledged (the answer is returned only after the ``fsync``), so :meth:`EventLog.read` reports
 it as a *torn tail* instead of failing, and :meth:`EventLog.set_aside_torn_tail` moves its bytes
 to ``events.torn-<offset>.jsonl`` (nothing is deleted). Any other damage -- a bad checksum, a
-malformed line, a gap in ``seq`` -- is an :class:`~engage.errors.StateError` naming the line.
+malformed line, a gap in ``seq`` -- is an :class:`~engage.system.errors.StateError` naming the line.
 
 Example:
     >>> import pathlib, tempfile
@@ -32,12 +32,12 @@ import json
 import os
 import zlib
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from engage.errors import StateError
-from engage.files import fsync_folder
+from engage.system.clock import utc_timestamp
+from engage.system.errors import StateError
+from engage.system.files import fsync_folder
 
 __all__ = ["EventLog", "LogContents", "canonical_json", "checksum"]
 
@@ -89,7 +89,7 @@ class EventLog:
             StateError: The write failed (disk full, permissions); the file is left as it was.
         """
         record = dict(record)
-        record.setdefault("at", datetime.now(timezone.utc).isoformat())
+        record.setdefault("at", utc_timestamp())
         record["crc32"] = checksum(record)
         line = (canonical_json(record) + "\n").encode()
         try:

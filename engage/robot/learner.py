@@ -10,7 +10,7 @@ A robot asks two questions and reports one answer, as in the paper's Algorithm 1
 Every decision has an id (``pos-000017``, ``app-000018``), the probability (positions) or
 density (distances) with which the policy chose it and the branch that chose it, as in the
 simulator's trial logs; :meth:`Learner.trial_log` exports a log with exactly the simulator's
-columns (:data:`engage.simulation.LOG_COLUMNS`).
+columns (:data:`engage.runs.simulation.LOG_COLUMNS`).
 
 Durability. Each request that changes anything is appended to the event log and fsync'd
 *before* its answer is returned (:mod:`engage.robot.events`); every ``snapshot_every`` events,
@@ -40,16 +40,12 @@ import math
 import shutil
 import uuid
 import warnings
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-import engage
-from engage.errors import ConfigError, EngageError, RequestError, StateError
-from engage.files import atomic_write, sha256
 from engage.robot.codec import SnapshotError, decode, encode
 from engage.robot.core import RobotCore
 from engage.robot.events import EventLog, canonical_json
@@ -60,11 +56,15 @@ from engage.robot.state import (
     write_manifest,
     write_snapshot,
 )
-from engage.scenario_file import read_scenario_text, scenario_from_text
-from engage.simulation import LOG_COLUMNS
+from engage.runs.provenance import engage_version
+from engage.runs.simulation import LOG_COLUMNS
 from engage.strategies.base import Strategy
 from engage.strategies.registry import parse_label
-from engage.threads import single_threaded
+from engage.system.clock import utc_timestamp
+from engage.system.errors import ConfigError, EngageError, RequestError, StateError
+from engage.system.files import atomic_write, sha256
+from engage.system.threads import single_threaded
+from engage.world.scenario_file import read_scenario_text, scenario_from_text
 
 __all__ = ["DEFAULT_SNAPSHOT_EVERY", "Learner"]
 
@@ -147,8 +147,8 @@ class Learner:
             folder,
             {
                 "state_id": uuid.uuid4().hex,
-                "created": datetime.now(timezone.utc).isoformat(),
-                "engage_version": engage.__version__,
+                "created": utc_timestamp(),
+                "engage_version": engage_version(),
                 "strategy": label,
                 "scenario_name": world.name,
                 "scenario_file": "scenario.toml",
@@ -408,7 +408,7 @@ class Learner:
         }
 
     def trial_log(self) -> pd.DataFrame:
-        """The learned trials as a simulator trial log (:data:`~engage.simulation.LOG_COLUMNS`).
+        """The learned trials as a simulator trial log (``engage.runs.simulation.LOG_COLUMNS``).
 
         One row per approach with an outcome, in the order of the approaches; ``replicate`` is
         0, ``trial`` counts from 0, ``p_true`` is NaN (a robot does not know the truth).

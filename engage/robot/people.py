@@ -1,7 +1,7 @@
 """Simulated people for a robot's learner: the simulator's arrivals and outcomes, one at a time.
 
 :class:`SimulatedPeople` draws each day's people from the world stream of replicate 0 (the same
-stream ``engage simulate`` uses, :func:`engage.simulation.day_arrivals`) and plays them against
+stream ``engage simulate`` uses, :func:`engage.runs.simulation.day_arrivals`) and plays them against
 anything that answers like a robot's learner -- a :class:`~engage.robot.learner.Learner`, or
 :class:`~engage.robot.client.RobotClient` talking to ``engage serve``: at the first arrival of a
 decision interval it asks for a position (at the interval's start, as Algorithm 1 does), then
@@ -11,7 +11,7 @@ it. Driven this way, a learner reproduces ``engage simulate --replicates 1`` tri
 Example:
     >>> import tempfile, pathlib
     >>> from engage.robot import Learner
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> folder = pathlib.Path(tempfile.mkdtemp()) / "robot"
     >>> people = SimulatedPeople(load_scenario("paper"), seed=3)
     >>> with Learner.create(folder, "random", seed=3) as robot:
@@ -28,8 +28,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from engage.scenario import Scenario
-from engage.simulation import SimulationConfig, day_arrivals, replicate_generators
+from engage.runs.simulation import SimulationConfig, day_arrivals, replicate_generators
+from engage.world.scenario import Scenario
 
 __all__ = ["Robot", "SimulatedPeople"]
 

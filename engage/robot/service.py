@@ -85,12 +85,12 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException
 
-import engage
-from engage.errors import ConfigError, RequestError, StateError
 from engage.robot import page, views
 from engage.robot.core import MAX_REQUEST_ID
 from engage.robot.learner import Learner
-from engage.threads import single_threaded
+from engage.runs.provenance import engage_version
+from engage.system.errors import ConfigError, RequestError, StateError
+from engage.system.threads import single_threaded
 
 __all__ = [
     "AbandonAnswer",
@@ -390,7 +390,7 @@ def create_app(learner: Learner) -> fastapi.FastAPI:
     """
     app = fastapi.FastAPI(
         title="engage robot",
-        version=engage.__version__,
+        version=engage_version(),
         summary="Where to wait and how close to approach: a robot's online learner.",
         docs_url=None,
         redoc_url=None,

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from engage.errors import StateError
-from engage.files import atomic_write, fsync_folder, sha256
+from engage.system.errors import StateError
+from engage.system.files import atomic_write, fsync_folder, sha256
 
 __all__ = [
     "FORMAT",

@@ -24,13 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from engage.errors import StateError
 from engage.robot.codec import encode
 from engage.robot.core import RobotCore
 from engage.robot.events import EventLog, canonical_json
 from engage.robot.learner import Learner
 from engage.robot.state import read_manifest, read_snapshot, snapshot_folders
-from engage.scenario_file import scenario_from_text
+from engage.system.errors import StateError
+from engage.world.scenario_file import scenario_from_text
 
 __all__ = ["verify"]
 

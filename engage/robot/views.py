@@ -50,11 +50,11 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
-from engage.errors import ConfigError, RequestError
 from engage.robot.core import json_float, position_answer
 from engage.robot.learner import Learner
 from engage.strategies.grid import LearningStrategy
 from engage.surrogates.hilbert.bernoulli import BernoulliHilbertGP
+from engage.system.errors import ConfigError, RequestError
 
 __all__ = ["COUNT_COLUMNS", "Z_95", "current_time", "policy_through_day", "surface", "today"]
 

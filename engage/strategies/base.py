@@ -18,7 +18,7 @@ A deterministic distance choice has a point-mass density, logged as ``inf``.
 
 Example:
     >>> import numpy as np
-    >>> from engage.scenario_file import load_scenario
+    >>> from engage.world.scenario_file import load_scenario
     >>> from engage.strategies import RandomStrategy
     >>> strategy = RandomStrategy()
     >>> strategy.start(load_scenario("paper"), n_replicates=2)
@@ -36,8 +36,8 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from engage.scenario import Scenario
 from engage.strategies.laws import DistanceLaw
+from engage.world.scenario import Scenario
 
 __all__ = ["Decision", "Strategy", "POSITION_COLUMNS", "DISTANCE_COLUMNS"]
 

@@ -35,7 +35,7 @@ class GreedyStrategy(LearningStrategy):
 
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> from engage.surrogates.exact import ExactIncrementalGP
         >>> s = GreedyStrategy(ExactIncrementalGP())
         >>> s.start(load_scenario("paper"), n_replicates=1)

@@ -27,10 +27,10 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from engage.errors import ConfigError
-from engage.scenario import Scenario
 from engage.strategies.base import Strategy
 from engage.surrogates import LearnerConfig, Surrogate
+from engage.system.errors import ConfigError
+from engage.world.scenario import Scenario
 
 __all__ = [
     "DEFAULT_GRID_POINTS",
@@ -158,7 +158,7 @@ class LearningStrategy(Strategy):
 
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> from engage.strategies.mixed import PaperMixedStrategy
         >>> from engage.surrogates.exact import ExactIncrementalGP
         >>> gp = ExactIncrementalGP()

@@ -18,7 +18,7 @@ A :class:`DistanceLaw` is, for each of ``n`` rows, a mixture over ``D = [lo, hi]
 
 with ``sum_c w_c + w_u + sum_a m_a = 1``. Its *density* is that of the continuous part,
 ``sum_c w_c TN(d; mu_c, sigma_c, D) + w_u / |D|``; the point masses have none, which is why
-off-policy evaluation smooths them with a kernel (:mod:`engage.ope.kernels`).
+off-policy evaluation smooths them with a kernel (:mod:`engage.ope.smoothing`).
 
 Example:
     >>> import numpy as np

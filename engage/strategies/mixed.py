@@ -23,8 +23,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr, ndtri
 
-from engage.errors import ConfigError
-from engage.scenario import Scenario
 from engage.strategies.base import DISTANCE_COLUMNS, POSITION_COLUMNS, Decision
 from engage.strategies.grid import (
     DEFAULT_GRID_POINTS,
@@ -35,6 +33,8 @@ from engage.strategies.grid import (
 from engage.strategies.laws import DistanceLaw, _mass, one_hot, truncated_normal_pdf
 from engage.surrogates.base import Surrogate
 from engage.surrogates.presets import LearnerConfig
+from engage.system.errors import ConfigError
+from engage.world.scenario import Scenario
 
 __all__ = [
     "BRANCHES",
@@ -201,7 +201,7 @@ class PaperMixedStrategy(LearningStrategy):
 
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> from engage.surrogates.exact import ExactIncrementalGP
         >>> s = PaperMixedStrategy(ExactIncrementalGP())
         >>> s.start(load_scenario("paper"), n_replicates=3)

@@ -1,8 +1,9 @@
 """The oracle baseline: the true best position and distance at every time (paper Fig. 4, blue).
 
 It knows the ground truth, so it is an upper reference, not a learner. Its expected success rate
-is :func:`engage.expected.optimal_expected` (~61% in the paper scenario). It is deterministic:
-each choice has probability 1 and the distance a point-mass density (logged as ``inf``).
+is :func:`engage.world.baselines.optimal_expected` (~61% in the paper scenario). It is
+deterministic: each choice has probability 1 and the distance a point-mass density (logged as
+``inf``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ class OracleStrategy(Strategy):
 
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> s = OracleStrategy()
         >>> s.start(load_scenario("paper"), n_replicates=1)
         >>> int(s.choose_position(np.array([10.0]), np.zeros((1, 4))).value[0])

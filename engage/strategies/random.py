@@ -1,6 +1,7 @@
 """The random baseline: uniform position at every decision, uniform distance (paper Fig. 4, red).
 
-Its expected success rate is :func:`engage.expected.random_expected` (~13% in the paper scenario).
+Its expected success rate is :func:`engage.world.baselines.random_expected` (~13% in the paper
+scenario).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ e.g. ``paper-mixed``, ``paper-mixed:likelihood=bernoulli``,
 The baselines (``random``, ``oracle``) take no keys. Every value is parsed to its type when the
 label is parsed, and checked (with the combinations of preset, engine and likelihood, by
 :class:`~engage.surrogates.presets.LearnerConfig`) when the strategy is built; each error is a
-:class:`~engage.errors.ConfigError` naming the label, the key, the value and what is valid.
+:class:`~engage.system.errors.ConfigError` naming the label, the key, the value and what is valid.
 
 :func:`strategy_from_label` turns a label and *defaults* (the command line's ``--preset``,
 ``--engine``, ``--likelihood``, a study's ``preset``, ``engine``, ``likelihood``) into a strategy;
@@ -53,7 +53,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from engage.errors import ConfigError
 from engage.strategies.base import Strategy
 from engage.strategies.greedy import GreedyStrategy
 from engage.strategies.grid import LearningStrategy
@@ -63,6 +62,7 @@ from engage.strategies.random import RandomStrategy
 from engage.strategies.thompson import ThompsonStrategy
 from engage.strategies.ucb import UCBStrategy
 from engage.surrogates.presets import LearnerConfig
+from engage.system.errors import ConfigError
 
 __all__ = [
     "LEARNER_KEYS",

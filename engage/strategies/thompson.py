@@ -23,7 +23,6 @@ import torch
 from numpy.typing import NDArray
 from scipy.special import ndtri
 
-from engage.errors import ConfigError
 from engage.strategies.base import Decision
 from engage.strategies.grid import (
     DEFAULT_GRID_POINTS,
@@ -34,6 +33,7 @@ from engage.strategies.grid import (
 from engage.strategies.laws import DistanceLaw
 from engage.surrogates.base import Surrogate, WeightSpaceSampler
 from engage.surrogates.presets import LearnerConfig
+from engage.system.errors import ConfigError
 
 __all__ = [
     "DEFAULT_LAW_DRAWS",
@@ -269,7 +269,7 @@ class ThompsonStrategy(LearningStrategy):
 
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> from engage.surrogates.exact import ExactIncrementalGP
         >>> s = ThompsonStrategy(ExactIncrementalGP(), n_grid=11)
         >>> s.start(load_scenario("paper"), n_replicates=2)

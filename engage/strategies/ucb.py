@@ -22,8 +22,6 @@ import torch
 from botorch.acquisition.analytic import UpperConfidenceBound
 from numpy.typing import ArrayLike, NDArray
 
-from engage.errors import ConfigError
-from engage.scenario import Scenario
 from engage.strategies.base import Decision
 from engage.strategies.grid import (
     DEFAULT_GRID_POINTS,
@@ -35,6 +33,8 @@ from engage.strategies.laws import DistanceLaw, one_hot
 from engage.surrogates.base import Surrogate
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.presets import LearnerConfig
+from engage.system.errors import ConfigError
+from engage.world.scenario import Scenario
 
 __all__ = ["PAPER_BETA", "UCBStrategy", "srinivas_beta"]
 
@@ -100,7 +100,7 @@ class UCBStrategy(LearningStrategy):
 
     Example:
         >>> import numpy as np
-        >>> from engage.scenario_file import load_scenario
+        >>> from engage.world.scenario_file import load_scenario
         >>> from engage.surrogates.exact import ExactIncrementalGP
         >>> s = UCBStrategy(ExactIncrementalGP())
         >>> s.start(load_scenario("paper"), n_replicates=1)

@@ -169,9 +169,9 @@ class CheckedSurrogate(Surrogate):
     """A :class:`Surrogate` whose public methods check their inputs, then call the engine.
 
     Every engine derives from it, so every engine accepts and rejects the same inputs and raises
-    the same errors (:class:`~engage.errors.ConfigError` for counts, bounds and
-    hyperparameters, :class:`~engage.errors.InputDataError` for trials and test points; both are
-    ``ValueError`` subclasses, and each message names the field, the value and what is valid).
+    the same errors (:class:`~engage.system.errors.ConfigError` for counts, bounds and
+    hyperparameters, :class:`~engage.system.errors.InputDataError` for trials and test points; both
+    are ``ValueError`` subclasses, and each message names the field, the value and what is valid).
     An engine implements the hooks, which receive checked ``float64`` arrays:
 
     - ``_start()``, after :meth:`start` has checked and stored the counts and the domain;

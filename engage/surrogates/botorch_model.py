@@ -28,8 +28,8 @@ from linear_operator import to_linear_operator
 from linear_operator.operators import DiagLinearOperator
 from torch import Tensor
 
-from engage.errors import InputDataError
 from engage.surrogates.base import Surrogate
+from engage.system.errors import InputDataError
 
 __all__ = ["SurrogateModel"]
 

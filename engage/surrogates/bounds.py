@@ -44,8 +44,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from engage.errors import ConfigError
 from engage.surrogates.hyperparameters import GPHyperparameters
+from engage.system.errors import ConfigError
 
 __all__ = ["DEFAULT_BOUNDS", "HyperparameterBounds"]
 

@@ -4,9 +4,9 @@ Use these functions at every public entry point of a surrogate (they are called 
 :class:`~engage.surrogates.base.CheckedSurrogate`, so an engine gets them by deriving from it).
 Each raises one of engage's own errors, both ``ValueError`` subclasses:
 
-- :class:`~engage.errors.ConfigError` for what configures a model: counts, domains,
+- :class:`~engage.system.errors.ConfigError` for what configures a model: counts, domains,
   hyperparameters;
-- :class:`~engage.errors.InputDataError` for data: trials, test points, model indices.
+- :class:`~engage.system.errors.InputDataError` for data: trials, test points, model indices.
 
 Every message names the field, shows the offending value (``nan``, ``12.5``, not
 ``np.float64(12.5)``) and says what would be valid, e.g.
@@ -18,7 +18,7 @@ Example:
     >>> check_count("n_replicates", 0)
     Traceback (most recent call last):
     ...
-    engage.errors.ConfigError: n_replicates = 0 must be a positive integer
+    engage.system.errors.ConfigError: n_replicates = 0 must be a positive integer
     >>> trials = check_trials(
     ...     np.array([0, 1]), np.array([1.0, 2.0]), np.array([0.5, 1.5]), np.array([1.0, 0.0]),
     ...     np.array([True, False]), 2, 2, (0.0, 12.0), (0.0, 5.0))
@@ -37,8 +37,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from engage.errors import ConfigError, InputDataError
 from engage.surrogates.hyperparameters import HYPERPARAMETER_FIELDS, GPHyperparameters
+from engage.system.errors import ConfigError, InputDataError
 
 __all__ = [
     "EXACT_RULE",
@@ -169,7 +169,7 @@ def check_hyperparameters(
         >>> check_hyperparameters(GPHyperparameters(noise_variance=0.0), "hp", POSITIVE_RULE)
         Traceback (most recent call last):
         ...
-        engage.errors.ConfigError: hp.noise_variance = 0.0 must be > 0
+        engage.system.errors.ConfigError: hp.noise_variance = 0.0 must be > 0
     """
     if not isinstance(hyperparameters, GPHyperparameters):
         raise ConfigError(f"{where} = {hyperparameters!r} must be a GPHyperparameters")

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.checks import check_correlation
@@ -51,6 +50,7 @@ from engage.surrogates.hilbert.bernoulli import (
 )
 from engage.surrogates.hilbert.gaussian import HilbertGP
 from engage.surrogates.hilbert.sizing import PAPER_BASIS_SPEC, spec_for_bounds
+from engage.system.errors import ConfigError
 
 __all__ = [
     "ENGINES",
@@ -158,7 +158,7 @@ def check_noise_variance(noise_variance: object, preset: str, likelihood: str) -
         >>> check_noise_variance(1.0, "fitted", "gaussian")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        engage.errors.ConfigError: noise_variance = 1.0 with preset 'fitted': ...: paper)
+        engage.system.errors.ConfigError: noise_variance = 1.0 with preset 'fitted': ...: paper)
     """
     if isinstance(noise_variance, bool) or not (
         isinstance(noise_variance, int | float | np.integer | np.floating)
@@ -208,7 +208,7 @@ def make_bernoulli_surrogate(preset: str = "fitted", engine: str = "fast") -> Be
         >>> make_bernoulli_surrogate("paper", "exact")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        engage.errors.ConfigError: engine 'exact' has no Bernoulli (probit) likelihood; ...: fast
+        engage.system.errors.ConfigError: engine 'exact' has no Bernoulli (probit) likelihood; ...
     """
     _check_choice("preset", preset, PRESETS)
     if engine not in BERNOULLI_ENGINES:

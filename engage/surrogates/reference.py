@@ -39,9 +39,9 @@ from gpytorch.utils.warnings import GPInputWarning
 from numpy.typing import ArrayLike, NDArray
 from torch import Tensor
 
-from engage.errors import InputDataError
 from engage.surrogates.bounds import HyperparameterBounds
 from engage.surrogates.hyperparameters import GPHyperparameters
+from engage.system.errors import InputDataError
 
 __all__ = [
     "NOISE_FLOOR",

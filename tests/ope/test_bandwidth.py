@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from engage.errors import ConfigError
 from engage.ope.bandwidth import (
     bandwidth_grid,
     clustered_variance,
     select_bandwidth,
     truncated_moments,
 )
-from engage.ope.kernels import kernel
+from engage.ope.smoothing import kernel
+from engage.system.errors import ConfigError
 
 
 @pytest.mark.parametrize("name", ["gaussian", "epanechnikov"])

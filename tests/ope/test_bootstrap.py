@@ -8,7 +8,6 @@ import warnings
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError
 from engage.ope.bootstrap import (
     BootstrapWarning,
     DaySums,
@@ -18,6 +17,7 @@ from engage.ope.bootstrap import (
     day_sums,
 )
 from engage.ope.estimators import doubly_robust, ips, snips
+from engage.system.errors import ConfigError
 
 TRUE_MEAN = 0.4  # E p_d for p_d ~ Beta(0.6, 0.9)
 

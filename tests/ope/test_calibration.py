@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engage.errors import ConfigError
 from engage.ope.calibration import (
     CalibrationConfig,
     bandwidth_bias,
@@ -16,6 +15,7 @@ from engage.ope.calibration import (
 )
 from engage.ope.logdata import ope_log
 from engage.ope.targets import fit_target
+from engage.system.errors import ConfigError
 
 
 def test_ips_is_unbiased_with_exact_ratios_on_many_small_logs(paper_world):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError
 from engage.ope.compare import compare_targets
+from engage.system.errors import ConfigError
 
 
 def test_the_table_ranks_and_sums_to_one(mixed_log, paper_world):

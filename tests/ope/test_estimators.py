@@ -10,7 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from engage.errors import ConfigError
 from engage.ope.estimators import (
     OPESums,
     doubly_robust,
@@ -18,7 +17,8 @@ from engage.ope.estimators import (
     ips,
     snips,
 )
-from engage.ope.kernels import kernel, smoothed_weight
+from engage.ope.smoothing import kernel, smoothed_weight
+from engage.system.errors import ConfigError
 
 # --- three discrete trials, two actions (Open Bandit Pipeline's IPW, SNIPW and DR by hand) ---
 # trial  a  pi_b(a)  pi_e(a)  w     r   q(x, .)      pi_e(. | x)  q_pi = sum pi_e q   q(a, x)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError
 from engage.ope.evaluate import evaluate, evaluate_target, parse_estimators, trial_terms
 from engage.ope.logdata import ope_log
 from engage.ope.reward_model import CrossFitRewardModel
 from engage.ope.targets import fit_target
 from engage.ope.truth import true_value
+from engage.system.errors import ConfigError
 
 
 def test_target_equal_to_the_logging_policy_gives_weights_one(random_log, paper_world):
@@ -147,7 +147,7 @@ def test_a_log_of_the_frozen_target_itself_gives_weights_one(paper_world):
     """Days 1-2 by paper-mixed, then the target fitted on them runs frozen: weights are all 1."""
     import pandas as pd
 
-    from engage.simulation import SimulationConfig, simulate
+    from engage.runs.simulation import SimulationConfig, simulate
     from engage.strategies import strategy_from_label
 
     first = simulate(paper_world, strategy_from_label("paper-mixed"), SimulationConfig(n_days=2))

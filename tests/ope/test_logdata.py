@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engage.errors import LogFormatError
 from engage.ope.logdata import ope_log
+from engage.system.errors import LogFormatError
 
 
 def test_arrays_match_the_log(mixed_log, paper_world):

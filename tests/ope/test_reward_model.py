@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError
 from engage.ope.logdata import ope_log
 from engage.ope.reward_model import CrossFitRewardModel
 from engage.surrogates import LearnerConfig
+from engage.system.errors import ConfigError
 
 
 def test_no_fold_model_sees_its_fold(mixed_log, paper_world):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError
 from engage.ope.logdata import ope_log
 from engage.ope.targets import batch_columns, fit_target
+from engage.system.errors import ConfigError
 
 
 def test_the_target_learns_exactly_the_trials_of_days_up_to_d(mixed_log, paper_world):

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engage.expected import optimal_expected, random_expected
 from engage.ope.logdata import ope_log
 from engage.ope.targets import fit_target
 from engage.ope.truth import smoothed_value, true_value
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
+from engage.world.baselines import optimal_expected, random_expected
 
 
 @pytest.mark.parametrize("world_name", ["paper", "other"])

@@ -3,9 +3,9 @@
 import matplotlib.pyplot as plt
 import pytest
 
-from engage.bench import StudyBench
-from engage.errors import ConfigError
+from engage.bench.studies import StudyBench
 from engage.plots.bench import NEW_COLOUR, OLD_COLOUR, plot_study_comparison
+from engage.system.errors import ConfigError
 
 OLD = [
     StudyBench("paper-mixed:preset=paper", 300, 60, 2, 95.4, 1_400_000, int(1.74e9), 0.487),

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engage.fidelity import POSTERIOR_TOLERANCE, compare_learning_curves
+from engage.analysis.fidelity import POSTERIOR_TOLERANCE, compare_learning_curves
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
 from engage.plots.style import RUN_COLOURS
 

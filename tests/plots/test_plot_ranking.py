@@ -8,9 +8,9 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 
 import engage.plots
+from engage.analysis.ranking import rank_strategies, win_counts
 from engage.plots.ranking import plot_rank_heatmap, plot_regret_across_worlds
 from engage.plots.style import strategy_colour
-from engage.world_ranking import rank_strategies, win_counts
 
 #: Four worlds, listed out of order of ``optimal_over_random``; three learners, random, oracle.
 WORLDS = {"w-a": 3.0, "w-b": 1.5, "w-c": 6.0, "w-d": 2.0}

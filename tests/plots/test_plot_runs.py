@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engage.inspection import posterior_grid
+from engage.analysis.inspection import posterior_grid
 from engage.plots.runs import (
     plot_approaches_per_day,
     plot_cumulative_regret,

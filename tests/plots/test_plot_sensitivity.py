@@ -8,12 +8,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from engage.analysis.reproduction import anchor_tau_bounds
 from engage.plots import (
     plot_anchor_bounds,
     plot_curve_against_anchors,
     plot_time_constant_by_reading,
 )
-from engage.reproduction import anchor_tau_bounds
 
 
 def _table(n=4):

@@ -34,9 +34,9 @@ def test_band_is_optional():
 
 
 def test_every_figure_is_re_exported():
-    from engage.plots import explorer, fidelity, hyperparameters, runs, world
+    from engage.plots import explorer, fidelity, fixed_vs_fitted, runs, world
 
-    for module in (explorer, fidelity, hyperparameters, runs, world):
+    for module in (explorer, fidelity, fixed_vs_fitted, runs, world):
         for name in module.__all__:
             if name.startswith("plot_"):
                 assert getattr(engage.plots, name) is getattr(module, name)

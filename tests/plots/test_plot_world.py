@@ -4,9 +4,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from engage.expected import arrivals_per_day_expected
 from engage.plots.style import POSITION_COLOURS, STRATEGY_COLOURS, SURFACE_CMAP
 from engage.plots.world import plot_arrivals, plot_optimal_policy, plot_surfaces
+from engage.world.baselines import arrivals_per_day_expected
 
 
 @pytest.fixture(autouse=True)

@@ -32,7 +32,7 @@ def folder_hashes(folder: Path) -> dict[str, str]:
 
 
 def serve_command(folder: Path, port: int) -> list[str]:
-    return [sys.executable, "-m", "engage.cli", "serve", str(folder), "--port", str(port)]
+    return [sys.executable, "-m", "engage.cli.main", "serve", str(folder), "--port", str(port)]
 
 
 def server_env() -> dict[str, str]:

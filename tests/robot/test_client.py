@@ -7,9 +7,9 @@ import time
 import pytest
 from robot_server import Server, folder_hashes, free_port
 
-from engage.errors import RequestError
 from engage.robot import Learner
 from engage.robot.client import RobotClient, ServiceUnavailableError
+from engage.system.errors import RequestError
 
 SEED = 11
 LABEL = "paper-mixed"

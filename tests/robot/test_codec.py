@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from engage.robot.codec import SnapshotError, decode, encode
-from engage.scenario_file import load_scenario
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.registry import strategy_from_label
+from engage.world.scenario_file import load_scenario
 
 LABELS = [
     "paper-mixed",

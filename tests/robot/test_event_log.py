@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from engage.errors import StateError
 from engage.robot.events import EventLog, canonical_json, checksum
+from engage.system.errors import StateError
 
 
 def _log(tmp_path, n=3):

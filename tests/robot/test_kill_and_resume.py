@@ -28,7 +28,7 @@ from engage.robot import Learner
 from engage.robot.client import RobotClient
 from engage.robot.people import SimulatedPeople
 from engage.robot.verify import verify
-from engage.scenario_file import load_scenario
+from engage.world.scenario_file import load_scenario
 
 LABEL, SEED, DAYS, KILLS = "paper-mixed", 7, 3, 20
 

@@ -10,13 +10,13 @@ import shutil
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError, RequestError, StateError
 from engage.robot import Learner
 from engage.robot.events import checksum
 from engage.robot.people import SimulatedPeople
 from engage.robot.state import _sealed
 from engage.robot.verify import verify
-from engage.scenario_file import load_scenario
+from engage.system.errors import ConfigError, RequestError, StateError
+from engage.world.scenario_file import load_scenario
 
 
 def _robot(tmp_path, label="paper-mixed", seed=3, snapshot_every=40, days=2, name="r"):

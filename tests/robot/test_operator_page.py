@@ -13,7 +13,7 @@ from robot_server import Server, free_port
 from engage.robot import Learner
 from engage.robot.client import RobotClient
 from engage.robot.people import SimulatedPeople
-from engage.scenario_file import load_scenario
+from engage.world.scenario_file import load_scenario
 
 CHROMIUM = Path("/usr/bin/chromium")
 SCREENSHOT = Path("/tmp/operator-page.png")

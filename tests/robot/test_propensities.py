@@ -22,7 +22,7 @@ from scipy import stats
 
 from engage.robot import Learner
 from engage.robot.people import SimulatedPeople
-from engage.scenario_file import load_scenario, scenario_from_text
+from engage.world.scenario_file import load_scenario, scenario_from_text
 
 N = int(os.environ.get("ENGAGE_PROPENSITY_REQUESTS", "10000"))
 

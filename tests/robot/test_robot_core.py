@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from engage.errors import RequestError
 from engage.robot.core import OVERRIDE_BRANCH, RobotCore
-from engage.scenario_file import load_scenario, scenario_from_text
 from engage.strategies.registry import strategy_from_label
+from engage.system.errors import RequestError
+from engage.world.scenario_file import load_scenario, scenario_from_text
 
 
 @pytest.fixture
@@ -180,7 +180,7 @@ def test_the_core_calls_the_strategy_as_the_simulator_does():
     b = core.apply("approach", {"day": 1, "time_h": 9.0})
     strategy = strategy_from_label("paper-mixed")
     strategy.start(scenario, 1)
-    from engage.simulation import replicate_generators
+    from engage.runs.simulation import replicate_generators
 
     rows = replicate_generators(9, strategy.name, 0)[1].random((2, strategy.n_uniforms))
     t = np.array([9.0])

@@ -8,11 +8,11 @@ import pytest
 from fastapi.testclient import TestClient
 from robot_server import Server, folder_hashes, free_port
 
-from engage.cli import main
-from engage.errors import StateError
+from engage.cli.main import main
 from engage.robot import Learner
 from engage.robot.events import EventLog
 from engage.robot.service import create_app
+from engage.system.errors import StateError
 
 SEED = 6
 

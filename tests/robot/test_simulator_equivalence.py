@@ -5,12 +5,12 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from engage.cli import main
+from engage.cli.main import main
 from engage.robot import Learner
 from engage.robot.people import SimulatedPeople
-from engage.scenario_file import load_scenario, scenario_from_text
-from engage.simulation import LOG_COLUMNS, SimulationConfig, simulate
+from engage.runs.simulation import LOG_COLUMNS, SimulationConfig, simulate
 from engage.strategies.registry import strategy_from_label
+from engage.world.scenario_file import load_scenario, scenario_from_text
 
 
 def _robot_log(tmp_path, label, scenario_source, scenario, days, seed):

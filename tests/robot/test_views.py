@@ -9,13 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError, RequestError
 from engage.robot import Learner
 from engage.robot.codec import encode
 from engage.robot.events import canonical_json
 from engage.robot.people import SimulatedPeople
 from engage.robot.views import current_time, policy_through_day, surface, today
-from engage.scenario_file import load_scenario
+from engage.system.errors import ConfigError, RequestError
+from engage.world.scenario_file import load_scenario
 
 SMALL_WORLD = """
 name = "four-corners"

@@ -2,7 +2,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engage.errors import ConfigError
 from engage.strategies.base import Decision
 from engage.strategies.grid import (
     DistanceGrid,
@@ -11,6 +10,7 @@ from engage.strategies.grid import (
     at_position,
     best_position,
 )
+from engage.system.errors import ConfigError
 
 
 class Greedy(LearningStrategy):
@@ -151,7 +151,7 @@ def test_greedy_decisions_follow_the_stub(paper_world, make_stub):
 
 
 def test_hyperparameter_trace_records_each_refit(paper_world):
-    from engage.simulation import SimulationConfig, simulate
+    from engage.runs.simulation import SimulationConfig, simulate
     from engage.surrogates import LearnerConfig
 
     strategy = Greedy(learner=LearnerConfig(preset="fitted", engine="fast", min_trials_to_fit=5))
@@ -200,7 +200,7 @@ class _Uncached(Greedy):
 @pytest.mark.parametrize("name", ["paper-mixed", "ucb", "thompson"])
 def test_the_step_cache_does_not_change_a_simulation(paper_world, name):
     """Logs with the cache equal logs that recompute every evaluation (fast and exact engines)."""
-    from engage.simulation import SimulationConfig, simulate
+    from engage.runs.simulation import SimulationConfig, simulate
     from engage.strategies import STRATEGIES
     from engage.surrogates import LearnerConfig
 

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from engage.errors import ConfigError
 from engage.paper import TABLE_I
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.mixed import (
     PAPER_POLICY,
     DecayingMixedStrategy,
@@ -21,6 +20,7 @@ from engage.strategies.mixed import (
     truncated_normal_ppf,
 )
 from engage.surrogates.exact import ExactIncrementalGP
+from engage.system.errors import ConfigError
 
 N = 20000
 G = 51

@@ -9,9 +9,7 @@ import pandas as pd
 import pytest
 
 import engage.strategies as strategies
-from engage.errors import ConfigError
-from engage.scenario_file import load_scenario
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies import (
     LEARNER_KEYS,
     STRATEGIES,
@@ -25,6 +23,8 @@ from engage.strategies import (
 )
 from engage.strategies.mixed import PAPER_POLICY
 from engage.surrogates.presets import LearnerConfig
+from engage.system.errors import ConfigError
+from engage.world.scenario_file import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "fixtures"))
 import make_regression_logs as fixture  # noqa: E402

@@ -17,9 +17,7 @@ from botorch.posteriors.gpytorch import GPyTorchPosterior
 from gpytorch.distributions import MultivariateNormal
 from scipy.stats import chisquare, norm
 
-from engage.errors import ConfigError
-from engage.scenario_file import load_scenario
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.registry import parse_label, strategy_from_label
 from engage.strategies.thompson import (
     MC_CHUNK,
@@ -30,6 +28,8 @@ from engage.strategies.thompson import (
 )
 from engage.surrogates import LearnerConfig
 from engage.surrogates.exact import ExactIncrementalGP
+from engage.system.errors import ConfigError
+from engage.world.scenario_file import load_scenario
 
 N = 20000
 P_BEST = norm.cdf((0.5 - 0.4) / np.sqrt(0.1**2 + 0.2**2))  # P(N(.5, .1^2) > N(.4, .2^2))

@@ -5,11 +5,11 @@ import pytest
 import torch
 from botorch.acquisition.analytic import UpperConfidenceBound
 
-from engage.errors import ConfigError
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.ucb import PAPER_BETA, UCBStrategy, srinivas_beta
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.exact import ExactIncrementalGP
+from engage.system.errors import ConfigError
 
 G = 11
 GRID = np.linspace(0.0, 5.0, G)

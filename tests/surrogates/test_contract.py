@@ -13,7 +13,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError, InputDataError
 from engage.surrogates import (
     PAPER_BASIS,
     PAPER_HYPERPARAMETERS,
@@ -26,6 +25,7 @@ from engage.surrogates import (
 )
 from engage.surrogates.base import CheckedSurrogate, Surrogate, WeightSpaceSampler
 from engage.surrogates.fitting import refit_function
+from engage.system.errors import ConfigError, InputDataError
 
 T_BOUNDS = (0.0, 12.0)
 D_BOUNDS = (0.0, 5.0)

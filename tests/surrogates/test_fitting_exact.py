@@ -11,7 +11,6 @@ import pytest
 import torch
 from dense_gp import FITTED, numpy_kernel, numpy_posterior
 
-from engage.errors import ConfigError, InputDataError, ModelFittingError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting.exact import cold_start, fit_exact
@@ -22,6 +21,7 @@ from engage.surrogates.reference import (
     reference_model,
     reference_predict,
 )
+from engage.system.errors import ConfigError, InputDataError, ModelFittingError
 
 
 def numpy_mll(hp, x, y):

@@ -22,7 +22,6 @@ from weight_space_data import (
     wiggly_data,
 )
 
-from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting import mll, newton, refit, weight_space
@@ -37,6 +36,7 @@ from engage.surrogates.hilbert import (
     hyperparameter_tensor,
 )
 from engage.surrogates.presets import FITTED_START
+from engage.system.errors import ConfigError
 
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
 GRID_DISTANCES = np.linspace(0.0, 5.0, 51)

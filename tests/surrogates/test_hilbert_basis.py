@@ -10,7 +10,6 @@ from weight_space_data import (
     T_BOUNDS,
 )
 
-from engage.errors import ConfigError
 from engage.surrogates.hilbert import (
     FITTED_BASIS,
     PAPER_BASIS,
@@ -19,6 +18,7 @@ from engage.surrogates.hilbert import (
     HilbertGP,
     basis_for_lengthscales,
 )
+from engage.system.errors import ConfigError
 
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
 GRID_DISTANCES = np.linspace(0.0, 5.0, 51)

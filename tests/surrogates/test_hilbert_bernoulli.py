@@ -20,8 +20,7 @@ import pytest
 import torch
 from scipy.special import log_ndtr, ndtr
 
-from engage.errors import ConfigError
-from engage.simulation import SimulationConfig, simulate
+from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.mixed import PaperMixedStrategy
 from engage.strategies.thompson import ThompsonStrategy
 from engage.strategies.ucb import UCBStrategy
@@ -35,6 +34,7 @@ from engage.surrogates.hilbert.bernoulli import (
 )
 from engage.surrogates.presets import LearnerConfig, refit
 from engage.surrogates.reference import exact_settings
+from engage.system.errors import ConfigError
 
 T_BOUNDS = (0.0, 12.0)
 D_BOUNDS = (0.0, 5.0)

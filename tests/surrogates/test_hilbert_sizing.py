@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from dense_gp import numpy_posterior
 
-from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import HyperparameterBounds
 from engage.surrogates.fitting.weight_space import fit_hilbert_gp
@@ -32,6 +31,7 @@ from engage.surrogates.hilbert.sizing import (
     spec_for_bounds,
 )
 from engage.surrogates.presets import LearnerConfig, make_bernoulli_surrogate, make_surrogate
+from engage.system.errors import ConfigError
 
 PAPER_DOMAIN = ((0.0, 12.0), (0.0, 5.0))
 #: The bug report's two worlds, the paper's, and a short day at close range.

@@ -41,8 +41,7 @@ from dense_gp import additive_kernel
 from scipy.linalg import cho_solve, solve_triangular
 from scipy.special import log_ndtr
 
-from engage.scenario import Scenario
-from engage.simulation import SimulationConfig, day_arrivals, replicate_generators, simulate
+from engage.runs.simulation import SimulationConfig, day_arrivals, replicate_generators, simulate
 from engage.strategies.grid import DistanceGrid
 from engage.strategies.registry import strategy_from_label
 from engage.surrogates import (
@@ -59,6 +58,7 @@ from engage.surrogates import (
 )
 from engage.surrogates.bounds import DEFAULT_BOUNDS
 from engage.surrogates.hilbert.engine import BasisSurrogate
+from engage.world.scenario import Scenario
 
 #: Largest difference to a from-scratch solve of the same model.
 FROM_SCRATCH = 1e-8

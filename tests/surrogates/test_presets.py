@@ -4,7 +4,6 @@ import warnings
 import numpy as np
 import pytest
 
-from engage.errors import ConfigError
 from engage.surrogates import (
     DEFAULT_BOUNDS,
     ExactIncrementalGP,
@@ -16,6 +15,7 @@ from engage.surrogates.base import PAPER_HYPERPARAMETERS
 from engage.surrogates.fitting.exact import fit_exact
 from engage.surrogates.presets import FITTED_START
 from engage.surrogates.reference import exact_mll
+from engage.system.errors import ConfigError
 
 
 def feed(gp, n, seed=0, replicates=1):
@@ -151,8 +151,8 @@ def test_models_with_too_few_trials_keep_their_hyperparameters():
 
 
 def test_failed_exact_fit_keeps_previous_with_a_warning(monkeypatch):
-    from engage.errors import ModelFittingError
     from engage.surrogates import fitting
+    from engage.system.errors import ModelFittingError
 
     def broken(*args, **kwargs):
         raise ModelFittingError("optimiser diverged")

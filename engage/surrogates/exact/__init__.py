@@ -6,10 +6,10 @@ Which to use:
   (replicate, position), the paper's model; the reference engine.
 - :class:`~engage.surrogates.exact.shared.SharedPositionGP` -- one exact GP per replicate across
   positions, so trials at one position inform the others.
-- :mod:`engage.surrogates.exact.core` -- the one-GP core both are built on.
+- :mod:`engage.surrogates.exact.cholesky` -- the one-GP core both are built on.
 """
 
-from engage.surrogates.exact.core import NumericalWarning
+from engage.surrogates.exact.cholesky import NumericalWarning
 from engage.surrogates.exact.independent import ExactIncrementalGP
 from engage.surrogates.exact.shared import SharedPositionGP
 

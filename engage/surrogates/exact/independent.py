@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
 from engage.surrogates.checks import EXACT_RULE, Trials, check_count
-from engage.surrogates.exact.core import (
+from engage.surrogates.exact.cholesky import (
     CholeskyGP,
     NumericalWarning,
     append_trials,

@@ -11,7 +11,7 @@ position is ignored. Prefer :class:`~engage.surrogates.exact.independent.ExactIn
 reproducing the paper: it is cheaper (its ``n`` counts the trials of one position only).
 
 The engine is the exact engine's, generalised: one Cholesky row per trial and grid caches kept
-row by row (see :mod:`engage.surrogates.exact.core`); run it one thread per process too.
+row by row (see :mod:`engage.surrogates.exact.cholesky`); run it one thread per process too.
 Hyperparameters are one :class:`~engage.surrogates.base.GPHyperparameters` per replicate, so
 :func:`engage.surrogates.fitting.refit` (which fits each position alone) does not apply.
 """
@@ -21,16 +21,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from engage.errors import ConfigError
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
 from engage.surrogates.checks import EXACT_RULE, Trials, check_correlation, check_count
-from engage.surrogates.exact.core import (
+from engage.surrogates.exact.cholesky import (
     CholeskyGP,
     ExactGridCache,
     append_trials,
     rbf,
     warn_jitter,
 )
+from engage.system.errors import ConfigError
 
 __all__ = ["SharedPositionGP"]
 

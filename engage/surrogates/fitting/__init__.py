@@ -26,13 +26,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from engage.errors import ConfigError, ModelFittingError
 from engage.surrogates.base import Surrogate
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting.exact import fit_exact
 from engage.surrogates.fitting.weight_space import fit_hilbert_gp
 from engage.surrogates.hilbert.bernoulli import BernoulliHilbertGP
 from engage.surrogates.hilbert.gaussian import HilbertGP
+from engage.system.errors import ConfigError, ModelFittingError
 
 __all__ = ["Failures", "RefitFunction", "refit", "refit_function", "register_refit"]
 

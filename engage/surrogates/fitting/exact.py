@@ -16,7 +16,6 @@ import numpy as np
 from gpytorch.mlls import ExactMarginalLogLikelihood
 from numpy.typing import ArrayLike
 
-from engage.errors import ModelFittingError
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.hyperparameters import GPHyperparameters
 from engage.surrogates.reference import (
@@ -25,6 +24,7 @@ from engage.surrogates.reference import (
     exact_settings,
     training_tensors,
 )
+from engage.system.errors import ModelFittingError
 
 __all__ = ["cold_start", "fit_exact"]
 

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from engage.errors import ConfigError
 from engage.surrogates.fitting.mll import (
     CHUNK,
     N_THETA,
@@ -34,6 +33,7 @@ from engage.surrogates.fitting.mll import (
 )
 from engage.surrogates.hilbert.basis import DTYPE
 from engage.surrogates.hilbert.statistics import SufficientStatistics
+from engage.system.errors import ConfigError
 
 __all__ = ["FTOL", "BatchFitResult", "fit_batched"]
 

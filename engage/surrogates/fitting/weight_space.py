@@ -22,7 +22,6 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-from engage.errors import ConfigError
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting.mll import mll_value_and_grad_batched
 from engage.surrogates.fitting.newton import fit_batched
@@ -30,6 +29,7 @@ from engage.surrogates.hilbert.basis import DTYPE
 from engage.surrogates.hilbert.gaussian import HilbertGP
 from engage.surrogates.hilbert.statistics import SufficientStatistics
 from engage.surrogates.hyperparameters import HYPERPARAMETER_FIELDS
+from engage.system.errors import ConfigError
 
 __all__ = ["FitSummary", "fit_hilbert_gp", "fit_hyperparameters", "optimiser_box"]
 

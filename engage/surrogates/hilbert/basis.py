@@ -48,8 +48,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from engage.errors import ConfigError
 from engage.surrogates.bounds import DEFAULT_BOUNDS
+from engage.system.errors import ConfigError
 
 __all__ = [
     "BOUNDARY_MARGIN",

@@ -19,7 +19,6 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from torch import Tensor
 
-from engage.errors import InputDataError
 from engage.surrogates.base import (
     PAPER_HYPERPARAMETERS,
     CheckedSurrogate,
@@ -36,6 +35,7 @@ from engage.surrogates.hilbert.basis import (
 )
 from engage.surrogates.hilbert.sizing import BasisSpec
 from engage.surrogates.hilbert.statistics import hyperparameter_tensor, tensor_to_hyperparameters
+from engage.system.errors import InputDataError
 
 __all__ = ["BasisSurrogate", "WeightGridCache"]
 
@@ -75,7 +75,7 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     ``kappa`` and ``step``). The covariance form reads and writes ``Sigma`` directly: one
     matrix-vector product per trial, and a grid prediction reads only the ``m_t x M`` time rows
     of ``Sigma``; both are compiled loops that work in place
-    (:mod:`engage.surrogates.hilbert.kernels`, imported at their first use). The root form
+    (:mod:`engage.surrogates.hilbert.covariance_loops`, imported at their first use). The root form
     (Potter's step, ``R -= g w a^T``) needs two products per trial and
     all ``M x M`` entries of ``R`` per prediction, but keeps ``R``, which a weight-space sampler
     (:meth:`sample_grid`) multiplies by its normals every step; in the covariance form
@@ -89,8 +89,8 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             for the initial lengthscales (fixed at those values), computed in :meth:`start`. A
             domain-free :class:`~engage.surrogates.hilbert.sizing.BasisSpec` is resolved for the
             domain in :meth:`start` (how the presets size it; a domain it cannot serve is refused
-            there with a :class:`~engage.errors.ConfigError`). A :class:`BasisConfig` is taken as
-            it is, relative to whatever domain the engine starts on.
+            there with a :class:`~engage.system.errors.ConfigError`). A :class:`BasisConfig` is
+            taken as it is, relative to whatever domain the engine starts on.
     """
 
     #: Number of distance grids whose variance caches are kept up to date.
@@ -274,8 +274,13 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             ``w`` (``n x M``) and ``kappa`` (``n``).
         """
         n, m = len(idx), self.basis_.n_features
-        if self.posterior_form != "root":  # in place, no gather (engage.surrogates.hilbert.kernels)
-            from engage.surrogates.hilbert.kernels import covariance_products, rank_one_update
+        if (
+            self.posterior_form != "root"
+        ):  # in place, no gather (engage.surrogates.hilbert.covariance_loops)
+            from engage.surrogates.hilbert.covariance_loops import (
+                covariance_products,
+                rank_one_update,
+            )
 
             cov, rows = self.cov_.numpy(), idx.numpy()
             w = torch.empty(n, m, dtype=DTYPE)
@@ -285,9 +290,9 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             kappa, step = kappa.contiguous(), step.contiguous()
             rank_one_update(cov, self.mean_.numpy(), rows, w_np, w_np, kappa.numpy(), step.numpy())
             return w, kappa
-        # the root form, in place likewise (engage.surrogates.hilbert.root_kernels)
-        from engage.surrogates.hilbert.kernels import rank_one_update
-        from engage.surrogates.hilbert.root_kernels import root_products
+        # the root form, in place likewise (engage.surrogates.hilbert.root_loops)
+        from engage.surrogates.hilbert.covariance_loops import rank_one_update
+        from engage.surrogates.hilbert.root_loops import root_products
 
         root, rows = self.root_.numpy(), idx.numpy()
         a, w = torch.empty(n, m, dtype=DTYPE), torch.empty(n, m, dtype=DTYPE)
@@ -363,8 +368,10 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         grid = self._grid(d)
         b, p, m_t = self.n_replicates, self.n_positions, self.basis_.m_time
         phi_t = self._time_features(t)
-        if self.posterior_form != "root":  # one compiled pass (engage.surrogates.hilbert.kernels)
-            from engage.surrogates.hilbert.kernels import grid_moments
+        if (
+            self.posterior_form != "root"
+        ):  # one compiled pass (engage.surrogates.hilbert.covariance_loops)
+            from engage.surrogates.hilbert.covariance_loops import grid_moments
 
             mean = torch.empty(b * p, len(d), dtype=DTYPE)
             var = torch.empty_like(mean)
@@ -446,7 +453,7 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
         z_t = torch.as_tensor(z, dtype=DTYPE)
         if z_t.shape[-3:] != (b, p, m):
             raise InputDataError(f"z has shape {tuple(z_t.shape)}; expected (..., {b}, {p}, {m})")
-        from engage.surrogates.hilbert.root_kernels import root_grid_draws
+        from engage.surrogates.hilbert.root_loops import root_grid_draws
 
         lead = z_t.shape[:-3]
         normals = z_t.reshape(-1, b * p, m).contiguous().numpy()

@@ -32,8 +32,8 @@ the top frequency kept fixed instead of ``c`` and ``m``. The presets' specs:
 
 Refusal. ``M = m_t + m_d`` grows linearly with the domain's width (and as ``1 / l_min``); a
 world that would need more than :data:`MAX_BASIS_FUNCTIONS` functions is refused with a
-:class:`~engage.errors.ConfigError` naming the domain and the widths that are valid. The limit,
-192, is about the largest basis the engine has run studies with (``M = 187``, for an earlier
+:class:`~engage.system.errors.ConfigError` naming the domain and the widths that are valid. The
+limit, 192, is about the largest basis the engine has run studies with (``M = 187``, for an earlier
 fitting box of [1, 10] h and m). Memory grows as ``M^2``: each ``K x M x M`` posterior array of
 300 x 3 models takes 8 K M^2 bytes, 250 MB at ``M = 187`` and 1 GB at ``M = 374`` (the Gaussian
 engine keeps two); beyond the limit the exact engine is the better choice
@@ -56,7 +56,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from engage.errors import ConfigError
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.hilbert.basis import (
     BOUNDARY_MARGIN,
@@ -64,6 +63,7 @@ from engage.surrogates.hilbert.basis import (
     SPECTRAL_CUTOFF,
     BasisConfig,
 )
+from engage.system.errors import ConfigError
 
 __all__ = [
     "MAX_BASIS_FUNCTIONS",

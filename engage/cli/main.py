@@ -1,0 +1,604 @@
+"""The ``engage`` command line.
+
+Sub-commands:
+
+- ``engage scenario [--scenario FILE] [--json]`` -- the world and its exact baseline rates;
+- ``engage strategies`` -- the registered strategies, one line each;
+- ``engage simulate --strategy LABEL --days N --replicates R --seed S --out FILE.parquet``;
+- ``engage predict --log LOG --position P --time H [--preset …] [--engine …] --json`` -- what a
+  learner makes of a trial log (simulated or a real robot's) at one position and time;
+- ``engage robot init|position|approach|outcome|abandon|status|export|verify DIR ...`` -- a real
+  robot's learner in a state folder (:mod:`engage.cli.robot`).
+- ``engage ope --log LOG --target LABEL [--fit-days D] [--json]`` -- off-policy evaluation: how a
+  strategy frozen after day ``D`` would have done on the log's later days (:mod:`engage.ope`).
+- ``engage serve DIR [--host 127.0.0.1] [--port 8000]`` -- a robot's learner over HTTP, with its
+  operator page at ``/`` (:mod:`engage.robot.service`).
+
+A strategy (``--strategy`` of ``simulate`` and ``study``, ``--study`` of ``bench``) is a label of
+:mod:`engage.strategies.registry`: a registry name with optional ``key=value`` options,
+``paper-mixed:engine=exact,position_correlation=0.5``. ``--preset/--engine/--likelihood`` are
+defaults that a key in the label overrides.
+
+Every user error (bad scenario file, bad option value) prints one line ``engage: error: ...`` on
+standard error and exits with status 2; nothing is written.
+
+Example:
+    $ engage scenario --json
+    {"name": "paper", "random_expected": 0.1302, ...}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+from engage.cli.argtypes import int_at_least, scenario_option
+from engage.system.errors import ConfigError, EngageError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # noqa: D102
+        raise ConfigError(message)
+
+
+_positive_int = int_at_least(1)
+_non_negative_int = int_at_least(0)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a positive number")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``engage`` command."""
+    from engage.strategies import STRATEGIES
+
+    label_help = f"NAME[:key=value,...], NAME one of: {', '.join(STRATEGIES)}"
+    parser = _Parser(prog="engage", description="Learn where to wait and how close to approach.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("scenario", help="describe a scenario and its exact baseline rates")
+    p.add_argument(
+        "--scenario", default="paper", help="built-in name or TOML file (default: paper)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sub.add_parser("strategies", help="list the registered strategies")
+
+    p = sub.add_parser("simulate", help="simulate robots and write the trial log")
+    p.add_argument("--strategy", required=True, help=label_help)
+    p.add_argument("--scenario", default="paper", help="built-in name or TOML file")
+    p.add_argument("--days", type=_positive_int, default=60, help="simulated days (default 60)")
+    p.add_argument("--replicates", type=_positive_int, default=1, help="independent robots")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
+    p.add_argument("--step-minutes", type=_positive_float, default=0.5, help="Delta t (min)")
+    p.add_argument(
+        "--position-interval-minutes",
+        type=_positive_float,
+        default=None,
+        help="minutes between position decisions (default: every step)",
+    )
+    _learner_options(p)
+    p.add_argument("--out", required=True, help="output trial log (.parquet or .csv)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser(
+        "study",
+        help="replicates x strategies into a resumable folder (study verify DIR: check one)",
+        usage="engage study --strategy LABEL [--strategy LABEL ...] --out DIR [options]\n"
+        "       engage study verify DIR [--json]",
+    )
+    p.add_argument(
+        "action", nargs="?", choices=["verify"], help="verify: check DIR's unit files, run nothing"
+    )
+    p.add_argument("folder", nargs="?", help="the study folder to verify")
+    p.add_argument("--strategy", action="append", help=f"{label_help} (repeatable)")
+    p.add_argument("--replicates", type=_positive_int, default=300, help="robots per strategy")
+    p.add_argument("--days", type=_positive_int, default=60, help="days per robot (default 60)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
+    p.add_argument("--out", help="study folder (created; rerun to resume)")
+    p.add_argument("--json", action="store_true", help="verify: print one JSON object")
+    p.add_argument("--scenario", default="paper", help="built-in name or TOML file")
+    _learner_options(p)
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="local worker processes (default: one per core)",
+    )
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address, tcp://host:port")
+    p.add_argument(
+        "--block-size",
+        type=_positive_int,
+        default=None,
+        help="replicates per unit of work (default: 150 on the fast engine, 10 on the exact)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("summary", help="the paper's Sec. IV numbers for a study folder")
+    p.add_argument("folder", help="a folder written by engage study")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("predict", help="posterior on a distance grid from a trial log")
+    p.add_argument("--log", required=True, help="trial log (.parquet or .csv)")
+    p.add_argument("--position", required=True, type=_positive_int, help="position, 1..P")
+    p.add_argument("--time", required=True, type=float, help="time of day (hours)")
+    p.add_argument("--preset", default="fitted", help="paper | fitted (default fitted)")
+    p.add_argument("--engine", default="exact", help="exact | fast (default exact)")
+    p.add_argument("--scenario", default="paper", help="gives the domain and positions")
+    p.add_argument("--replicate", type=_non_negative_int, default=None, help="which replicate")
+    p.add_argument("--grid-points", type=_positive_int, default=51, help="distances (default 51)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("bench", help="benchmark GP update paths and whole studies (make bench)")
+    p.add_argument("--repeats", type=_positive_int, default=5, help="steps per median")
+    p.add_argument(
+        "--sizes", type=_positive_int, nargs="+", default=[100, 400, 1600], help="trial counts n"
+    )
+    p.add_argument(
+        "--study",
+        action="append",
+        metavar="LABEL",
+        help="a whole study to time, a strategy label (repeatable; default: the paper's "
+        "strategy with both presets and every other strategy of the report)",
+    )
+    p.add_argument("--no-studies", action="store_true", help="only the per-trial table")
+    p.add_argument("--no-paths", action="store_true", help="only the whole studies")
+    p.add_argument(
+        "--against",
+        metavar="REV",
+        default=None,
+        help="also run each study on git revision REV's engage, back to back, and print the "
+        "ratio (make bench: the main this work started from)",
+    )
+    p.add_argument(
+        "--rounds",
+        type=_positive_int,
+        default=1,
+        help="with --against: run each pair this many times, order alternating; medians",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="PATH",
+        default=None,
+        help="also draw the whole studies (wall time, peak memory; with --against, both "
+        "revisions and their ratio) into PATH (.png, .svg or .pdf)",
+    )
+    p.add_argument(
+        "--study-replicates", type=_positive_int, default=300, help="replicates (default 300)"
+    )
+    p.add_argument("--study-days", type=_positive_int, default=60, help="days (default 60)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=None, help="study workers (default: one per core)"
+    )
+    p.add_argument(
+        "--robot",
+        action="store_true",
+        help="instead: p50/p99 latency of engage serve with --robot-days of data behind it",
+    )
+    p.add_argument(
+        "--robot-strategy",
+        action="append",
+        metavar="LABEL",
+        help="a strategy for --robot (repeatable; default: paper-mixed on the fast and the exact "
+        "engine)",
+    )
+    p.add_argument(
+        "--robot-days", type=_positive_int, default=60, help="days behind --robot (default 60)"
+    )
+
+    from engage.cli.robot import add_robot_parser
+
+    add_robot_parser(sub, label_help)
+
+    from engage.cli.ope import add_ope_parser
+
+    add_ope_parser(sub, label_help)
+
+    p = sub.add_parser("serve", help="serve a robot's learner over HTTP (and its operator page)")
+    p.add_argument("folder", help="a robot state folder (engage robot init)")
+    p.add_argument("--host", default="127.0.0.1", help="address (default 127.0.0.1)")
+    p.add_argument("--port", type=_port, default=8000, help="port (default 8000; 0: any free port)")
+    return parser
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a port number in 0..65535")
+    return value
+
+
+def _learner_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--preset", default=None, help="paper | fitted (learning strategies; default per strategy)"
+    )
+    p.add_argument("--engine", default=None, help="exact | fast (default fast)")
+    p.add_argument("--likelihood", default=None, help="gaussian | bernoulli (default gaussian)")
+
+
+def strategy_from_args(label: str, args: argparse.Namespace):
+    """The strategy of ``label``, with ``--preset/--engine/--likelihood`` as learner defaults.
+
+    A key in the label overrides the option, which overrides the strategy's own default.
+
+    Raises:
+        ConfigError: An invalid label or learner, or learner options given to a baseline that
+            has no learner.
+    """
+    from engage.strategies import parse_label
+
+    strategy = parse_label(label)
+    defaults = {key: getattr(args, key, None) for key in ("preset", "engine", "likelihood")}
+    given = [f"--{key}" for key, value in defaults.items() if value is not None]
+    if given and not strategy.is_learning:
+        raise ConfigError(f"{', '.join(given)}: strategy {label!r} has no learner (a baseline)")
+    return strategy.build(**defaults)
+
+
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    from engage.world.baselines import arrivals_per_day_expected, optimal_expected, random_expected
+
+    world = scenario_option(args.scenario)
+    info = {
+        "name": world.name,
+        "description": world.description,
+        "positions": [p.name for p in world.positions],
+        "time_bounds_h": list(world.time_bounds_h),
+        "distance_bounds_m": list(world.distance_bounds_m),
+        "max_probability": world.max_probability,
+        "random_expected": random_expected(world),
+        "optimal_expected": optimal_expected(world),
+        "arrivals_per_day_expected": arrivals_per_day_expected(world),
+        "arrival_rate_per_hour": [
+            world.arrivals.min_rate_per_hour,
+            world.arrivals.max_rate_per_hour,
+        ],
+    }
+    if args.json:
+        print(json.dumps(info))
+    else:
+        for key, value in info.items():
+            print(f"{key:>26}: {value}")
+    return 0
+
+
+def _cmd_strategies(args: argparse.Namespace) -> int:
+    from engage.strategies import STRATEGIES
+
+    width = max(len(name) for name in STRATEGIES)
+    for name, cls in STRATEGIES.items():
+        print(f"{name:<{width}}  {cls.description}")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from engage.runs.logs import check_log_destination, write_log
+    from engage.runs.simulation import SimulationConfig, simulate
+
+    out = check_log_destination(args.out)  # before the work: a folder, a bad ending, no parent
+    strategy = strategy_from_args(args.strategy, args)
+    world = scenario_option(args.scenario)
+    config = SimulationConfig(
+        n_days=args.days,
+        n_replicates=args.replicates,
+        seed=args.seed,
+        step_minutes=args.step_minutes,
+        position_interval_minutes=args.position_interval_minutes,
+    )
+    log = simulate(world, strategy, config, progress=not args.quiet)
+    write_log(log, out)
+    if not args.quiet:
+        print(f"wrote {len(log)} trials to {out} (success rate {log['success'].mean():.3f})")
+    return 0
+
+
+def _cmd_study_verify(args: argparse.Namespace) -> int:
+    from engage.runs.study import verify_study
+    from engage.system.errors import StudyIntegrityError
+
+    if args.folder is None:
+        raise ConfigError("study verify: give the study folder, engage study verify DIR")
+    given = [f"--{k}" for k in ("strategy", "out") if getattr(args, k) is not None]
+    if given:
+        raise ConfigError(f"study verify: {', '.join(given)} not allowed; it only reads DIR")
+    try:
+        report = verify_study(args.folder)
+    except StudyIntegrityError as err:  # a damaged manifest: the check failed, not the usage
+        if args.json:
+            print(json.dumps({"folder": args.folder, "ok": False, "error": str(err)}))
+        else:
+            print(f"engage: verify failed: {err}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        print("\n".join(report.lines()))
+    return 0 if report.ok else 1
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from engage.runs.study import StudyConfig, check_study_folder, run_study
+
+    if args.action == "verify":
+        return _cmd_study_verify(args)
+    if args.folder is not None:
+        raise ConfigError(f"study: unexpected argument {args.folder!r} (did you mean --out?)")
+    if not args.strategy:
+        raise ConfigError("study: --strategy is required (repeatable), e.g. --strategy paper-mixed")
+    if args.out is None:
+        raise ConfigError("study: --out is required: the study folder")
+    if args.json:
+        raise ConfigError("study: --json is only for engage study verify")
+    check_study_folder(args.out, "--out")
+    config = StudyConfig(
+        strategies=tuple(args.strategy),
+        n_replicates=args.replicates,
+        n_days=args.days,
+        seed=args.seed,
+        scenario=args.scenario,
+        preset=args.preset,
+        engine=args.engine or "fast",
+        likelihood=args.likelihood or "gaussian",
+        block_size=args.block_size,
+    )
+
+    scenario_option(args.scenario)  # fail early, before any folder is created
+    result = run_study(
+        config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet
+    )
+    if not args.quiet:
+        print(
+            f"{args.out}: {result.units_run} units run, {result.units_skipped} already done, "
+            f"{result.trials} trials in {result.seconds:.1f} s"
+        )
+    return 0
+
+
+def _cmd_summary(args: argparse.Namespace) -> int:
+    import math
+
+    from engage.analysis.summary import summarize_study
+    from engage.runs.study import load_manifest, load_study
+    from engage.world.scenario_file import load_scenario
+
+    manifest = load_manifest(args.folder)
+    world = load_scenario(manifest["config"]["scenario"])
+    summary = summarize_study(load_study(args.folder), world)
+    if args.json:
+        clean = {
+            s: {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+            for s, row in summary.items()
+        }
+        print(json.dumps(clean))
+        return 0
+    for strategy, row in summary.items():
+        print(f"{strategy}:")
+        for key, value in row.items():
+            if key.endswith(("_ci_low", "_ci_high")):
+                continue
+            low, high = row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
+            interval = f"  [{low:.4g}, {high:.4g}]" if low is not None and high is not None else ""
+            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+            print(f"  {key:>26}: {shown}{interval}")
+    return 0
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    import dataclasses
+    import math
+
+    import numpy as np
+
+    from engage.analysis.inspection import surrogate_from_log
+    from engage.runs.logs import read_log
+    from engage.surrogates import LearnerConfig
+
+    learner = LearnerConfig(preset=args.preset, engine=args.engine)
+    world = scenario_option(args.scenario)
+    if args.position > world.n_positions:
+        raise ConfigError(f"--position {args.position}: valid positions are 1..{world.n_positions}")
+    lo, hi = world.time_bounds_h
+    if not (math.isfinite(args.time) and lo <= args.time <= hi):
+        raise ConfigError(f"--time {args.time}: must lie in the time domain [{lo}, {hi}] h")
+    log = read_log(args.log, world.n_positions, world.time_bounds_h, world.distance_bounds_m)
+    if args.replicate is not None and "replicate" in log.columns:
+        if args.replicate not in set(log["replicate"]):
+            raise ConfigError(f"--replicate {args.replicate}: not in the log")
+    surrogate = surrogate_from_log(log, world, learner.make_surrogate(), args.replicate)
+    if args.preset == "fitted":
+        learner.refit(surrogate)
+    grid = np.linspace(*world.distance_bounds_m, args.grid_points)
+    mean, var = surrogate.predict_grid(np.array([args.time]), grid)
+    k = args.position - 1
+    result = {
+        "position": args.position,
+        "time_h": args.time,
+        "preset": args.preset,
+        "engine": args.engine,
+        "n_observations": int(surrogate.n_observations[0, k]),
+        "distance_m": grid.tolist(),
+        "mean": mean[0, k].tolist(),
+        "std": np.sqrt(np.maximum(var[0, k], 0.0)).tolist(),
+        "hyperparameters": dataclasses.asdict(surrogate.hyperparameters()[0][k]),
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        best = int(np.argmax(result["mean"]))
+        print(
+            f"position {args.position} at {args.time:g} h ({result['n_observations']} trials): "
+            f"best distance {grid[best]:.2f} m, mean {result['mean'][best]:.3f} "
+            f"± {1.96 * result['std'][best]:.3f} (95%)"
+        )
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from engage.bench.suite import DEFAULT_STUDIES
+    from engage.bench.suite import main as bench_main
+    from engage.strategies import strategy_from_label
+
+    if args.robot:
+        from engage.bench.robot import DEFAULT_ROBOT_LABELS
+        from engage.bench.robot import main as robot_bench
+
+        labels = args.robot_strategy or list(DEFAULT_ROBOT_LABELS)
+        for label in labels:
+            try:
+                strategy_from_label(label)
+            except ConfigError as err:
+                raise ConfigError(f"--robot-strategy: {err}") from None
+        return robot_bench(labels, days=args.robot_days)
+
+    studies: list[str] = []
+    for label in args.study or []:
+        if "@" in label:
+            strategy, _, preset = label.partition("@")
+            label_form = f"{strategy}{',' if ':' in strategy else ':'}preset={preset}"
+            raise ConfigError(
+                f"--study {label!r}: STRATEGY@PRESET is no longer accepted; write the strategy "
+                f"label {label_form!r}"
+            )
+        try:
+            strategy_from_label(label)  # every value checked before anything is timed
+        except ConfigError as err:
+            raise ConfigError(f"--study: {err}") from None
+        studies.append(label)
+    if args.no_studies:
+        studies = []
+    elif not studies:
+        studies = list(DEFAULT_STUDIES)
+    if args.against is not None and not studies:
+        raise ConfigError("--against compares whole studies: drop --no-studies")
+    if args.plot is not None:
+        _check_plot_path(args.plot, studies)
+    return bench_main(
+        [] if args.no_paths else args.sizes,
+        args.repeats,
+        studies=studies,
+        n_replicates=args.study_replicates,
+        n_days=args.study_days,
+        workers=args.workers,
+        against=args.against,
+        rounds=args.rounds,
+        plot=args.plot,
+    )
+
+
+#: What ``engage bench --plot`` can write.
+_PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def _check_plot_path(path: str, studies: list[str]) -> None:
+    """Refuse a ``--plot`` path before anything is timed (a bench can run for an hour)."""
+    from engage.system.files import check_writable
+
+    target = Path(path)
+    if not studies:
+        raise ConfigError("--plot draws the whole studies: drop --no-studies")
+    if target.suffix.lower() not in _PLOT_SUFFIXES:
+        raise ConfigError(
+            f"--plot {path!r}: the suffix {target.suffix or '(none)'!r} is not one engage "
+            f"writes; valid: {', '.join(_PLOT_SUFFIXES)}"
+        )
+    if not target.parent.is_dir():
+        raise ConfigError(f"--plot {path!r}: the folder {str(target.parent)!r} does not exist")
+    if target.is_dir():
+        raise ConfigError(f"--plot {path!r} is a folder; give a file name ending in .png")
+    check_writable(target.parent)
+    check_writable(target, "file")
+
+
+def _cmd_robot(args: argparse.Namespace) -> int:
+    from engage.cli.robot import run_robot
+
+    return run_robot(args)
+
+
+def _cmd_ope(args: argparse.Namespace) -> int:
+    from engage.cli.ope import run_ope
+
+    return run_ope(args)
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from engage.robot.service import serve
+
+    serve(args.folder, host=args.host, port=args.port)
+    return 0
+
+
+_COMMANDS = {
+    "bench": _cmd_bench,
+    "ope": _cmd_ope,
+    "robot": _cmd_robot,
+    "scenario": _cmd_scenario,
+    "strategies": _cmd_strategies,
+    "simulate": _cmd_simulate,
+    "predict": _cmd_predict,
+    "serve": _cmd_serve,
+    "study": _cmd_study,
+    "summary": _cmd_summary,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``engage`` console script; returns the exit status."""
+    from engage.system.errors import StudyInterruptedError
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # multiprocessing's resource tracker (a helper process that inherits these options) warns of
+    # "leaked semaphore objects" when an interrupted study's workers are killed, then cleans them
+    # up itself: noise after the one line that says what was kept
+    sys.warnoptions.append("ignore:resource_tracker:UserWarning")
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            args = build_parser().parse_args(argv)
+            return _COMMANDS[args.command](args)
+        except StudyInterruptedError as err:
+            print(f"engage: {err}", file=sys.stderr)
+            return 128 + err.signal_number
+        except EngageError as err:
+            print(f"engage: error: {err}", file=sys.stderr)
+            return 2
+        except OSError as err:  # an I/O fault outside engage's own writes: one line, the path
+            where = f"{err.filename}: " if err.filename else ""
+            print(f"engage: error: {where}{err.strerror or err}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("engage: interrupted", file=sys.stderr)
+            return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Print engage's warnings as one line ``engage: warning: ...``, others as Python does."""
+    from engage.system.errors import StudyIntegrityWarning
+
+    if issubclass(category, StudyIntegrityWarning):
+        print(f"engage: warning: {message}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

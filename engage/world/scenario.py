@@ -1,0 +1,341 @@
+"""The world the robot learns in: positions, ground-truth success probabilities and arrivals.
+
+A :class:`Scenario` is the paper's Sec. III-C made concrete: a discrete set of waiting positions
+``P``, a time-of-day domain ``T`` and an approach-distance domain ``D``, a ground-truth probability
+of engagement ``p(position, t, d)`` for every position (Fig. 3), and an arrival-rate profile
+``lambda(t)`` driving a non-homogeneous Poisson process (Eqs 13-15, see
+:mod:`engage.world.arrivals`).
+
+Use :func:`engage.world.scenario_file.load_scenario` to get one (the built-in ``"paper"`` scenario
+or a TOML file of your own); use this module's classes directly when building scenarios in code.
+
+Positions are numbered ``1..P`` in trial logs, as in the paper; arrays indexed by position use
+``0..P-1``.
+
+Example:
+    >>> from engage.world.scenario_file import load_scenario
+    >>> world = load_scenario("paper")
+    >>> round(float(world.probability([0], [2.0], [1.0])[0]), 3)
+    0.9
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "ArrivalProfile",
+    "Bump",
+    "BumpModel",
+    "GridModel",
+    "Position",
+    "Scenario",
+    "SuccessModel",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class SuccessModel(Protocol):
+    """Ground-truth probability of engagement at one position, as a function of (t, d)."""
+
+    def probability(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """Success probability at broadcast arrays of times (h) and distances (m)."""
+        ...
+
+    def best_distance(self, time_h: ArrayLike, bounds_m: tuple[float, float]) -> FloatArray:
+        """The distance in ``bounds_m`` that maximises the probability at each time."""
+        ...
+
+    @property
+    def max_probability(self) -> float:
+        """The largest probability the model reaches anywhere."""
+        ...
+
+
+@dataclass(frozen=True)
+class Bump:
+    """One Gaussian bump of success probability over time of day and distance.
+
+    ``p(t, d) = peak * exp(-(t - time_h)^2 / (2 time_width_h^2)
+                           - (d - distance_m)^2 / (2 distance_width_m^2))``
+
+    Args:
+        peak: Probability at the bump's centre, in [0, 1].
+        time_h: Time of day of the centre (hours).
+        distance_m: Approach distance of the centre (metres).
+        time_width_h: Standard deviation of the bump along time (hours, > 0).
+        distance_width_m: Standard deviation of the bump along distance (metres, > 0).
+    """
+
+    peak: float
+    time_h: float
+    distance_m: float
+    time_width_h: float
+    distance_width_m: float
+
+    def time_factor(self, time_h: ArrayLike) -> FloatArray:
+        """The time part ``exp(-(t - time_h)^2 / (2 time_width_h^2))``."""
+        z = (np.asarray(time_h, dtype=float) - self.time_h) / self.time_width_h
+        return np.exp(-0.5 * z * z)
+
+    def distance_factor(self, distance_m: ArrayLike) -> FloatArray:
+        """The distance part ``exp(-(d - distance_m)^2 / (2 distance_width_m^2))``."""
+        z = (np.asarray(distance_m, dtype=float) - self.distance_m) / self.distance_width_m
+        return np.exp(-0.5 * z * z)
+
+
+@dataclass(frozen=True)
+class BumpModel:
+    """Success probability as the upper envelope of Gaussian bumps: ``p = max_i bump_i(t, d)``.
+
+    Taking the maximum (not the sum) keeps the peak probability exactly ``max_i peak_i`` and lets
+    a position be good at two times of day with two different best distances.
+
+    Args:
+        bumps: One or more :class:`Bump`.
+    """
+
+    bumps: tuple[Bump, ...]
+
+    def probability(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """``max_i peak_i * time_factor_i(t) * distance_factor_i(d)``, broadcast over inputs."""
+        values = [
+            b.peak * b.time_factor(time_h) * b.distance_factor(distance_m) for b in self.bumps
+        ]
+        return np.maximum.reduce(values) if len(values) > 1 else values[0]
+
+    def best_distance(self, time_h: ArrayLike, bounds_m: tuple[float, float]) -> FloatArray:
+        """Argmax over d in ``bounds_m``: the clipped centre of the bump that wins at time t.
+
+        Each bump is maximised over d at its centre clipped to the domain, so the envelope's
+        argmax is that of the best bump at this time; no grid search is needed.
+        """
+        t = np.asarray(time_h, dtype=float)
+        centres = np.array([np.clip(b.distance_m, *bounds_m) for b in self.bumps])
+        heights = np.stack(
+            [
+                b.peak * b.time_factor(t) * b.distance_factor(c)
+                for b, c in zip(self.bumps, centres, strict=True)
+            ]
+        )
+        return centres[np.argmax(heights, axis=0)]
+
+    @property
+    def max_probability(self) -> float:
+        """The largest peak (reached if that bump's centre lies in the domain)."""
+        return max(b.peak for b in self.bumps)
+
+
+@dataclass(frozen=True)
+class GridModel:
+    """Success probability tabulated on a (time x distance) grid, bilinearly interpolated.
+
+    Use this to drive the simulator with an empirical surface, e.g. success rates measured by a
+    real robot in time and distance bins. Outside the grid the nearest edge value is used.
+
+    Args:
+        time_h: Strictly increasing grid times (hours), length ``nt >= 2``.
+        distance_m: Strictly increasing grid distances (metres), length ``nd >= 2``.
+        probability: ``nt x nd`` probabilities in [0, 1].
+    """
+
+    time_h: tuple[float, ...]
+    distance_m: tuple[float, ...]
+    probability_table: tuple[tuple[float, ...], ...]
+
+    def _table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return (
+            np.asarray(self.time_h, dtype=float),
+            np.asarray(self.distance_m, dtype=float),
+            np.asarray(self.probability_table, dtype=float),
+        )
+
+    def probability(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """Bilinear interpolation of the table at broadcast (t, d)."""
+        tg, dg, table = self._table()
+        t, d = np.broadcast_arrays(np.asarray(time_h, float), np.asarray(distance_m, float))
+        t = np.clip(t, tg[0], tg[-1])
+        d = np.clip(d, dg[0], dg[-1])
+        i = np.clip(np.searchsorted(tg, t, side="right") - 1, 0, len(tg) - 2)
+        j = np.clip(np.searchsorted(dg, d, side="right") - 1, 0, len(dg) - 2)
+        wt = (t - tg[i]) / (tg[i + 1] - tg[i])
+        wd = (d - dg[j]) / (dg[j + 1] - dg[j])
+        return (
+            (1 - wt) * (1 - wd) * table[i, j]
+            + wt * (1 - wd) * table[i + 1, j]
+            + (1 - wt) * wd * table[i, j + 1]
+            + wt * wd * table[i + 1, j + 1]
+        )
+
+    def best_distance(self, time_h: ArrayLike, bounds_m: tuple[float, float]) -> FloatArray:
+        """Argmax over d: at fixed t the interpolant is piecewise linear in d, so a knot wins."""
+        _, dg, _ = self._table()
+        lo, hi = bounds_m
+        candidates = np.unique(np.concatenate([[lo, hi], dg[(dg > lo) & (dg < hi)]]))
+        t = np.asarray(time_h, dtype=float)
+        values = self.probability(t[..., None], candidates)
+        return candidates[np.argmax(values, axis=-1)]
+
+    @property
+    def max_probability(self) -> float:
+        """The largest table entry (bilinear interpolation never exceeds it)."""
+        return float(np.max(self._table()[2]))
+
+
+@dataclass(frozen=True)
+class Position:
+    """A place where the robot can wait, with its ground-truth success model.
+
+    Args:
+        name: Human-readable name (e.g. ``"entrance"``).
+        model: The position's :class:`SuccessModel`.
+    """
+
+    name: str
+    model: BumpModel | GridModel
+
+
+@dataclass(frozen=True)
+class ArrivalProfile:
+    """Piecewise-linear arrival rate ``lambda(t)`` of the non-homogeneous Poisson process.
+
+    Rates are stated per ``rate_unit_s`` seconds (Table I gives 1/30 and 1/10 without a unit; the
+    paper scenario reads them per 30 s simulation step) and converted to arrivals per hour.
+
+    Args:
+        knots_h: Strictly increasing times (hours) spanning the time domain.
+        rates: Rate at each knot, per ``rate_unit_s`` seconds (> 0).
+        rate_unit_s: The unit of ``rates`` in seconds.
+    """
+
+    knots_h: tuple[float, ...]
+    rates: tuple[float, ...]
+    rate_unit_s: float = 60.0
+
+    @property
+    def per_hour(self) -> float:
+        """Conversion factor from the stated unit to arrivals per hour."""
+        return 3600.0 / self.rate_unit_s
+
+    def rate_per_hour(self, time_h: ArrayLike) -> FloatArray:
+        """``lambda(t)`` in arrivals per hour."""
+        return np.interp(np.asarray(time_h, float), self.knots_h, self.rates) * self.per_hour
+
+    @property
+    def max_rate_per_hour(self) -> float:
+        """``max lambda(t)`` in arrivals per hour (the thinning envelope of Eq. 15)."""
+        return max(self.rates) * self.per_hour
+
+    @property
+    def min_rate_per_hour(self) -> float:
+        """``min lambda(t)`` in arrivals per hour."""
+        return min(self.rates) * self.per_hour
+
+    def expected_arrivals(self, start_h: float, end_h: float) -> float:
+        """``integral of lambda(t) dt`` over [start_h, end_h]: exact for a piecewise-linear rate."""
+        knots = np.asarray(self.knots_h, float)
+        inner = knots[(knots > start_h) & (knots < end_h)]
+        xs = np.concatenate([[start_h], inner, [end_h]])
+        return float(np.trapezoid(self.rate_per_hour(xs), xs))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete simulated world (paper Sec. III-C).
+
+    Args:
+        name: Short identifier (``"paper"`` for the built-in scenario).
+        description: One line for humans.
+        time_bounds_h: The time-of-day domain ``T`` (hours).
+        distance_bounds_m: The approach-distance domain ``D`` (metres).
+        positions: The waiting positions ``P``, in order (logged as 1..P).
+        arrivals: The arrival-rate profile ``lambda(t)``.
+    """
+
+    name: str
+    description: str
+    time_bounds_h: tuple[float, float]
+    distance_bounds_m: tuple[float, float]
+    positions: tuple[Position, ...]
+    arrivals: ArrivalProfile
+
+    @property
+    def n_positions(self) -> int:
+        """``|P|``, the number of waiting positions."""
+        return len(self.positions)
+
+    @property
+    def day_length_h(self) -> float:
+        """Length of the time-of-day domain in hours."""
+        return self.time_bounds_h[1] - self.time_bounds_h[0]
+
+    @property
+    def distance_range_m(self) -> float:
+        """Length of the distance domain in metres."""
+        return self.distance_bounds_m[1] - self.distance_bounds_m[0]
+
+    @property
+    def max_probability(self) -> float:
+        """The largest ground-truth success probability over all positions."""
+        return max(p.model.max_probability for p in self.positions)
+
+    def probability(
+        self, position_index: ArrayLike, time_h: ArrayLike, distance_m: ArrayLike
+    ) -> FloatArray:
+        """Ground-truth ``p(position, t, d)`` for broadcast arrays (0-based position indices).
+
+        Args:
+            position_index: Integer array of positions in ``0..P-1``.
+            time_h: Times of day (hours).
+            distance_m: Approach distances (metres).
+
+        Returns:
+            Probabilities with the broadcast shape of the inputs.
+        """
+        k, t, d = np.broadcast_arrays(
+            np.asarray(position_index), np.asarray(time_h, float), np.asarray(distance_m, float)
+        )
+        out = np.empty(k.shape, dtype=float)
+        for index, position in enumerate(self.positions):
+            mask = k == index
+            if mask.any():
+                out[mask] = position.model.probability(t[mask], d[mask])
+        return out
+
+    def surface(self, position_index: int, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """``p`` of one position on the outer grid ``time_h x distance_m`` (``nt x nd``)."""
+        t = np.asarray(time_h, float)[:, None]
+        d = np.asarray(distance_m, float)[None, :]
+        return self.positions[position_index].model.probability(t, d)
+
+    def best_distance(self, position_index: ArrayLike, time_h: ArrayLike) -> FloatArray:
+        """The distance that maximises ``p`` at each (position, time) (0-based positions)."""
+        k, t = np.broadcast_arrays(np.asarray(position_index), np.asarray(time_h, float))
+        out = np.empty(k.shape, dtype=float)
+        for index, position in enumerate(self.positions):
+            mask = k == index
+            if mask.any():
+                out[mask] = position.model.best_distance(t[mask], self.distance_bounds_m)
+        return out
+
+    def best_probability_by_position(self, time_h: ArrayLike) -> FloatArray:
+        """``max_d p(k, t, d)`` for every position: shape ``(P, *time_h.shape)``."""
+        t = np.asarray(time_h, float)
+        rows = []
+        for position in self.positions:
+            d_star = position.model.best_distance(t, self.distance_bounds_m)
+            rows.append(position.model.probability(t, d_star))
+        return np.stack(rows)
+
+    def optimal_position(self, time_h: ArrayLike) -> NDArray[np.int64]:
+        """The oracle's position at each time: ``argmax_k max_d p(k, t, d)`` (0-based)."""
+        return np.argmax(self.best_probability_by_position(time_h), axis=0)
+
+    def optimal_probability(self, time_h: ArrayLike) -> FloatArray:
+        """``max_k max_d p(k, t, d)``: the success probability of the optimal policy at t."""
+        return np.max(self.best_probability_by_position(time_h), axis=0)

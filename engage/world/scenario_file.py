@@ -1,0 +1,551 @@
+"""Reading scenarios from TOML files, with validation that names the offending field; writing them.
+
+Use :func:`load_scenario` with the name of a built-in scenario (``"paper"``) or a path to a TOML
+file; :func:`parse_scenario` validates an already-parsed mapping. The format is documented in the
+README ("Scenario files") and exemplified by ``engage/world/scenarios/paper.toml``.
+:func:`scenario_to_toml` writes a scenario (one built or edited in code) in that format; reading
+the text back gives the same scenario, every float bit for bit.
+
+Every problem raises :class:`~engage.system.errors.ConfigError` with a one-line message of the form
+``<file>: <field> = <value>: <what would be valid>`` (a value too long to show is cut, an integer
+of more than 20 digits abbreviated: ``1000…000 (401 digits)``); a source that is empty, a
+directory or missing is named, with the built-in scenarios.
+
+Example:
+    >>> world = load_scenario("paper")
+    >>> world.n_positions, world.time_bounds_h, world.distance_bounds_m
+    (3, (0.0, 12.0), (0.0, 5.0))
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import re
+import sys
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+from engage.system.errors import ConfigError
+from engage.world.scenario import ArrivalProfile, Bump, BumpModel, GridModel, Position, Scenario
+
+__all__ = [
+    "builtin_scenarios",
+    "load_scenario",
+    "parse_scenario",
+    "read_scenario_text",
+    "scenario_from_text",
+    "scenario_to_toml",
+]
+
+_TOP_KEYS = {"name", "description", "domain", "arrivals", "positions"}
+_DOMAIN_KEYS = {"time_h", "distance_m"}
+_ARRIVAL_KEYS = {"rate_unit_s", "knots_h", "rates"}
+_POSITION_KEYS = {"name", "bumps", "grid"}
+_BUMP_KEYS = {"peak", "time_h", "distance_m", "time_width_h", "distance_width_m"}
+_GRID_KEYS = {"time_h", "distance_m", "probability"}
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with engage (``engage/world/scenarios/*.toml``)."""
+    folder = resources.files("engage.world") / "scenarios"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(source: str | Path = "paper") -> Scenario:
+    """Load a built-in scenario by name, or a scenario TOML file by path.
+
+    Args:
+        source: A built-in name (see :func:`builtin_scenarios`) or a path to a ``.toml`` file.
+
+    Returns:
+        The validated :class:`~engage.world.scenario.Scenario`.
+
+    Raises:
+        ConfigError: The file is missing, empty, not TOML, or fails validation.
+    """
+    text, label = read_scenario_text(source)
+    return scenario_from_text(text, label)
+
+
+def read_scenario_text(source: str | Path = "paper") -> tuple[str, str]:
+    """The TOML text of a built-in scenario or a scenario file, and how to name it in errors.
+
+    Args:
+        source: A built-in name (see :func:`builtin_scenarios`) or a path to a ``.toml`` file.
+
+    Returns:
+        ``(text, label)``: the file's text and the name to put in front of its error messages
+        (``scenario 'paper'`` for a built-in, the path as given for a file).
+
+    Raises:
+        ConfigError: ``source`` is empty, or names neither a built-in scenario nor a readable
+            file (a directory, a path that does not exist, a file that is not text); the message
+            names the value and lists the built-in scenarios.
+    """
+    names = builtin_scenarios()
+    if isinstance(source, str) and source in names:
+        text = (resources.files("engage.world") / "scenarios" / f"{source}.toml").read_text("utf-8")
+        return text, f"scenario '{source}'"
+    given = os.fspath(source)
+    label = _label(given)
+    valid = "give a built-in scenario name or the path of a .toml file"
+    builtins = f"(built-in scenarios: {', '.join(names)})"
+    if not given.strip():
+        raise ConfigError(
+            f"{label}: the scenario is empty; give a built-in scenario name "
+            f"({', '.join(names)}) or the path of a .toml file"
+        )
+    path = Path(given)
+    try:
+        exists, is_dir, is_file = path.exists(), path.is_dir(), path.is_file()
+    except (OSError, ValueError) as err:  # a name too long for the file system, a NUL byte
+        reason = getattr(err, "strerror", None) or str(err)
+        raise ConfigError(f"{label}: not a usable path ({reason}) {builtins}; {valid}") from None
+    if not exists:
+        close = difflib.get_close_matches(given, names, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"{label}: no such file {builtins}; {valid}{hint}")
+    if is_dir:
+        raise ConfigError(f"{label}: a directory, not a scenario file {builtins}; {valid}")
+    if not is_file:
+        raise ConfigError(f"{label}: not a regular file {builtins}; {valid}")
+    try:  # TOML is UTF-8 whatever the locale; a byte-order mark (some editors add one) is skipped
+        return path.read_text(encoding="utf-8-sig"), label
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{label}: cannot be read as text ({err})") from None
+
+
+def _label(text: str) -> str:
+    """``text`` as it appears in messages: as given, or quoted if blank or unprintable; cut."""
+    shown = text if text and text.isprintable() and text.strip() == text else repr(text)
+    return shown if len(shown) <= 200 else f"{shown[:120]}…{shown[-40:]} ({len(text)} characters)"
+
+
+_KEY_BEFORE = re.compile(r"([A-Za-z0-9_.\"' -]+?)\s*=\s*\[?\s*$")
+#: What a number too large for a float is told.
+_TOO_LARGE = "too large for a number (a float reaches about 1.8e308)"
+
+
+def scenario_from_text(text: str, label: str = "scenario") -> Scenario:
+    """Parse and validate a scenario's TOML text.
+
+    Args:
+        text: The TOML text.
+        label: How to name the source in error messages.
+
+    Returns:
+        The validated :class:`~engage.world.scenario.Scenario`.
+
+    Raises:
+        ConfigError: The text is empty, not TOML, or fails validation.
+    """
+    if not text.strip():
+        raise ConfigError(f"{label}: the file is empty; see the README's 'Scenario files'")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{label}: not valid TOML ({err})") from None
+    except RecursionError:
+        raise ConfigError(f"{label}: not valid TOML (arrays or tables nested too deeply)") from None
+    except ValueError as err:  # an integer literal of more than 4300 digits
+        raise ConfigError(_long_integer_message(text, label, err)) from None
+    return parse_scenario(data, label=label)
+
+
+def _long_integer_message(text: str, label: str, err: ValueError) -> str:
+    """The message for a TOML text that ``tomllib`` refused with a plain ``ValueError``.
+
+    Python converts at most ``sys.get_int_max_str_digits()`` (4300) decimal digits to an ``int``;
+    tomllib lets the ``ValueError`` of a longer integer literal through. The message names its
+    line and key, and abbreviates it.
+    """
+    limit = sys.get_int_max_str_digits()
+    pattern = rf"(?<![0-9A-Za-z_.])[+-]?[0-9](?:_?[0-9]){{{limit},}}"
+    match = re.search(pattern, text) if limit else None
+    if match is None:
+        return f"{label}: not valid TOML ({err})"
+    line = text.count("\n", 0, match.start()) + 1
+    before = text[text.rfind("\n", 0, match.start()) + 1 : match.start()]
+    key = _KEY_BEFORE.search(before)
+    field = f"{key.group(1).strip()} = " if key else ""
+    digits = match.group().lstrip("+-").replace("_", "")
+    sign = "-" if match.group().startswith("-") else ""
+    shown = f"{sign}{digits[:4]}…{digits[-3:]} ({len(digits)} digits)"
+    return f"{label}: line {line}: {field}{shown}: {_TOO_LARGE}"
+
+
+def parse_scenario(data: Mapping[str, Any], label: str = "scenario") -> Scenario:
+    """Validate a parsed TOML mapping and build a :class:`~engage.world.scenario.Scenario`.
+
+    Args:
+        data: The mapping (as returned by ``tomllib.loads``).
+        label: How to name the source in error messages.
+
+    Raises:
+        ConfigError: On the first invalid, missing or unknown field.
+    """
+    v = _Validator(label)
+    v.keys(data, _TOP_KEYS, "", required={"domain", "arrivals", "positions"})
+    name = v.string(data.get("name", "custom"), "name")
+    description = v.string(data.get("description", ""), "description")
+
+    domain = v.table(data["domain"], "domain")
+    v.keys(domain, _DOMAIN_KEYS, "domain", required=_DOMAIN_KEYS)
+    time_bounds = v.bounds(domain["time_h"], "domain.time_h")
+    distance_bounds = v.bounds(domain["distance_m"], "domain.distance_m")
+
+    arr = v.table(data["arrivals"], "arrivals")
+    v.keys(arr, _ARRIVAL_KEYS, "arrivals", required={"knots_h", "rates"})
+    unit = v.number(arr.get("rate_unit_s", 60.0), "arrivals.rate_unit_s", positive=True)
+    knots = v.increasing(arr["knots_h"], "arrivals.knots_h")
+    rates = v.numbers(arr["rates"], "arrivals.rates", valid="a positive number")
+    if len(rates) != len(knots):
+        v.fail("arrivals.rates", f"{len(rates)} values", f"one rate per knot ({len(knots)})")
+    for i, r in enumerate(rates):
+        if r <= 0:
+            v.fail(f"arrivals.rates[{i}]", r, "rates must be positive")
+    if knots[0] > time_bounds[0] or knots[-1] < time_bounds[1]:
+        v.fail("arrivals.knots_h", list(knots), f"knots must span domain.time_h {time_bounds}")
+
+    raw_positions = data["positions"]
+    if not isinstance(raw_positions, list) or not raw_positions:
+        v.fail("positions", raw_positions, "at least one [[positions]] table")
+    positions = tuple(
+        _parse_position(v, p, f"positions[{i}]", time_bounds, distance_bounds)
+        for i, p in enumerate(raw_positions)
+    )
+    return Scenario(
+        name=name,
+        description=description,
+        time_bounds_h=time_bounds,
+        distance_bounds_m=distance_bounds,
+        positions=positions,
+        arrivals=ArrivalProfile(knots_h=knots, rates=rates, rate_unit_s=unit),
+    )
+
+
+def _parse_position(
+    v: _Validator,
+    raw: Any,
+    where: str,
+    time_bounds: tuple[float, float],
+    distance_bounds: tuple[float, float],
+) -> Position:
+    table = v.table(raw, where)
+    v.keys(table, _POSITION_KEYS, where)
+    name = v.string(table.get("name", where), f"{where}.name")
+    if ("bumps" in table) == ("grid" in table):
+        v.fail(where, sorted(table), "exactly one of 'bumps' (list of tables) or 'grid' (table)")
+    if "bumps" in table:
+        raw_bumps = table["bumps"]
+        if not isinstance(raw_bumps, list) or not raw_bumps:
+            v.fail(f"{where}.bumps", raw_bumps, "a non-empty list of [[positions.bumps]] tables")
+        bumps = []
+        for j, rb in enumerate(raw_bumps):
+            here = f"{where}.bumps[{j}]"
+            b = v.table(rb, here)
+            v.keys(b, _BUMP_KEYS, here, required=_BUMP_KEYS)
+            bumps.append(
+                Bump(
+                    peak=v.probability(b["peak"], f"{here}.peak"),
+                    time_h=v.number(b["time_h"], f"{here}.time_h"),
+                    distance_m=v.number(b["distance_m"], f"{here}.distance_m"),
+                    time_width_h=v.number(b["time_width_h"], f"{here}.time_width_h", positive=True),
+                    distance_width_m=v.number(
+                        b["distance_width_m"], f"{here}.distance_width_m", positive=True
+                    ),
+                )
+            )
+        return Position(name=name, model=BumpModel(tuple(bumps)))
+    here = f"{where}.grid"
+    g = v.table(table["grid"], here)
+    v.keys(g, _GRID_KEYS, here, required=_GRID_KEYS)
+    tg = v.increasing(g["time_h"], f"{here}.time_h")
+    dg = v.increasing(g["distance_m"], f"{here}.distance_m")
+    rows = g["probability"]
+    if not isinstance(rows, list) or len(rows) != len(tg):
+        v.fail(f"{here}.probability", rows, f"{len(tg)} rows (one per grid time)")
+    table_values = []
+    for i, row in enumerate(rows):
+        values = v.numbers(row, f"{here}.probability[{i}]", valid="a probability in [0, 1]")
+        if len(values) != len(dg):
+            v.fail(f"{here}.probability[{i}]", list(values), f"{len(dg)} values (one per distance)")
+        table_values.append(
+            tuple(v.probability(x, f"{here}.probability[{i}][{j}]") for j, x in enumerate(values))
+        )
+    return Position(name=name, model=GridModel(tg, dg, tuple(table_values)))
+
+
+class _Validator:
+    """Small helpers that raise :class:`ConfigError` naming the field and the value."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+
+    def fail(self, field: str, value: Any, valid: str) -> None:
+        raise ConfigError(f"{self.label}: {field} = {_show(value)}: {valid}")
+
+    def keys(
+        self,
+        table: Mapping[str, Any],
+        allowed: set[str],
+        where: str,
+        required: set[str] = frozenset(),
+    ) -> None:
+        prefix = f"{where}." if where else ""
+        for key in table:
+            if key not in allowed:
+                self.fail(
+                    f"{prefix}{key}", table[key], f"unknown key; valid keys: {sorted(allowed)}"
+                )
+        for key in sorted(required):
+            if key not in table:
+                raise ConfigError(f"{self.label}: {prefix}{key} is missing (required)")
+
+    def table(self, value: Any, field: str) -> Mapping[str, Any]:
+        if not isinstance(value, Mapping):
+            self.fail(field, value, "a table")
+        return value
+
+    def string(self, value: Any, field: str) -> str:
+        if not isinstance(value, str):
+            self.fail(field, value, "a string")
+        return value
+
+    def number(
+        self, value: Any, field: str, positive: bool = False, valid: str | None = None
+    ) -> float:
+        """``value`` as a finite float; ``valid`` says what the field takes (for messages)."""
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            self.fail(field, value, "a number")
+        try:
+            x = float(value)
+        except OverflowError:  # an integer beyond the float range (1e400 written as digits)
+            kind = valid or ("a positive number" if positive else "a finite number")
+            self.fail(field, value, f"{_TOO_LARGE}; valid: {kind}")
+        if not math.isfinite(x):
+            self.fail(field, value, "a finite number")
+        if positive and x <= 0:
+            self.fail(field, value, "a positive number")
+        return x
+
+    def numbers(self, value: Any, field: str, valid: str | None = None) -> tuple[float, ...]:
+        if not isinstance(value, list) or not value:
+            self.fail(field, value, "a non-empty list of numbers")
+        return tuple(self.number(x, f"{field}[{i}]", valid=valid) for i, x in enumerate(value))
+
+    def probability(self, value: Any, field: str) -> float:
+        x = self.number(value, field, valid="a probability in [0, 1]")
+        if not 0.0 <= x <= 1.0:
+            self.fail(field, value, "a probability in [0, 1]")
+        return x
+
+    def bounds(self, value: Any, field: str) -> tuple[float, float]:
+        xs = self.numbers(value, field)
+        if len(xs) != 2:
+            self.fail(field, list(xs), "two numbers [low, high]")
+        if not xs[0] < xs[1]:
+            self.fail(field, list(xs), "an interval [low, high] with low < high")
+        return xs[0], xs[1]
+
+    def increasing(self, value: Any, field: str) -> tuple[float, ...]:
+        xs = self.numbers(value, field)
+        if len(xs) < 2:
+            self.fail(field, list(xs), "at least two values")
+        if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+            self.fail(field, list(xs), "strictly increasing values")
+        return xs
+
+
+# -- messages -----------------------------------------------------------------------------------
+
+#: Integers with more digits than this are shown abbreviated in messages.
+_SHOWN_DIGITS = 20
+#: The longest value a message shows before cutting it with "…".
+_SHOWN_CHARS = 120
+
+
+def _show(value: Any) -> str:
+    """``value`` for a one-line message: its ``repr``, with huge integers and long values cut.
+
+    Example:
+        >>> _show(10**400), _show(-(10**25) - 7), _show([0.5, 2]), _show("high")
+        ('1000…000 (401 digits)', '-1000…007 (26 digits)', '[0.5, 2]', "'high'")
+    """
+    shown = _shown(value, depth=0)
+    return shown if len(shown) <= _SHOWN_CHARS else shown[: _SHOWN_CHARS - 1] + "…"
+
+
+def _shown(value: Any, depth: int) -> str:
+    if isinstance(value, int) and not isinstance(value, bool):
+        return _show_int(value)
+    if isinstance(value, Mapping | list | tuple):
+        if depth >= 3:
+            return "{…}" if isinstance(value, Mapping) else "[…]"
+        if isinstance(value, Mapping):
+            items = [f"{k!r}: {_shown(v, depth + 1)}" for k, v in list(value.items())[:8]]
+            more = ", …" if len(value) > 8 else ""
+            return "{" + ", ".join(items) + more + "}"
+        items = [_shown(v, depth + 1) for v in value[:8]]
+        more = ", …" if len(value) > 8 else ""
+        return "[" + ", ".join(items) + more + "]"
+    text = repr(value)
+    return text if len(text) <= _SHOWN_CHARS else text[: _SHOWN_CHARS - 1] + "…"
+
+
+def _show_int(value: int) -> str:
+    """An integer as it is, or ``1000…000 (401 digits)`` beyond :data:`_SHOWN_DIGITS` digits.
+
+    The digits are counted without converting the whole number to text, which Python refuses
+    beyond 4300 digits.
+    """
+    x = abs(value)
+    if x < 10**_SHOWN_DIGITS:
+        return str(value)
+    digits = int(x.bit_length() * math.log10(2))  # the count, or one less
+    if 10**digits <= x:
+        digits += 1
+    head = x // 10 ** (digits - 4)
+    sign = "-" if value < 0 else ""
+    return f"{sign}{head}…{x % 1000:03d} ({digits} digits)"
+
+
+# -- writing ------------------------------------------------------------------------------------
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The TOML text of ``scenario``, in the format :func:`scenario_from_text` reads.
+
+    Reading the text back gives the same scenario: every float is written as its ``repr``, the
+    shortest text that reads back as exactly the same float, and every string is escaped as a
+    TOML basic string. Bump positions become ``[[positions.bumps]]`` tables and grid positions a
+    ``[positions.grid]`` table.
+
+    Args:
+        scenario: The scenario to write (for example one built in code, or edited with
+            :func:`dataclasses.replace`).
+
+    Returns:
+        The TOML text, ending with a newline.
+
+    Raises:
+        ConfigError: A name or description holds a character TOML cannot write (a lone
+            surrogate).
+        TypeError: A position's model is neither a :class:`~engage.world.scenario.BumpModel` nor a
+            :class:`~engage.world.scenario.GridModel`.
+
+    Example:
+        >>> paper = load_scenario("paper")
+        >>> text = scenario_to_toml(paper)
+        >>> print(text.split("[[positions]]")[0].strip())  # doctest: +ELLIPSIS
+        name = "paper"
+        description = "Shopping mall, three waiting positions, ..."
+        <BLANKLINE>
+        [domain]
+        time_h = [0.0, 12.0]
+        distance_m = [0.0, 5.0]
+        <BLANKLINE>
+        [arrivals]
+        rate_unit_s = 30.0
+        knots_h = [0.0, 2.0, 3.5, 5.0, 7.0, 8.5, 10.0, 12.0]
+        rates = [0.0333333333333333, ...]
+        >>> scenario_from_text(text) == paper
+        True
+    """
+    arrivals = scenario.arrivals
+    lines = [
+        f"name = {_toml_string(scenario.name, 'name')}",
+        f"description = {_toml_string(scenario.description, 'description')}",
+        "",
+        "[domain]",
+        f"time_h = {_toml_floats(scenario.time_bounds_h)}",
+        f"distance_m = {_toml_floats(scenario.distance_bounds_m)}",
+        "",
+        "[arrivals]",
+        f"rate_unit_s = {_toml_float(arrivals.rate_unit_s)}",
+        f"knots_h = {_toml_floats(arrivals.knots_h)}",
+        f"rates = {_toml_floats(arrivals.rates)}",
+    ]
+    for i, position in enumerate(scenario.positions):
+        lines += ["", "[[positions]]", f"name = {_toml_string(position.name, f'positions[{i}]')}"]
+        model = position.model
+        if isinstance(model, BumpModel):
+            for bump in model.bumps:
+                lines += [
+                    "[[positions.bumps]]",
+                    f"peak = {_toml_float(bump.peak)}",
+                    f"time_h = {_toml_float(bump.time_h)}",
+                    f"distance_m = {_toml_float(bump.distance_m)}",
+                    f"time_width_h = {_toml_float(bump.time_width_h)}",
+                    f"distance_width_m = {_toml_float(bump.distance_width_m)}",
+                ]
+        elif isinstance(model, GridModel):
+            lines += [
+                "[positions.grid]",
+                f"time_h = {_toml_floats(model.time_h)}",
+                f"distance_m = {_toml_floats(model.distance_m)}",
+                "probability = [",
+                *(f"    {_toml_floats(row)}," for row in model.probability_table),
+                "]",
+            ]
+        else:
+            raise TypeError(
+                f"positions[{i}].model: {type(model).__name__} cannot be written to a scenario "
+                "file (valid: BumpModel or GridModel)"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _toml_float(value: float) -> str:
+    """A TOML float that reads back as exactly ``float(value)`` (``repr`` is the shortest)."""
+    x = float(value)
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return repr(x)
+
+
+def _toml_floats(values: Sequence[float]) -> str:
+    return "[" + ", ".join(_toml_float(v) for v in values) + "]"
+
+
+_TOML_ESCAPES = {
+    '"': '\\"',
+    "\\": "\\\\",
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def _toml_string(text: str, field: str) -> str:
+    r"""``text`` as a TOML basic string: quotes, backslashes and control characters escaped.
+
+    Example:
+        >>> print(_toml_string('a "b"\n\x7f', "name"))
+        "a \"b\"\n\u007F"
+    """
+    out = []
+    for char in str(text):
+        code = ord(char)
+        if char in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[char])
+        elif code < 0x20 or code == 0x7F:
+            out.append(f"\\u{code:04X}")
+        elif 0xD800 <= code <= 0xDFFF:
+            raise ConfigError(
+                f"{field} = {_show(text)}: holds a lone surrogate ({code:#x}), which TOML cannot "
+                "write; valid: a string of Unicode characters"
+            )
+        else:
+            out.append(char)
+    return '"' + "".join(out) + '"'
