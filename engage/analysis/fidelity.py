@@ -36,11 +36,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from engage.analysis.summary import mean_interval
+from engage.analysis.intervals import mean_interval
 from engage.runs.logs import validate_log
 from engage.surrogates import Surrogate, make_surrogate
 from engage.system.errors import ConfigError, LogFormatError
 from engage.system.threads import single_threaded
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 
 __all__ = [
@@ -453,8 +454,7 @@ def posterior_error_along_run(
         ("n_time", n_time, 2),
         ("n_distance", n_distance, 2),
     ):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-            raise ConfigError(f"{name} = {value!r}: must be an integer >= {minimum}")
+        check(name, value, Integer(minimum))
     log = validate_log(
         log, "log", scenario.n_positions, scenario.time_bounds_h, scenario.distance_bounds_m
     )

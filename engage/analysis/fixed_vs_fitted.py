@@ -33,13 +33,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from engage.analysis.summary import (
-    CONVERGED_DAYS,
-    Interval,
-    daily_rates,
-    expected_regret,
-    mean_interval,
-)
+from engage.analysis.intervals import Interval, mean_interval
+from engage.analysis.summary import CONVERGED_DAYS, daily_rates, expected_regret
 from engage.system.errors import InputDataError
 from engage.world.scenario import Scenario
 

@@ -31,13 +31,14 @@ import pandas as pd
 from scipy import stats
 from tqdm.auto import tqdm
 
-from engage.analysis.intervals import Interval, mean_interval
-from engage.analysis.reproduction import Comparison, format_interval
+from engage.analysis.intervals import format_interval, mean_interval
+from engage.analysis.reproduction import Comparison
 from engage.analysis.summary import daily_rates, expected_regret
 from engage.runs.study import StudyConfig, check_study_folder, load_manifest, load_study, run_study
 from engage.strategies import MixedPolicy
 from engage.system.errors import ConfigError
 from engage.system.files import atomic_write
+from engage.system.validation import Integer, check
 from engage.world.baselines import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.world.family import generate_worlds
 from engage.world.scenario import BumpModel, GridModel, Scenario
@@ -125,9 +126,11 @@ class RankingConfig:
     engine: str = "fast"
 
     def __post_init__(self) -> None:
-        _check_integer("n_worlds", self.n_worlds, 2)
-        _check_integer("world_seed", self.world_seed, 0)
-        _check_integer("n_replicates", self.n_replicates, 2, "an interval needs two replicates")
+        check("n_worlds", self.n_worlds, Integer(2))
+        check("world_seed", self.world_seed, Integer(0))
+        check(
+            "n_replicates", self.n_replicates, Integer(2), why=" (an interval needs two replicates)"
+        )
         if isinstance(self.strategies, str) or not isinstance(self.strategies, Sequence):
             raise ConfigError(f"strategies = {self.strategies!r}: must be a tuple of labels")
         object.__setattr__(self, "strategies", tuple(self.strategies))
@@ -147,13 +150,6 @@ class RankingConfig:
         """The study every world runs, on ``scenario`` (a built-in name or a TOML file's path)."""
         shared = ("strategies", "n_replicates", "n_days", "seed", "preset", "engine")
         return StudyConfig(scenario=scenario, **{name: getattr(self, name) for name in shared})
-
-
-def _check_integer(name: str, value: object, low: int, why: str = "") -> None:
-    """Raise ``ConfigError`` unless ``value`` is an integer (not a bool) ``>= low``."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        reason = f" ({why})" if why else ""
-        raise ConfigError(f"{name} = {value!r}: must be an integer >= {low}{reason}")
 
 
 def world_features(scenario: Scenario) -> dict[str, float]:
@@ -326,10 +322,6 @@ def _write_world(path: Path, world: Scenario) -> None:
         atomic_write(path, text.encode())
 
 
-def _put(row: dict, name: str, ci: Interval) -> None:
-    row[name], row[f"{name}_ci_low"], row[f"{name}_ci_high"] = ci.mean, ci.low, ci.high
-
-
 def _world_table(config: RankingConfig, world: Scenario, log: pd.DataFrame) -> pd.DataFrame:
     """One world's rows, before ranking: intervals over replicates, then the world's features."""
     log = log.assign(strategy=log["strategy"].astype(str))
@@ -343,9 +335,11 @@ def _world_table(config: RankingConfig, world: Scenario, log: pd.DataFrame) -> p
     for label in config.strategies:
         mine = totals.loc[label]
         row: dict = {"world": world.name, "strategy": label}
-        _put(row, "cumulative_regret", mean_interval(mine["regret"]))
-        _put(row, "regret_per_approach", mean_interval(mine["regret"] / mine["approaches"]))
-        _put(row, "final_rate", mean_interval(final.loc[label]))
+        row.update(mean_interval(mine["regret"]).columns("cumulative_regret"))
+        row.update(
+            mean_interval(mine["regret"] / mine["approaches"]).columns("regret_per_approach")
+        )
+        row.update(mean_interval(final.loc[label]).columns("final_rate"))
         row["replicates"] = len(mine)
         rows.append(row | features)
     return pd.DataFrame(rows)

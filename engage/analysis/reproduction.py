@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from engage.analysis.intervals import format_interval
 from engage.analysis.time_constant import tau_reaching
 from engage.paper import PAPER_VALUES
 
@@ -32,7 +33,6 @@ __all__ = [
     "TOLERANCES",
     "anchor_tau_bounds",
     "anchor_verdicts",
-    "format_interval",
     "study_comparisons",
     "verdict",
 ]
@@ -92,17 +92,6 @@ def verdict(paper: float, low: float, high: float, tolerance: float = 0.0) -> st
     if not (math.isfinite(low) and math.isfinite(high)):
         return "not measured"
     return "reproduced" if low - tolerance <= paper <= high + tolerance else "differs"
-
-
-def format_interval(
-    row: Mapping[str, float], key: str, percent: bool = False, fmt: str = ".2f", unit: str = ""
-) -> str:
-    """``"18.3% [17.9, 18.7]"`` from ``row[key]`` and its ``_ci_low`` / ``_ci_high``."""
-    scale, unit = (100.0, "%") if percent else (1.0, unit)
-    value, low, high = (row[key], row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high"))
-    if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
-        return f"{value * scale:{fmt}}{unit}"
-    return f"{value * scale:{fmt}}{unit} [{low * scale:{fmt}}, {high * scale:{fmt}}]"
 
 
 def study_comparisons(row: Mapping[str, float], label: str) -> list[Comparison]:

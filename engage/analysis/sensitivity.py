@@ -33,13 +33,13 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from engage.analysis.intervals import Interval
+from engage.analysis.intervals import Interval, format_interval
 from engage.analysis.reproduction import (
     Comparison,
     anchor_tau_bounds,
     anchor_verdicts,
-    format_interval,
 )
+from engage.analysis.resampling import percentile_interval, resample_indices
 from engage.analysis.summary import replicate_day_matrix, summarize_study, time_constant_interval
 from engage.analysis.time_constant import per_replicate_time_constants
 from engage.paper import PAPER_VALUES
@@ -47,6 +47,7 @@ from engage.runs.study import StudyConfig, load_study, run_study
 from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
 from engage.system.errors import ConfigError
 from engage.system.files import atomic_write
+from engage.system.randomness import as_generator
 from engage.world.baselines import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.world.scenario import BumpModel, Scenario
 from engage.world.scenario_file import load_scenario, scenario_to_toml
@@ -238,10 +239,6 @@ def reading_world(reading: Reading, base: Scenario) -> Scenario:
     )
 
 
-def _interval_columns(row: dict[str, float], key: str, ci: Interval) -> None:
-    row[key], row[f"{key}_ci_low"], row[f"{key}_ci_high"] = ci.mean, ci.low, ci.high
-
-
 def _median_tau(
     log: pd.DataFrame, fit: FitForm, n_boot: int, seed: int, level: float
 ) -> tuple[Interval, Interval]:
@@ -255,13 +252,11 @@ def _median_tau(
     if n < 2:
         return Interval(nan, nan, nan, n), Interval(nan, nan, nan, n)
     taus, per_day = taus[good], per_day[good]
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, n, size=(n_boot, n))
+    picks = resample_indices(n, n_boot, as_generator(seed))
     boot_days = np.median(taus[picks], axis=1)
     boot_appr = np.median(taus[picks] * per_day[picks], axis=1)
-    q = 100.0 * np.array([(1.0 - level) / 2.0, (1.0 + level) / 2.0])
-    low, high = np.percentile(boot_days, q)
-    a_low, a_high = np.percentile(boot_appr, q)
+    low, high = percentile_interval(boot_days, level, min_defined=0.0)
+    a_low, a_high = percentile_interval(boot_appr, level, min_defined=0.0)
     return (
         Interval(float(np.median(taus)), float(low), float(high), n),
         Interval(float(np.median(taus * per_day)), float(a_low), float(a_high), n),
@@ -300,8 +295,8 @@ def _measure(
         )
         tau_days, tau_appr = est.tau_days, est.tau_approaches
         r_1, r_inf = float(est.fit.r_1), float(est.fit.r_inf)
-    _interval_columns(row, "time_constant_days", tau_days)
-    _interval_columns(row, "time_constant_approaches", tau_appr)
+    row.update(tau_days.columns("time_constant_days"))
+    row.update(tau_appr.columns("time_constant_approaches"))
     row["fit_r_1"], row["fit_r_inf"] = r_1, r_inf
     verdicts = anchor_verdicts(row)
     missed = [key for key, verdict in verdicts.items() if verdict == "differs"]
@@ -411,10 +406,6 @@ def run_sensitivity(
     return pd.DataFrame([rows[key] for key in keys])
 
 
-def _cell(row: pd.Series, key: str, percent: bool = False, fmt: str = ".2f") -> str:
-    return format_interval(row.to_dict(), key, percent=percent, fmt=fmt)
-
-
 def sensitivity_table(table: pd.DataFrame) -> pd.DataFrame:
     """:func:`run_sensitivity`'s result as the report shows it: one formatted row per reading.
 
@@ -439,15 +430,15 @@ def sensitivity_table(table: pd.DataFrame) -> pd.DataFrame:
                 "Fit": row["fit_form"],
                 "Random": f"{100 * row['random']:.1f}%",
                 "Optimal": f"{100 * row['optimal']:.1f}%",
-                "Day 1": _cell(row, "day1", percent=True, fmt=".1f"),
-                "Day 20": _cell(row, "day20", percent=True, fmt=".1f"),
-                "Day 30": _cell(row, "day30", percent=True, fmt=".1f"),
-                "Converged": _cell(row, "converged", percent=True, fmt=".1f"),
-                "× random, day 20": _cell(row, "ratio_to_random_day20"),
+                "Day 1": format_interval(row, "day1", percent=True, fmt=".1f"),
+                "Day 20": format_interval(row, "day20", percent=True, fmt=".1f"),
+                "Day 30": format_interval(row, "day30", percent=True, fmt=".1f"),
+                "Converged": format_interval(row, "converged", percent=True, fmt=".1f"),
+                "× random, day 20": format_interval(row, "ratio_to_random_day20"),
                 "Days to 50%": "never" if not math.isfinite(days_to_50) else f"{days_to_50:.0f}",
-                "τ (days)": _cell(row, "time_constant_days", fmt=".1f"),
-                "τ (approaches)": _cell(row, "time_constant_approaches", fmt=".0f"),
-                "Approaches/day": _cell(row, "approaches_per_day", fmt=".1f"),
+                "τ (days)": format_interval(row, "time_constant_days", fmt=".1f"),
+                "τ (approaches)": format_interval(row, "time_constant_approaches", fmt=".0f"),
+                "Approaches/day": format_interval(row, "approaches_per_day", fmt=".1f"),
                 "Anchors met": f"{int(row['anchors_met'])}/{int(row['anchors'])}",
                 "Missed": row["anchors_missed"],
             }
@@ -474,9 +465,10 @@ def tau_answer(table: pd.DataFrame, r_inf: float = 0.52) -> Comparison:
     bounds = anchor_tau_bounds(r_inf=r_inf)
     curve_only, together = bounds[-2], bounds[-1]
     paper = table.iloc[0]
+    tau_days = format_interval(paper, "time_constant_days", fmt=".1f")
+    tau_approaches = format_interval(paper, "time_constant_approaches", fmt=".0f")
     engage = (
-        f"{_cell(paper, 'time_constant_days', fmt='.1f')} days, "
-        f"{_cell(paper, 'time_constant_approaches', fmt='.0f')} approaches ({paper['reading']}); "
+        f"{tau_days} days, {tau_approaches} approaches ({paper['reading']}); "
         f"{table['time_constant_days'].min():.1f}-{table['time_constant_days'].max():.1f} days "
         f"over {len(table)} readings"
     )
@@ -493,8 +485,8 @@ def tau_answer(table: pd.DataFrame, r_inf: float = 0.52) -> Comparison:
     seven = table[meets_tau]
     if len(seven):
         reach = "; ".join(
-            f"{r['reading']} ({_cell(r, 'time_constant_days', fmt='.1f')} days), incompatible "
-            f"with {_missed_with_values(r)}"
+            f"{r['reading']} ({format_interval(r, 'time_constant_days', fmt='.1f')} days), "
+            f"incompatible with {_missed_with_values(r)}"
             for _, r in seven.iterrows()
         )
         reach = f"7 days is reached only by: {reach}"

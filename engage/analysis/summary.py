@@ -25,24 +25,25 @@ Example:
 
 from __future__ import annotations
 
-import math
 import warnings
-import zlib
 from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from scipy import stats
 
-from engage.analysis.intervals import Interval, mean_interval
+from engage.analysis.intervals import (
+    Interval,
+    grouped_mean_interval,
+    mean_interval,
+    ratio_interval,
+)
 from engage.analysis.time_constant import (
-    TimeConstantFit,
     TimeConstantInterval,
     bootstrap_time_constant,
-    fit_time_constant,
 )
 from engage.system.errors import InputDataError, LogFormatError
+from engage.system.randomness import stream
 from engage.world.baselines import random_expected
 from engage.world.scenario import Scenario
 
@@ -50,15 +51,9 @@ __all__ = [
     "CONVERGED_DAYS",
     "SUMMARY_KEYS",
     "SUMMARY_KEY_HELP",
-    "Interval",
-    "TimeConstantFit",
-    "TimeConstantInterval",
-    "bootstrap_time_constant",
     "daily_rates",
     "expected_regret",
-    "fit_time_constant",
     "learning_curves",
-    "mean_interval",
     "overall_rates",
     "replicate_day_matrix",
     "summarize_days",
@@ -366,50 +361,6 @@ def _column(rates: NDArray, day: int) -> NDArray:
     return np.full(rates.shape[0], np.nan)
 
 
-def _ratio_interval(num: NDArray, den: NDArray, level: float, paired: bool) -> Interval:
-    """Ratio of means ``R = mean(num) / mean(den)`` with a delta-method Student-t interval.
-
-    ``Var R ~ (Var m_n - 2 R Cov(m_n, m_d) + R^2 Var m_d) / m_d^2``, with ``Var m = s^2 / n``;
-    ``Cov`` is the paired sample covariance over ``n`` when ``paired`` (the same replicate
-    numbers: common random numbers make the two policies' replicates correlated), else 0.
-    Degrees of freedom ``n - 1`` (paired) or ``min(n_n, n_d) - 1``.
-    """
-    nan = float("nan")
-    if paired:
-        both = np.isfinite(num) & np.isfinite(den)
-        num, den = num[both], den[both]
-    else:
-        num, den = num[np.isfinite(num)], den[np.isfinite(den)]
-    n_n, n_d = num.size, den.size
-    if n_n == 0 or n_d == 0:
-        return Interval(nan, nan, nan, 0)
-    m_n, m_d = float(num.mean()), float(den.mean())
-    if m_d == 0:
-        return Interval(nan, nan, nan, min(n_n, n_d))
-    ratio = m_n / m_d
-    if min(n_n, n_d) < 2:
-        return Interval(ratio, nan, nan, min(n_n, n_d))
-    if paired:
-        (var_n, cov), (_, var_d) = np.cov(num, den, ddof=1) / n_n
-    else:
-        var_n, var_d, cov = num.var(ddof=1) / n_n, den.var(ddof=1) / n_d, 0.0
-    var = max(var_n - 2.0 * ratio * cov + ratio * ratio * var_d, 0.0) / (m_d * m_d)
-    half = float(stats.t.ppf(0.5 + level / 2, min(n_n, n_d) - 1) * math.sqrt(var))
-    return Interval(ratio, ratio - half, ratio + half, min(n_n, n_d))
-
-
-def _put(row: dict[str, float | str], name: str, ci: Interval) -> None:
-    row[name], row[f"{name}_ci_low"], row[f"{name}_ci_high"] = (
-        float(ci.mean),
-        float(ci.low),
-        float(ci.high),
-    )
-
-
-def _strategy_seed(seed: int, name: str) -> np.random.SeedSequence:
-    return np.random.SeedSequence(seed, spawn_key=(zlib.crc32(name.encode()),))
-
-
 def summarize_study(
     log: pd.DataFrame,
     scenario: Scenario,
@@ -482,15 +433,15 @@ def summarize_study(
         reps, days, rates, counts = _matrices(group)
         row: dict[str, float | str] = {}
         for day in _DAYS_REPORTED:
-            _put(row, f"day{day}", mean_interval(_column(rates, day), level))
+            row.update(mean_interval(_column(rates, day), level).columns(f"day{day}"))
         last = int(days[-1]) if days.size else 0
-        _put(row, "final", mean_interval(_column(rates, last), level))
+        row.update(mean_interval(_column(rates, last), level).columns("final"))
         row["last_day"] = float(last) if last else nan
         window = rates[:, max(0, last - CONVERGED_DAYS) :]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows -> NaN
             per_rep = np.nanmean(window, axis=1) if window.size else np.array([])
-        _put(row, "converged", mean_interval(per_rep, level))
+        row.update(mean_interval(per_rep, level).columns("converged"))
 
         def ratio(day: int, reps=reps, rates=rates) -> Interval:
             if reference is None:
@@ -501,14 +452,15 @@ def summarize_study(
             ref_reps, _, ref_rates, _ = reference
             num, den = _column(rates, day), _column(ref_rates, day)
             if np.array_equal(reps, ref_reps):
-                return _ratio_interval(num, den, level, paired=True)
-            return _ratio_interval(num, den, level, paired=False)
+                return ratio_interval(num, den, level, paired=True)
+            return ratio_interval(num, den, level, paired=False)
 
         for day in (20, 30):
-            _put(row, f"ratio_to_random_day{day}", ratio(day))
+            row.update(ratio(day).columns(f"ratio_to_random_day{day}"))
         row["ratio_reference"] = "exact random" if reference is None else "simulated random"
         r1 = ratio(1)
-        _put(row, "day1_gain_over_random", Interval(r1.mean - 1, r1.low - 1, r1.high - 1, r1.n))
+        gain = Interval(r1.mean - 1, r1.low - 1, r1.high - 1, r1.n)
+        row.update(gain.columns("day1_gain_over_random"))
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -516,18 +468,15 @@ def summarize_study(
         reached = np.nonzero(curve >= 0.5)[0]
         row["days_to_50"] = float(days[reached[0]]) if reached.size else nan
 
-        rng = np.random.default_rng(_strategy_seed(seed, name))
+        rng = stream(seed, name)
         tau = bootstrap_time_constant(days, rates, counts, n_boot, rng, level)
-        _put(row, "time_constant_days", tau.tau_days)
-        _put(row, "time_constant_approaches", tau.tau_approaches)
-        _put(row, "approaches_per_day", mean_interval(counts.mean(axis=1), level))
+        row.update(tau.tau_days.columns("time_constant_days"))
+        row.update(tau.tau_approaches.columns("time_constant_approaches"))
+        row.update(mean_interval(counts.mean(axis=1), level).columns("approaches_per_day"))
         totals = group.groupby("replicate", sort=True)[["regret", "approaches"]].sum()
-        _put(row, "cumulative_regret", mean_interval(totals["regret"], level))
-        _put(
-            row,
-            "regret_per_approach",
-            mean_interval(totals["regret"] / totals["approaches"], level),
-        )
+        row.update(mean_interval(totals["regret"], level).columns("cumulative_regret"))
+        per_approach = mean_interval(totals["regret"] / totals["approaches"], level)
+        row.update(per_approach.columns("regret_per_approach"))
         row["time_constant_r_1"] = float(tau.fit.r_1)
         row["time_constant_r_inf"] = float(tau.fit.r_inf)
         row["replicates"] = float(reps.size)
@@ -538,25 +487,6 @@ def summarize_study(
 
 # --------------------------------------------------------------------------------------------
 # Learning curves
-
-
-def _grouped_interval(
-    frame: pd.DataFrame, keys: list[str], column: str, level: float, prefix: str
-) -> pd.DataFrame:
-    """Per group of ``keys``: what :func:`mean_interval` gives for ``column``, vectorised."""
-    stats_ = (
-        frame.groupby(keys, observed=True, sort=True)[column]
-        .agg(["mean", "std", "count"])
-        .reset_index()
-    )
-    n = stats_["count"].to_numpy(dtype=float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q = stats.t.ppf(0.5 + level / 2, np.where(n > 1, n - 1, np.nan))
-        half = q * stats_["std"].to_numpy() / np.sqrt(n)
-    mean = stats_["mean"].to_numpy()
-    return stats_[keys].assign(
-        **{prefix: mean, f"{prefix}_ci_low": mean - half, f"{prefix}_ci_high": mean + half}
-    )
 
 
 def learning_curves(
@@ -594,7 +524,7 @@ def learning_curves(
     regret = expected_regret(log, scenario)
     keys = [k for k in ("strategy", "day") if k in regret.columns]
     for column in ("regret", "cumulative_regret"):
-        interval = _grouped_interval(regret, keys, column, level, column)
+        interval = grouped_mean_interval(regret, keys, column, level, column)
         interval = interval.astype({k: curves[k].dtype for k in keys})  # keep summarize_days'
         curves = curves.merge(interval, on=keys, how="left")
     return curves

@@ -16,6 +16,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -24,7 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, stats
 
 from engage.analysis.intervals import Interval
+from engage.analysis.resampling import percentile_interval, resample_counts
 from engage.system.errors import InputDataError
+from engage.system.randomness import as_generator
 
 __all__ = [
     "TimeConstantFit",
@@ -330,33 +333,24 @@ def bootstrap_time_constant(
         mean_curve = filled.sum(axis=0) / seen.sum(axis=0)
     fit = fit_time_constant(d, mean_curve, flat_alpha, r_inf, r_1)
     per_day = float(counts.mean()) if counts.size else nan
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng = as_generator(seed)
     if n_rep < 2 or n_boot < 1 or not fit.ok:
         empty = Interval(fit.tau_days, nan, nan, n_rep)
         point_appr = fit.tau_days * per_day
         return TimeConstantInterval(
             fit, empty, Interval(point_appr, nan, nan, n_rep), per_day, 0, 0, level
         )
-    picks = rng.integers(0, n_rep, size=(n_boot, n_rep))
-    weights = np.zeros((n_boot, n_rep))
-    np.add.at(weights, (np.arange(n_boot)[:, None], picks), 1.0)
+    weights = resample_counts(n_rep, n_boot, rng)
     with np.errstate(invalid="ignore", divide="ignore"):
         curves = (weights @ filled) / (weights @ seen.astype(float))
     boot_per_day = (weights @ counts.sum(axis=1)) / (n_rep * d.size)
     taus = np.array([fit_time_constant(d, c, flat_alpha, r_inf, r_1).tau_days for c in curves])
     good = np.isfinite(taus)
     n_failed = int((~good).sum())
-    q = 100.0 * np.array([(1.0 - level) / 2.0, (1.0 + level) / 2.0])
-    if good.sum() * 2 < n_boot:
-        days_ci = appr_ci = (nan, nan)
-    else:
-        days_ci = tuple(float(v) for v in np.percentile(taus[good], q))
-        scaled = taus[good] * boot_per_day[good]
-        appr_ci = (
-            tuple(float(v) for v in np.percentile(scaled, q))
-            if np.isfinite(scaled).all()
-            else (nan, nan)
-        )
+    days_ci = percentile_interval(taus, level)  # NaN when fewer than half the refits succeed
+    appr_ci = (nan, nan)
+    if math.isfinite(days_ci[0]):  # every refit that succeeded, scaled, or none
+        appr_ci = percentile_interval(taus[good] * boot_per_day[good], level, min_defined=1.0)
     return TimeConstantInterval(
         fit,
         Interval(fit.tau_days, days_ci[0], days_ci[1], n_rep),

@@ -58,6 +58,7 @@ from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.registry import parse_label, strategy_from_label
 from engage.system.errors import ConfigError
 from engage.system.heap import release_free_memory
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 from engage.world.scenario_file import load_scenario
 
@@ -96,12 +97,6 @@ SUMMARY_COLUMNS = (
 )
 
 _MB = 2.0**20
-
-
-def _positive_int(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ConfigError(f"{name} = {value!r}: must be an integer >= 1")
-    return int(value)
 
 
 def scaled_arrivals(scenario: Scenario, factor: float) -> Scenario:
@@ -170,8 +165,8 @@ def memory_profile(
     Raises:
         ConfigError: An invalid label, count, scale or scenario.
     """
-    n_replicates = _positive_int("n_replicates", n_replicates)
-    every = _positive_int("every", every)
+    n_replicates = check("n_replicates", n_replicates, Integer(1))
+    every = check("every", every, Integer(1))
     if every > n_replicates:
         raise ConfigError(f"every = {every}: must be at most n_replicates = {n_replicates}")
     config = SimulationConfig(n_days=n_days, seed=seed)

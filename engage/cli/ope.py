@@ -135,7 +135,7 @@ def run_ope(args: argparse.Namespace) -> int:
     )
     for name, interval in result.estimates.items():
         print(
-            f"  {name:<6} {interval.value:.3f}  [{interval.ci_low:.3f}, {interval.ci_high:.3f}]"
+            f"  {name:<6} {interval.format('.3f', undefined=True)}"
             f"  ({args.level:.0%}, days resampled)"
         )
     smoothing = (

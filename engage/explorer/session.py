@@ -41,6 +41,7 @@ from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies import STRATEGIES, LearningStrategy, Strategy, strategy_from_label
 from engage.surrogates import PRESETS
 from engage.system.errors import ConfigError
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 from engage.world.scenario_file import load_scenario
 
@@ -212,10 +213,7 @@ class Explorer:
         Raises:
             ConfigError: ``day`` is outside ``0..n_days``.
         """
-        if isinstance(day, bool) or not isinstance(day, int | np.integer):
-            raise ConfigError(f"day = {day!r}: must be an integer in 0..{self.n_days}")
-        if not 0 <= day <= self.n_days:
-            raise ConfigError(f"day = {day!r}: must lie in 0..{self.n_days} (0: the prior)")
+        day = check("day", day, Integer(0, self.n_days), why=" (0: the prior)")
         return self.run(strategy, preset).snapshots[int(day)]
 
     def _view(self, strategy: str, preset: str, day: int) -> _DayView:

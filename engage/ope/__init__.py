@@ -21,7 +21,7 @@ pieces, bottom to top:
 
 from __future__ import annotations
 
-from engage.ope.bootstrap import Interval, day_bootstrap
+from engage.ope.bootstrap import day_bootstrap
 from engage.ope.calibration import CalibrationConfig, calibration_runs, calibration_table
 from engage.ope.compare import compare_targets
 from engage.ope.estimators import OPESums, doubly_robust, effective_sample_size, ips, snips
@@ -36,7 +36,6 @@ __all__ = [
     "CrossFitRewardModel",
     "Evaluation",
     "FrozenTarget",
-    "Interval",
     "OPELog",
     "OPESums",
     "calibration_runs",

@@ -22,35 +22,39 @@ Example:
     >>> day = np.repeat(np.arange(10), 20)
     >>> reward = (np.arange(200) % 3 == 0).astype(float)
     >>> out = day_bootstrap(day, reward, np.ones(200), estimators=("ips",), n_boot=200)
-    >>> round(out["ips"].value, 3), out["ips"].ci_low < out["ips"].value < out["ips"].ci_high
+    >>> round(out["ips"].mean, 3), out["ips"].low < out["ips"].mean < out["ips"].high
     (0.335, True)
 """
 
 from __future__ import annotations
 
 import math
-import numbers
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
 
+from engage.analysis.intervals import LEVEL, Interval
+from engage.analysis.resampling import (
+    expanded_tail,
+    percentile_interval,
+    resample_counts,
+)
 from engage.ope.estimators import _checked, _dr_terms
 from engage.system.errors import ConfigError
+from engage.system.randomness import as_generator
+from engage.system.validation import Integer, OneOf, check
 
 __all__ = [
     "ESTIMATORS",
     "INTERVALS",
     "BootstrapWarning",
     "DaySums",
-    "Interval",
     "day_bootstrap",
     "day_bootstrap_from_sums",
     "day_sums",
-    "resample_counts",
 ]
 
 #: The kinds of interval: Hesterberg's expanded percentile (default) or the plain percentile.
@@ -62,31 +66,6 @@ ESTIMATORS: tuple[str, ...] = ("ips", "snips", "dr")
 
 class BootstrapWarning(UserWarning):
     """A bootstrap interval could not be formed (fewer than two days, or too few resamples)."""
-
-
-@dataclass(frozen=True)
-class Interval:
-    """A point estimate with its percentile bootstrap interval.
-
-    Args:
-        value: The estimate from all trials.
-        ci_low: Lower end, the ``(1 - level) / 2`` quantile of the resampled estimates.
-        ci_high: Upper end, the ``(1 + level) / 2`` quantile.
-        level: Nominal coverage.
-
-    Example:
-        >>> Interval(0.4, 0.3, 0.5).as_dict()
-        {'value': 0.4, 'ci_low': 0.3, 'ci_high': 0.5}
-    """
-
-    value: float
-    ci_low: float
-    ci_high: float
-    level: float = 0.95
-
-    def as_dict(self) -> dict[str, float]:
-        """``{"value": ..., "ci_low": ..., "ci_high": ...}``."""
-        return {"value": self.value, "ci_low": self.ci_low, "ci_high": self.ci_high}
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,24 +193,6 @@ def _ratios(numerators: NDArray, denominators: NDArray) -> NDArray[np.float64]:
     return out
 
 
-def resample_counts(n_days: int, n_boot: int, rng: np.random.Generator) -> NDArray[np.float64]:
-    """How often each day is drawn in each of ``n_boot`` resamples of ``n_days`` days.
-
-    An ``n_boot x n_days`` matrix whose rows are ``Multinomial(n_days, 1 / n_days)``, counted
-    from uniform draws (without ``Generator.multinomial``'s one binomial draw per cell). The same
-    matrix applied to several targets' day sums resamples the same days for all of them
-    (:mod:`engage.ope.compare`).
-
-    Example:
-        >>> c = resample_counts(4, 3, np.random.default_rng(0))
-        >>> c.shape, c.sum(axis=1).tolist()
-        ((3, 4), [4.0, 4.0, 4.0])
-    """
-    picks = rng.integers(0, n_days, size=(n_boot, n_days)) + n_days * np.arange(n_boot)[:, None]
-    counts = np.bincount(picks.ravel(), minlength=n_boot * n_days)
-    return counts.reshape(n_boot, n_days).astype(np.float64)
-
-
 def day_bootstrap_from_sums(
     sums: DaySums,
     *,
@@ -284,7 +245,7 @@ def day_bootstrap_from_sums(
     Example:
         >>> s = day_sums([1, 1, 2, 2, 3, 3], [1, 0, 1, 1, 0, 0], [1.0] * 6)
         >>> out = day_bootstrap_from_sums(s, estimators=("snips",), n_boot=500, seed=1)
-        >>> out["snips"].value, 0.0 <= out["snips"].ci_low <= 0.5 <= out["snips"].ci_high <= 1
+        >>> out["snips"].mean, 0.0 <= out["snips"].low <= 0.5 <= out["snips"].high <= 1
         (0.5, True)
     """
     names = _estimator_names(estimators)
@@ -293,13 +254,9 @@ def day_bootstrap_from_sums(
             "estimators: 'dr' needs the reward model; give q_logged and q_target, or ask for "
             "estimators=('ips', 'snips')"
         )
-    if isinstance(n_boot, bool) or not isinstance(n_boot, numbers.Integral) or n_boot < 1:
-        raise ConfigError(f"n_boot = {n_boot!r} must be an integer >= 1")
-    if not (isinstance(level, numbers.Real) and 0.0 < float(level) < 1.0):
-        raise ConfigError(f"level = {level!r} must lie strictly between 0 and 1")
-    level = float(level)
-    if interval not in INTERVALS:
-        raise ConfigError(f"interval = {interval!r}: must be one of {', '.join(INTERVALS)}")
+    n_boot = check("n_boot", n_boot, Integer(1))
+    level = check("level", level, LEVEL)
+    check("interval", interval, OneOf(*INTERVALS))
     parts = {
         "ips": (sums.sum_wr, sums.n),
         "snips": (sums.sum_wr, sums.sum_w),
@@ -318,31 +275,23 @@ def day_bootstrap_from_sums(
             BootstrapWarning,
             stacklevel=2,
         )
-        return {name: Interval(values[name], nan, nan, level) for name in names}
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    # Row b counts how often each day is drawn in k uniform draws, which is Multinomial(k, 1 / k)
-    # without Generator.multinomial's one binomial draw per cell.
-    counts = resample_counts(k, int(n_boot), rng)
-    tail = (1.0 - level) / 2.0
-    if interval == "expanded":
-        tail = float(stats.norm.sf(math.sqrt(k / (k - 1)) * stats.t.isf(tail, k - 1)))
-    q = 100.0 * np.array([tail, 1.0 - tail])
+        return {name: Interval(values[name], nan, nan, level=level) for name in names}
+    counts = resample_counts(k, n_boot, as_generator(seed))
+    tail = expanded_tail(level, k) if interval == "expanded" else None
     out = {}
     for name in names:
         numerator, denominator = parts[name]
         replicates = _ratios(counts @ numerator, counts @ denominator)
-        finite = replicates[np.isfinite(replicates)]
-        if 2 * finite.size < replicates.size:
+        low, high = percentile_interval(replicates, level, tail)
+        if math.isnan(low):
+            undefined = int(np.count_nonzero(~np.isfinite(replicates)))
             warnings.warn(
-                f"day_bootstrap: {replicates.size - finite.size} of {replicates.size} resamples "
-                f"leave {name} undefined (no weight); its interval is NaN",
+                f"day_bootstrap: {undefined} of {replicates.size} resamples leave {name} "
+                "undefined (no weight); its interval is NaN",
                 BootstrapWarning,
                 stacklevel=2,
             )
-            low, high = nan, nan
-        else:
-            low, high = (float(v) for v in np.percentile(finite, q))
-        out[name] = Interval(values[name], low, high, level)
+        out[name] = Interval(values[name], low, high, level=level)
     return out
 
 
@@ -392,9 +341,9 @@ def day_bootstrap(
         >>> reward = [1, 0, 1, 1, 0, 1, 1, 0]
         >>> weight = [2.0, 0.5, 1.0, 1.0, 0.0, 2.0, 1.5, 1.0]
         >>> out = day_bootstrap(day, reward, weight, [0.5] * 8, [0.5] * 8, n_boot=500)
-        >>> list(out), out["ips"].value  # 7.5 / 8
+        >>> list(out), out["ips"].mean  # 7.5 / 8
         (['ips', 'snips', 'dr'], 0.9375)
-        >>> out["ips"].ci_low <= out["ips"].value <= out["ips"].ci_high
+        >>> out["ips"].contains(out["ips"].mean)
         True
     """
     sums = day_sums(day, reward, weight, q_logged, q_target)

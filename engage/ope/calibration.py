@@ -104,16 +104,12 @@ def _rows(frozen: FrozenTarget, results, truth, logging: str) -> list[dict]:
             "max_weight": result.max_weight,
             "zero_share": result.zero_share,
             "pareto_k": result.pareto_k,
-            "mean_weight": result.mean_weight.value,
-            "mean_weight_low": result.mean_weight.ci_low,
-            "mean_weight_high": result.mean_weight.ci_high,
+            **result.mean_weight.columns("mean_weight", "_low", "_high"),
             "bandwidth_m": result.bandwidth,
             "warned": bool(result.warnings),
         }
         for name, interval in result.estimates.items():
-            row[name] = interval.value
-            row[f"{name}_low"] = interval.ci_low
-            row[f"{name}_high"] = interval.ci_high
+            row.update(interval.columns(name, "_low", "_high"))
         rows.append(row)
     return rows
 

@@ -26,12 +26,14 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from engage.ope.bootstrap import Interval, resample_counts
+from engage.analysis.intervals import Interval
+from engage.analysis.resampling import percentile_interval, resample_counts
 from engage.ope.evaluate import evaluate_target
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
 from engage.ope.targets import fit_target
 from engage.system.errors import ConfigError
+from engage.system.randomness import as_generator
 from engage.world.scenario import Scenario
 
 __all__ = ["compare_targets"]
@@ -92,7 +94,7 @@ def compare_targets(
     days, inverse = np.unique(evaluation.day, return_inverse=True)
     counts_per_day = np.bincount(inverse, minlength=days.size).astype(float)
     success_per_day = np.bincount(inverse, weights=evaluation.reward, minlength=days.size)
-    counts = resample_counts(days.size, n_boot, np.random.default_rng(seed))
+    counts = resample_counts(days.size, n_boot, as_generator(seed))
     logging_boot = (counts @ success_per_day) / (counts @ counts_per_day)
     logging_mean = float(success_per_day.sum() / counts_per_day.sum())
     rows, boots = [], []
@@ -111,22 +113,19 @@ def compare_targets(
         rows.append(
             {
                 "target": result.target,
-                "value": interval.value,
-                "ci_low": interval.ci_low,
-                "ci_high": interval.ci_high,
+                **interval.as_json(),
                 "ess": result.ess,
                 "warnings": "; ".join(result.warnings),
             }
         )
     boot = np.stack(boots)  # T x n_boot
     best = np.nanargmax(np.where(np.isfinite(boot), boot, -np.inf), axis=0)
-    tail = 100 * (1 - level) / 2
     for i, row in enumerate(rows):
         row["p_best"] = float(np.mean(best == i))
         diff = boot[i] - logging_boot
         row["vs_logging"] = row["value"] - logging_mean
-        row["vs_logging_low"], row["vs_logging_high"] = (
-            float(x) for x in np.nanpercentile(diff, [tail, 100 - tail])
+        row["vs_logging_low"], row["vs_logging_high"] = percentile_interval(
+            diff, level, min_defined=0.0
         )
     table = pd.DataFrame(rows)
     order = ["target", "value", "ci_low", "ci_high", "p_best", "vs_logging", "vs_logging_low",

@@ -34,7 +34,7 @@ Example:
     >>> log = simulate(world, RandomStrategy(), SimulationConfig(n_days=4, seed=3))
     >>> [result] = evaluate(log, world, "random", fit_days=2, n_boot=200)
     >>> later = log[log.day > 2]
-    >>> result.ess == result.n_trials, bool(result.estimates["ips"].value == later.success.mean())
+    >>> result.ess == result.n_trials, bool(result.estimates["ips"].mean == later.success.mean())
     (True, True)
 """
 
@@ -47,22 +47,24 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from engage.analysis.intervals import Interval
 from engage.ope.bandwidth import (
     bandwidth_grid,
     clustered_variance,
     select_bandwidth,
     truncated_moments,
 )
-from engage.ope.bootstrap import ESTIMATORS, DaySums, Interval, day_bootstrap, day_sums
+from engage.ope.bootstrap import ESTIMATORS, DaySums, day_bootstrap, day_sums
 from engage.ope.estimators import effective_sample_size, pareto_k
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
 from engage.ope.smoothing import KERNELS, smoothed_weight
-from engage.ope.targets import FrozenTarget, batch_columns, fit_target
+from engage.ope.targets import FIT_DAYS, FrozenTarget, batch_columns, fit_target
 from engage.ope.truth import distance_rule
 from engage.strategies.laws import DistanceLaw
 from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
+from engage.system.validation import check
 from engage.world.scenario import Scenario
 
 __all__ = [
@@ -208,12 +210,12 @@ class Evaluation:
             "ess": self.ess,
             "max_weight": self.max_weight,
             "zero_share": self.zero_share,
-            "mean_weight": self.mean_weight.as_dict(),
+            "mean_weight": self.mean_weight.as_json(),
             "pareto_k": self.pareto_k,
             "bandwidth_m": self.bandwidth,
             "kernel": self.kernel,
         }
-        out.update({name: interval.as_dict() for name, interval in self.estimates.items()})
+        out.update({name: interval.as_json() for name, interval in self.estimates.items()})
         out["warnings"] = list(self.warnings)
         return out
 
@@ -437,8 +439,7 @@ def evaluate(
     last_day = int(data.day.max())
     if fit_days is None:
         fit_days = last_day // 2
-    if isinstance(fit_days, bool) or not isinstance(fit_days, int | np.integer) or fit_days < 0:
-        raise ConfigError(f"fit_days = {fit_days!r}: must be a whole number of days >= 0")
+    fit_days = check("fit_days", fit_days, FIT_DAYS)
     if fit_days >= last_day:
         raise ConfigError(
             f"fit_days = {fit_days}: the log's last day is {last_day}, so no day is left to "
@@ -535,11 +536,10 @@ def evaluate_target(
             sub.day, np.ones(n), weight, estimators=("ips",), n_boot=n_boot, level=level,
             seed=rng,
         )["ips"]  # fmt: skip
-        if not mean_weight.ci_low <= 1.0 <= mean_weight.ci_high:
+        if not mean_weight.contains(1.0):
             warn.append(
-                f"the mean importance weight is {mean_weight.value:.2f} "
-                f"[{mean_weight.ci_low:.2f}, {mean_weight.ci_high:.2f}], not 1 as it is in "
-                "expectation: the log has seen too little of what the target does, and IPS and DR "
+                f"the mean importance weight is {mean_weight.format('.2f', undefined=True)}, not 1 "
+                "as it is in expectation: the log has seen too little of what the target does, and IPS and DR "
                 "are off (SNIPS divides by the mean weight)"
             )
         warn += _support(sub, weight, scenario.n_positions)

@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 from engage.ope.logdata import OPELog
 from engage.ope.targets import batch_columns
 from engage.surrogates import LearnerConfig
-from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 
 __all__ = ["DEFAULT_FOLDS", "CrossFitRewardModel"]
@@ -69,10 +69,8 @@ class CrossFitRewardModel:
         replicates: NDArray[np.int64] | None = None,
         learner: LearnerConfig | None = None,
     ):
-        if isinstance(n_folds, bool) or not isinstance(n_folds, int | np.integer) or n_folds < 1:
-            raise ConfigError(f"n_folds = {n_folds!r}: must be an integer >= 1")
         self.fit_days = int(fit_days)
-        self.n_folds = int(n_folds)
+        self.n_folds = check("n_folds", n_folds, Integer(1))
         self.replicates = data.replicates if replicates is None else np.asarray(replicates)
         self.learner = learner if learner is not None else LearnerConfig(preset="fitted")
         n, k = len(self.replicates), self.n_folds

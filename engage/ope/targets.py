@@ -36,9 +36,13 @@ from engage.strategies.laws import DistanceLaw
 from engage.strategies.registry import parse_label, strategy_from_label
 from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 
-__all__ = ["FrozenStrategy", "FrozenTarget", "batch_columns", "fit_target"]
+__all__ = ["FIT_DAYS", "FrozenStrategy", "FrozenTarget", "batch_columns", "fit_target"]
+
+#: What ``fit_days`` takes: the days ``1..fit_days`` a target is fitted on (0: none, the prior).
+FIT_DAYS = Integer(0, what="a whole number of days")
 
 
 def batch_columns(
@@ -185,8 +189,7 @@ def fit_target(
     Raises:
         ConfigError: An unknown label or option, or ``fit_days`` < 0.
     """
-    if isinstance(fit_days, bool) or not isinstance(fit_days, int | np.integer) or fit_days < 0:
-        raise ConfigError(f"fit_days = {fit_days!r}: must be a whole number of days >= 0")
+    fit_days = check("fit_days", fit_days, FIT_DAYS)
     parsed = parse_label(label)
     strategy = strategy_from_label(parsed, **defaults)
     reps = data.replicates if replicates is None else np.asarray(replicates, dtype=np.int64)

@@ -64,6 +64,7 @@ from engage.system.clock import utc_timestamp
 from engage.system.errors import ConfigError, EngageError, RequestError, StateError
 from engage.system.files import atomic_write, sha256
 from engage.system.threads import single_threaded
+from engage.system.validation import Integer, check
 from engage.world.scenario_file import read_scenario_text, scenario_from_text
 
 __all__ = ["DEFAULT_SNAPSHOT_EVERY", "Learner"]
@@ -128,12 +129,8 @@ class Learner:
                 is written.
         """
         folder = Path(folder)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ConfigError(f"seed = {seed!r}: must be an integer >= 0")
-        if isinstance(snapshot_every, bool) or not isinstance(snapshot_every, int):
-            raise ConfigError(f"snapshot_every = {snapshot_every!r}: must be an integer >= 1")
-        if snapshot_every < 1:
-            raise ConfigError(f"snapshot_every = {snapshot_every!r}: must be an integer >= 1")
+        seed = check("seed", seed, Integer(0))
+        snapshot_every = check("snapshot_every", snapshot_every, Integer(1))
         label = parse_label(strategy).format()
         text, name = read_scenario_text(scenario)
         world = scenario_from_text(text, name)

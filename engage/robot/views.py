@@ -54,7 +54,8 @@ from engage.robot.core import json_float, position_answer
 from engage.robot.learner import Learner
 from engage.strategies.grid import LearningStrategy
 from engage.surrogates.hilbert.bernoulli import BernoulliHilbertGP
-from engage.system.errors import ConfigError, RequestError
+from engage.system.errors import RequestError
+from engage.system.validation import Integer, check
 
 __all__ = ["COUNT_COLUMNS", "Z_95", "current_time", "policy_through_day", "surface", "today"]
 
@@ -161,8 +162,7 @@ def policy_through_day(learner: Learner, n: int = 49) -> dict[str, Any]:
     Raises:
         ConfigError: ``n`` is not an integer >= 2.
     """
-    if isinstance(n, bool) or not isinstance(n, int) or n < 2:
-        raise ConfigError(f"n = {n!r}: must be an integer >= 2")
+    n = check("n", n, Integer(2))
     core = learner.core
     times = np.linspace(*core.scenario.time_bounds_h, n)
     last = core.current_position

@@ -30,7 +30,6 @@ Example:
 from __future__ import annotations
 
 import math
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -42,7 +41,9 @@ from tqdm.auto import tqdm
 from engage.strategies.base import Strategy
 from engage.system.errors import ConfigError
 from engage.system.heap import release_free_memory
+from engage.system.randomness import stream
 from engage.system.threads import single_threaded
+from engage.system.validation import Integer, Real, check
 from engage.world.arrivals import sample_arrivals
 from engage.world.scenario import Scenario
 
@@ -95,11 +96,10 @@ class SimulationConfig:
     position_interval_minutes: float | None = None
 
     def __post_init__(self) -> None:
-        _require_int("n_days", self.n_days, minimum=1)
-        _require_int("n_replicates", self.n_replicates, minimum=1)
-        _require_int("seed", self.seed, minimum=0)
-        if not (math.isfinite(self.step_minutes) and self.step_minutes > 0):
-            raise ConfigError(f"step_minutes = {self.step_minutes!r}: must be a positive number")
+        check("n_days", self.n_days, Integer(1))
+        check("n_replicates", self.n_replicates, Integer(1))
+        check("seed", self.seed, Integer(0))
+        check("step_minutes", self.step_minutes, Real(0, closed="neither"))
         if self.position_interval_minutes is None:
             return
         ratio = self.position_interval_minutes / self.step_minutes
@@ -117,11 +117,6 @@ class SimulationConfig:
         return round(self.position_interval_minutes / self.step_minutes)
 
 
-def _require_int(name: str, value: object, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ConfigError(f"{name} = {value!r}: must be an integer >= {minimum}")
-
-
 def replicate_generators(
     seed: int, strategy_name: str, replicate: int
 ) -> tuple[np.random.Generator, np.random.Generator]:
@@ -135,10 +130,7 @@ def replicate_generators(
     Returns:
         ``(world_rng, strategy_rng)``: the world stream depends on ``(seed, replicate)`` only.
     """
-    key = zlib.crc32(strategy_name.encode())
-    world = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0, replicate)))
-    strategy = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, key, replicate)))
-    return world, strategy
+    return stream(seed, 0, replicate), stream(seed, 1, strategy_name, replicate)
 
 
 @dataclass(frozen=True)

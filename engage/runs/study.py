@@ -78,6 +78,7 @@ from engage.system.files import (
     storage_error,
 )
 from engage.system.interrupts import Interrupt, ignore_interrupts, stop_on_signals
+from engage.system.validation import Integer, check
 
 __all__ = [
     "EXACT_BLOCK_SIZE",
@@ -162,12 +163,7 @@ class StudyConfig:
             raise ConfigError(
                 f"strategies = {list(self.strategies)}: two labels share a folder name"
             )
-        if self.block_size is not None and not (
-            isinstance(self.block_size, int)
-            and not isinstance(self.block_size, bool)
-            and self.block_size >= 1
-        ):
-            raise ConfigError(f"block_size = {self.block_size!r}: must be an integer >= 1 or None")
+        check("block_size", self.block_size, Integer(1, allow_none=True))
         self.simulation_config()  # validates days, replicates, seed and time steps
         for label in self.strategies:
             self.strategy_for(label)  # validates the label, its learner and its options
@@ -555,8 +551,7 @@ def run_study(
             everything written before stays intact and recorded.
         StudyInterruptedError: SIGINT or SIGTERM arrived.
     """
-    if isinstance(workers, bool) or not (isinstance(workers, int) and workers >= 1):
-        raise ConfigError(f"workers = {workers!r}: must be an integer >= 1")
+    check("workers", workers, Integer(1))
     folder = check_study_folder(folder)
     old = read_manifest(folder) if folder.is_dir() else None
     _check_same_study(config, folder, old)

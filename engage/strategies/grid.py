@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from engage.strategies.base import Strategy
 from engage.surrogates import LearnerConfig, Surrogate
 from engage.system.errors import ConfigError
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 
 __all__ = [
@@ -48,8 +49,7 @@ DEFAULT_GRID_POINTS = 51
 
 
 def _check_grid_points(n: object) -> None:
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
-        raise ConfigError(f"n_grid = {n!r}: must be an integer >= 2 (test distances over D)")
+    check("n_grid", n, Integer(2), why=" (test distances over D)")
 
 
 @functools.lru_cache(maxsize=64)

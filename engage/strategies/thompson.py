@@ -33,7 +33,7 @@ from engage.strategies.grid import (
 from engage.strategies.laws import DistanceLaw
 from engage.surrogates.base import Surrogate, WeightSpaceSampler
 from engage.surrogates.presets import LearnerConfig
-from engage.system.errors import ConfigError
+from engage.system.validation import Integer, check
 
 __all__ = [
     "DEFAULT_LAW_DRAWS",
@@ -142,11 +142,6 @@ def _chunk_normals(entropy: int, chunk: int, shape: tuple[int, ...]) -> NDArray[
     """The standard normals of chunk ``chunk`` of the stream ``entropy`` (its own generator)."""
     seed = np.random.SeedSequence(entropy, spawn_key=(chunk,))
     return np.random.Generator(np.random.PCG64(seed)).standard_normal(shape)
-
-
-def _check_count(key: str, value: object, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ConfigError(f"{key} = {value!r}: must be an integer >= {minimum}")
 
 
 class _RowDraws:
@@ -311,9 +306,9 @@ class ThompsonStrategy(LearningStrategy):
         law_seed: int = 0,
     ):
         super().__init__(surrogate, learner=learner, n_grid=n_grid)
-        _check_count("propensity_draws", propensity_draws, 0)
-        _check_count("law_draws", law_draws, 1)
-        _check_count("law_seed", law_seed, 0)
+        check("propensity_draws", propensity_draws, Integer(0))
+        check("law_draws", law_draws, Integer(1))
+        check("law_seed", law_seed, Integer(0))
         self.propensity_draws = propensity_draws
         self.law_draws = law_draws
         self.law_seed = law_seed

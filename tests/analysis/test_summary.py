@@ -7,21 +7,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from engage.analysis.intervals import mean_interval, ratio_interval
 from engage.analysis.summary import (
     SUMMARY_KEY_HELP,
     SUMMARY_KEYS,
-    _ratio_interval,
-    bootstrap_time_constant,
     daily_rates,
     expected_regret,
-    fit_time_constant,
     learning_curves,
-    mean_interval,
     replicate_day_matrix,
     summarize_days,
     summarize_study,
     time_constant_interval,
 )
+from engage.analysis.time_constant import bootstrap_time_constant, fit_time_constant
 from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies import make_strategy
 from engage.surrogates import LearnerConfig
@@ -383,7 +381,7 @@ def test_ratio_interval_covers_the_true_ratio():
         den = rng.normal(0.13, 0.04, size=30)
         num = 3.5 * den + rng.normal(0.0, 0.05, size=30) + 0.0
         for paired in (True, False):
-            ci = _ratio_interval(num, den, 0.95, paired=paired)
+            ci = ratio_interval(num, den, 0.95, paired=paired)
             covered[paired] += ci.low < 3.5 < ci.high
     assert 0.92 * 400 <= covered[True] <= 0.98 * 400
     assert covered[False] >= covered[True]  # ignoring the correlation only widens it here

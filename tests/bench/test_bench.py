@@ -100,7 +100,9 @@ def test_checkout_engage_extracts_the_package_of_a_revision(tmp_path):
     out = checkout_engage("HEAD", tmp_path)
     assert out == tmp_path
     assert (tmp_path / "engage" / "__init__.py").is_file()
-    assert (tmp_path / "engage" / "scenarios" / "paper.toml").is_file()  # package data too
+    assert (
+        tmp_path / "engage" / "world" / "scenarios" / "paper.toml"
+    ).is_file()  # package data too
     assert not (tmp_path / "tests").exists()
 
 

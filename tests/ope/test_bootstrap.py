@@ -8,10 +8,10 @@ import warnings
 import numpy as np
 import pytest
 
+from engage.analysis.intervals import Interval
 from engage.ope.bootstrap import (
     BootstrapWarning,
     DaySums,
-    Interval,
     day_bootstrap,
     day_bootstrap_from_sums,
     day_sums,
@@ -60,12 +60,12 @@ def test_point_estimates_are_the_estimators_on_all_trials():
     day, r, w, q = _days(np.random.default_rng(7))
     out = day_bootstrap(day, r, w, q, q, n_boot=200)
     assert list(out) == ["ips", "snips", "dr"]
-    assert out["ips"].value == pytest.approx(ips(r, w), rel=1e-12)
-    assert out["snips"].value == pytest.approx(snips(r, w), rel=1e-12)
-    assert out["dr"].value == pytest.approx(doubly_robust(r, w, q, q), rel=1e-12)
+    assert out["ips"].mean == pytest.approx(ips(r, w), rel=1e-12)
+    assert out["snips"].mean == pytest.approx(snips(r, w), rel=1e-12)
+    assert out["dr"].mean == pytest.approx(doubly_robust(r, w, q, q), rel=1e-12)
     for iv in out.values():
-        assert iv.ci_low < iv.value < iv.ci_high and iv.level == 0.95
-        assert iv.as_dict() == {"value": iv.value, "ci_low": iv.ci_low, "ci_high": iv.ci_high}
+        assert iv.low < iv.mean < iv.high and iv.level == 0.95
+        assert iv.as_json() == {"value": iv.mean, "ci_low": iv.low, "ci_high": iv.high}
 
 
 def test_a_resample_is_a_ratio_of_count_weighted_day_sums():
@@ -115,8 +115,8 @@ def test_the_order_of_trials_does_not_matter():
     b = day_bootstrap(day[p], r[p], w[p], q[p], q[p], n_boot=300, seed=3)
     for name in a:
         np.testing.assert_allclose(
-            [b[name].value, b[name].ci_low, b[name].ci_high],
-            [a[name].value, a[name].ci_low, a[name].ci_high],
+            [b[name].mean, b[name].low, b[name].high],
+            [a[name].mean, a[name].low, a[name].high],
             rtol=1e-12,
         )
 
@@ -136,34 +136,34 @@ def test_identical_days_give_a_zero_width_interval():
     w = np.tile([0.5, 1.0, 2.0], 8)
     out = day_bootstrap(day, r, w, estimators=("ips", "snips"), n_boot=100)
     for iv in out.values():
-        assert iv.ci_low == pytest.approx(iv.value, rel=1e-12)
-        assert iv.ci_high == pytest.approx(iv.value, rel=1e-12)
+        assert iv.low == pytest.approx(iv.mean, rel=1e-12)
+        assert iv.high == pytest.approx(iv.mean, rel=1e-12)
 
 
 def test_a_higher_level_gives_a_wider_interval():
     day, r, w, _ = _days(np.random.default_rng(13))
     narrow = day_bootstrap(day, r, w, estimators=("snips",), n_boot=500, level=0.5)["snips"]
     wide = day_bootstrap(day, r, w, estimators=("snips",), n_boot=500, level=0.99)["snips"]
-    assert wide.ci_low < narrow.ci_low < narrow.ci_high < wide.ci_high
+    assert wide.low < narrow.low < narrow.high < wide.high
     assert narrow.level == 0.5 and wide.level == 0.99
 
 
 def test_one_day_cannot_give_an_interval():
     with pytest.warns(BootstrapWarning, match="1 day cannot give an interval"):
         out = day_bootstrap([4, 4, 4], [1.0, 0.0, 1.0], [1.0, 2.0, 1.0], estimators=["ips"])
-    assert out["ips"].value == pytest.approx(2 / 3, rel=1e-12)  # (1 + 0 + 1) / 3
-    assert math.isnan(out["ips"].ci_low) and math.isnan(out["ips"].ci_high)
+    assert out["ips"].mean == pytest.approx(2 / 3, rel=1e-12)  # (1 + 0 + 1) / 3
+    assert math.isnan(out["ips"].low) and math.isnan(out["ips"].high)
     with pytest.warns(BootstrapWarning, match="0 days cannot give an interval"):
         empty = day_bootstrap([], [], [], estimators=["ips", "snips"])
-    assert all(math.isnan(v) for iv in empty.values() for v in iv.as_dict().values())
+    assert all(math.isnan(v) for iv in empty.values() for v in iv.as_json().values())
 
 
 def test_no_weight_anywhere_leaves_snips_undefined():
     day = np.repeat(np.arange(5), 2)
     with pytest.warns(BootstrapWarning, match="leave snips undefined"):
         out = day_bootstrap(day, np.ones(10), np.zeros(10), estimators=("ips", "snips"))
-    assert out["ips"] == Interval(0.0, 0.0, 0.0)
-    assert math.isnan(out["snips"].value) and math.isnan(out["snips"].ci_low)
+    assert out["ips"] == Interval(0.0, 0.0, 0.0, level=0.95)
+    assert math.isnan(out["snips"].mean) and math.isnan(out["snips"].low)
 
 
 def test_no_warning_with_several_days():
@@ -180,10 +180,10 @@ def test_no_warning_with_several_days():
         ({}, r"estimators: 'dr' needs the reward model; give q_logged and q_target"),
         ({"estimators": ("ips", "mean")}, r"estimators: 'mean' is not an estimator"),
         ({"estimators": ()}, r"estimators: is empty"),
-        ({"estimators": ("ips",), "n_boot": 0}, r"n_boot = 0 must be an integer >= 1"),
-        ({"estimators": ("ips",), "n_boot": 10.5}, r"n_boot = 10.5 must be an integer"),
-        ({"estimators": ("ips",), "level": 1.0}, r"level = 1.0 must lie strictly between"),
-        ({"estimators": ("ips",), "level": 0}, r"level = 0 must lie strictly between"),
+        ({"estimators": ("ips",), "n_boot": 0}, r"n_boot = 0: must be an integer >= 1"),
+        ({"estimators": ("ips",), "n_boot": 10.5}, r"n_boot = 10.5: must be an integer"),
+        ({"estimators": ("ips",), "level": 1.0}, r"level = 1.0: must be a number in \(0, 1\)"),
+        ({"estimators": ("ips",), "level": 0}, r"level = 0: must be a number in \(0, 1\)"),
     ],
 )
 def test_bad_options_raise_config_errors(kwargs, match):
@@ -232,7 +232,7 @@ def test_day_bootstrap_covers_the_true_mean_at_about_the_nominal_rate():
         day, r, w, q = _days(np.random.default_rng(1000 + k))
         out = day_bootstrap(day, r, w, q, q, n_boot=500, seed=k)
         for name, iv in out.items():
-            covered[name] += iv.ci_low <= TRUE_MEAN <= iv.ci_high
+            covered[name] += iv.low <= TRUE_MEAN <= iv.high
     for name, hits in covered.items():
         # A percentile interval from 30 clusters covers a little under 95%.
         assert 0.90 <= hits / N_SETS <= 0.99, (name, hits / N_SETS)
@@ -249,6 +249,6 @@ def test_a_trial_level_bootstrap_covers_far_less():
         low, high = np.percentile(wr[picks].mean(axis=1), [2.5, 97.5])
         covered_trials += low <= TRUE_MEAN <= high
         iv = day_bootstrap(day, r, w, estimators=("ips",), n_boot=200, seed=k)["ips"]
-        covered_days += iv.ci_low <= TRUE_MEAN <= iv.ci_high
+        covered_days += iv.low <= TRUE_MEAN <= iv.high
     assert covered_trials / N_SETS < 0.75
     assert covered_days / N_SETS - covered_trials / N_SETS > 0.25

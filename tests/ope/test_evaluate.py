@@ -22,8 +22,8 @@ def test_target_equal_to_the_logging_policy_gives_weights_one(random_log, paper_
     results = evaluate(random_log, paper_world, "random", 2, n_boot=200)
     for result in results:
         later = random_log[(random_log.day > 2) & (random_log.replicate == result.replicate)]
-        assert result.estimates["ips"].value == later.success.mean()
-        assert result.estimates["snips"].value == later.success.mean()
+        assert result.estimates["ips"].mean == later.success.mean()
+        assert result.estimates["snips"].mean == later.success.mean()
         assert result.ess == result.n_trials == len(later) and result.max_weight == 1.0
         assert result.zero_share == 0.0 and result.bandwidth is None and not result.warnings
 
@@ -57,7 +57,7 @@ def test_estimates_do_not_depend_on_the_order_of_evaluation_trials(mixed_log, pa
         [b] = evaluate(shuffled, paper_world, target, 2, **kwargs)
         assert a.bandwidth == b.bandwidth
         for name in ("ips", "snips", "dr"):
-            assert a.estimates[name].value == pytest.approx(b.estimates[name].value, rel=1e-9)
+            assert a.estimates[name].mean == pytest.approx(b.estimates[name].mean, rel=1e-9)
     del rng
 
 
@@ -69,7 +69,7 @@ def test_deterministic_targets_get_an_automatic_bandwidth(mixed_log, paper_world
     assert fixed.bandwidth == 0.2
     est = result.estimates
     for name in ("ips", "snips", "dr"):
-        assert est[name].ci_low <= est[name].value <= est[name].ci_high
+        assert est[name].low <= est[name].mean <= est[name].high
     as_json = result.as_dict()
     assert set(as_json) >= {"target", "n_trials", "ess", "ips", "snips", "dr", "warnings"}
     assert set(as_json["dr"]) == {"value", "ci_low", "ci_high"}
@@ -166,8 +166,8 @@ def test_a_mean_weight_far_from_one_warns(mixed_log, paper_world):
                       estimators="ips", bandwidth=0.2)  # fmt: skip
     [cut] = evaluate(mixed_log[keep], paper_world, "random", 2, n_boot=300, replicates=[0],
                      estimators="ips", bandwidth=0.2)  # fmt: skip
-    assert cut.mean_weight.ci_high < 1.0
-    assert full.mean_weight.ci_low <= 1.0 <= full.mean_weight.ci_high
+    assert cut.mean_weight.high < 1.0
+    assert full.mean_weight.low <= 1.0 <= full.mean_weight.high
     assert any("mean importance weight" in w for w in cut.warnings)
     assert not any("mean importance weight" in w for w in full.warnings)
     assert set(cut.as_dict()["mean_weight"]) == {"value", "ci_low", "ci_high"}
@@ -179,6 +179,6 @@ def test_another_world_four_positions_and_a_shorter_distance_range(other_mixed_l
     [result] = evaluate(data, other_scenario, "greedy", 2, n_boot=200, replicates=[1])
     truth = true_value(fit_target("greedy", other_scenario, data, 2, np.array([1])), 24)[0]
     for interval in result.estimates.values():
-        assert interval.ci_low <= interval.value <= interval.ci_high
-        assert abs(interval.value - truth) < 0.35
+        assert interval.low <= interval.mean <= interval.high
+        assert abs(interval.mean - truth) < 0.35
     assert 0.035 <= result.bandwidth <= 0.7  # the candidates on D = [0.5, 4]: |D| / 100 to |D| / 5

@@ -2,7 +2,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engage.analysis.summary import daily_rates, mean_interval, overall_rates
+from engage.analysis.intervals import mean_interval
+from engage.analysis.summary import daily_rates, overall_rates
 from engage.runs.simulation import LOG_COLUMNS, SimulationConfig, simulate
 from engage.strategies import OracleStrategy, RandomStrategy
 from engage.strategies.base import Decision
