@@ -44,6 +44,7 @@ from engage.analysis.time_constant import (
 )
 from engage.system.errors import InputDataError, LogFormatError
 from engage.system.randomness import stream
+from engage.system.validation import Integer, check
 from engage.world.baselines import random_expected
 from engage.world.scenario import Scenario
 
@@ -244,12 +245,8 @@ def replicate_day_matrix(
     _one_strategy(log_one_strategy, "replicate_day_matrix")
     _, days, rates, counts = _matrices(daily_rates(log_one_strategy))
     if last_day is not None:
-        if isinstance(last_day, bool) or not (isinstance(last_day, int | np.integer)
-                                              and last_day >= 4):  # fmt: skip
-            raise InputDataError(
-                f"last_day = {last_day!r}: must be an integer >= 4 (three parameters and a "
-                "degree of freedom)"
-            )
+        why = " (three parameters and a degree of freedom)"
+        check("last_day", last_day, Integer(4), error=InputDataError, why=why)
         keep = days <= last_day
         days, rates, counts = days[keep], rates[:, keep], counts[:, keep]
     return days, rates, counts

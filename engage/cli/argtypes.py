@@ -17,22 +17,96 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-__all__ = ["int_at_least", "scenario_option"]
+from engage.system.validation import PORT, Integer, Real
+
+__all__ = ["PORT_TYPE", "hours", "int_at_least", "integer", "number", "outcome", "scenario_option"]
+
+_ANY_INTEGER, _ANY_NUMBER = Integer(), Real()
 
 
-def int_at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse type: an integer ``>= minimum``, with a one-line error otherwise."""
+def integer(constraint: Integer = _ANY_INTEGER) -> Callable[[str], int]:
+    """An argparse type: an integer satisfying ``constraint``, a one-line error otherwise.
+
+    Example:
+        >>> integer(PORT)("70000")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: '70000': must be a port number in 0..65535
+    """
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{text!r}: must be an integer >= {minimum}")
-        return value
+        normal = constraint.normalise(value)
+        if normal is None:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {constraint.describe()}")
+        return normal
 
     return parse
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer ``>= minimum`` (``integer(Integer(minimum))``)."""
+    return integer(Integer(minimum))
+
+
+def number(constraint: Real = _ANY_NUMBER, example: str = "") -> Callable[[str], float]:
+    """An argparse type: a number satisfying ``constraint``, a one-line error otherwise.
+
+    Args:
+        constraint: What is valid.
+        example: Said after the rule in the message (``", e.g. 0.95"``).
+
+    Example:
+        >>> number(Real(0, closed="neither"))("0")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: '0': must be a positive number
+    """
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: must be {constraint.describe()}{example}"
+            ) from None
+        normal = constraint.normalise(value)
+        if normal is None:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {constraint.describe()}{example}")
+        return normal
+
+    return parse
+
+
+#: ``--port``: a TCP port (0: any free port).
+PORT_TYPE = integer(PORT)
+
+
+def hours(text: str) -> float:
+    """An argparse type: a time of day in hours (the world checks its own day later)."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a number (the time of day in hours, e.g. 9.5)"
+        ) from None
+
+
+#: What ``outcome`` reads: 1 or 0, true or false.
+OUTCOMES = {"1": True, "0": False, "true": True, "false": False}
+
+
+def outcome(text: str) -> bool:
+    """An argparse type: an approach's outcome, ``1`` (engaged) or ``0`` (did not)."""
+    value = OUTCOMES.get(text.strip().lower())
+    if value is None:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: must be 1 (engaged) or 0 (did not engage); true/false also accepted"
+        )
+    return value
 
 
 def scenario_option(text: str, option: str = "--scenario"):

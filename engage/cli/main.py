@@ -30,15 +30,16 @@ Example:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from engage.cli.argtypes import int_at_least, scenario_option
+from engage.cli.argtypes import PORT_TYPE, int_at_least, number, scenario_option
 from engage.system.errors import ConfigError, EngageError
+from engage.system.jsonio import dumps
+from engage.system.validation import Real
 
 __all__ = ["main"]
 
@@ -52,16 +53,7 @@ class _Parser(argparse.ArgumentParser):
 
 _positive_int = int_at_least(1)
 _non_negative_int = int_at_least(0)
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a positive number")
-    return value
+_positive_number = number(Real(0, closed="neither"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,10 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--days", type=_positive_int, default=60, help="simulated days (default 60)")
     p.add_argument("--replicates", type=_positive_int, default=1, help="independent robots")
     p.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
-    p.add_argument("--step-minutes", type=_positive_float, default=0.5, help="Delta t (min)")
+    p.add_argument("--step-minutes", type=_positive_number, default=0.5, help="Delta t (min)")
     p.add_argument(
         "--position-interval-minutes",
-        type=_positive_float,
+        type=_positive_number,
         default=None,
         help="minutes between position decisions (default: every step)",
     )
@@ -213,18 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("serve", help="serve a robot's learner over HTTP (and its operator page)")
     p.add_argument("folder", help="a robot state folder (engage robot init)")
     p.add_argument("--host", default="127.0.0.1", help="address (default 127.0.0.1)")
-    p.add_argument("--port", type=_port, default=8000, help="port (default 8000; 0: any free port)")
+    p.add_argument(
+        "--port", type=PORT_TYPE, default=8000, help="port (default 8000; 0: any free port)"
+    )
     return parser
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a port number in 0..65535")
-    return value
 
 
 def _learner_options(p: argparse.ArgumentParser) -> None:
@@ -274,7 +258,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         ],
     }
     if args.json:
-        print(json.dumps(info))
+        print(dumps(info))
     else:
         for key, value in info.items():
             print(f"{key:>26}: {value}")
@@ -324,12 +308,12 @@ def _cmd_study_verify(args: argparse.Namespace) -> int:
         report = verify_study(args.folder)
     except StudyIntegrityError as err:  # a damaged manifest: the check failed, not the usage
         if args.json:
-            print(json.dumps({"folder": args.folder, "ok": False, "error": str(err)}))
+            print(dumps({"folder": args.folder, "ok": False, "error": str(err)}))
         else:
             print(f"engage: verify failed: {err}", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(report.to_dict()))
+        print(dumps(report.to_dict()))
     else:
         print("\n".join(report.lines()))
     return 0 if report.ok else 1
@@ -374,7 +358,6 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 def _cmd_summary(args: argparse.Namespace) -> int:
-    import math
 
     from engage.analysis.summary import summarize_study
     from engage.runs.study import load_manifest, load_study
@@ -384,11 +367,7 @@ def _cmd_summary(args: argparse.Namespace) -> int:
     world = load_scenario(manifest["config"]["scenario"])
     summary = summarize_study(load_study(args.folder), world)
     if args.json:
-        clean = {
-            s: {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
-            for s, row in summary.items()
-        }
-        print(json.dumps(clean))
+        print(dumps(summary))
         return 0
     for strategy, row in summary.items():
         print(f"{strategy}:")
@@ -404,7 +383,6 @@ def _cmd_summary(args: argparse.Namespace) -> int:
 
 def _cmd_predict(args: argparse.Namespace) -> int:
     import dataclasses
-    import math
 
     import numpy as np
 
@@ -416,9 +394,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     world = scenario_option(args.scenario)
     if args.position > world.n_positions:
         raise ConfigError(f"--position {args.position}: valid positions are 1..{world.n_positions}")
-    lo, hi = world.time_bounds_h
-    if not (math.isfinite(args.time) and lo <= args.time <= hi):
-        raise ConfigError(f"--time {args.time}: must lie in the time domain [{lo}, {hi}] h")
+    world.check_time(args.time, name="--time")
     log = read_log(args.log, world.n_positions, world.time_bounds_h, world.distance_bounds_m)
     if args.replicate is not None and "replicate" in log.columns:
         if args.replicate not in set(log["replicate"]):
@@ -441,7 +417,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         "hyperparameters": dataclasses.asdict(surrogate.hyperparameters()[0][k]),
     }
     if args.json:
-        print(json.dumps(result))
+        print(dumps(result))
     else:
         best = int(np.argmax(result["mean"]))
         print(

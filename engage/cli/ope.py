@@ -20,37 +20,22 @@ error with exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
-import math
 
-from engage.cli.argtypes import int_at_least
+from engage.analysis.intervals import LEVEL
+from engage.cli.argtypes import int_at_least, number
 from engage.system.errors import ConfigError
+from engage.system.jsonio import dumps
+from engage.system.validation import Real
 
 __all__ = ["add_ope_parser", "run_ope"]
 
 
 def _bandwidth(text: str) -> float | str:
-    if text == "auto":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: must be 'auto' or a bandwidth in metres"
-        ) from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be 'auto' or a positive number (m)")
-    return value
+    return text if text == "auto" else _POSITIVE_METRES(text)
 
 
-def _level(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a number in (0, 1)") from None
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a number in (0, 1), e.g. 0.95")
-    return value
+_POSITIVE_METRES = number(Real(0, closed="neither", what="'auto' or a number (m)"))
+_LEVEL = number(LEVEL, example=", e.g. 0.95")
 
 
 def add_ope_parser(sub: argparse._SubParsersAction, label_help: str) -> None:
@@ -83,7 +68,7 @@ def add_ope_parser(sub: argparse._SubParsersAction, label_help: str) -> None:
     p.add_argument(
         "--boot", type=int_at_least(1), default=2000, help="day-bootstrap resamples (2000)"
     )
-    p.add_argument("--level", type=_level, default=0.95, help="interval coverage (default 0.95)")
+    p.add_argument("--level", type=_LEVEL, default=0.95, help="interval coverage (default 0.95)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="bootstrap seed (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -126,7 +111,7 @@ def run_ope(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     if args.json:
-        print(json.dumps(_finite(result.as_dict()), allow_nan=False))
+        print(dumps(result.as_dict()))
         return 0
     last = int(data.day.max())
     print(
@@ -148,14 +133,3 @@ def run_ope(args: argparse.Namespace) -> int:
     for warning in result.warnings:
         print(f"warning: {warning}")
     return 0
-
-
-def _finite(value: object) -> object:
-    """``value`` with every NaN or infinite float replaced by ``None`` (JSON ``null``)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

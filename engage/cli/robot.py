@@ -38,7 +38,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import warnings
 from collections.abc import Callable, Iterator
@@ -46,8 +45,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from engage.cli.argtypes import int_at_least
+from engage.cli.argtypes import hours, int_at_least, outcome
 from engage.system.errors import ConfigError, RequestError
+from engage.system.jsonio import dumps
 
 __all__ = ["add_robot_parser", "run_robot"]
 
@@ -60,29 +60,9 @@ _OPTIONS = {
     "decision_id": "--decision",
     "success": "--success",
 }
-#: ``--success`` values.
-_OUTCOMES = {"1": True, "0": False, "true": True, "false": False}
 
 
 # -- argument types -------------------------------------------------------------------------
-def _hours(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not a number (the time of day in hours, e.g. 9.5)"
-        ) from None
-
-
-def _outcome(text: str) -> bool:
-    value = _OUTCOMES.get(text.strip().lower())
-    if value is None:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: must be 1 (engaged) or 0 (did not engage); true/false also accepted"
-        )
-    return value
-
-
 # -- the parser -----------------------------------------------------------------------------
 def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     """Register ``engage robot`` and its sub-commands on ``engage``'s sub-parsers.
@@ -102,7 +82,7 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     )
     commands = robot.add_subparsers(dest="robot_command", required=True, metavar="COMMAND")
     day = {"type": int_at_least(1), "required": True, "metavar": "D", "help": "day, from 1"}
-    time = {"type": _hours, "required": True, "metavar": "H", "help": "time of day in hours"}
+    time = {"type": hours, "required": True, "metavar": "H", "help": "time of day in hours"}
     request_id = {
         "default": None,
         "metavar": "ID",
@@ -151,7 +131,7 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     p = command("outcome", "report an approach's outcome; the learner learns from it")
     p.add_argument("--decision", required=True, metavar="ID", help="approach id, app-NNNNNN")
     p.add_argument(
-        "--success", required=True, type=_outcome, metavar="0|1", help="1 engaged, 0 did not"
+        "--success", required=True, type=outcome, metavar="0|1", help="1 engaged, 0 did not"
     )
 
     p = command("abandon", "the person left before an outcome (logged, not learned)")
@@ -397,7 +377,7 @@ def _warnings_as_lines() -> Iterator[None]:
 
 
 def _print_json(value: dict[str, Any]) -> int:
-    print(json.dumps(value, allow_nan=False))
+    print(dumps(value))
     return 0
 
 

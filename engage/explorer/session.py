@@ -246,9 +246,7 @@ class Explorer:
         Returns:
             ``position`` (1-based), ``distance_m``, ``position_branch``, ``distance_branch``.
         """
-        lo, hi = self.world.time_bounds_h
-        if not lo <= time_h <= hi:
-            raise ConfigError(f"time_h = {time_h!r}: must lie in the day, [{lo}, {hi}] h")
+        self.world.check_time(time_h)
         learned = self.strategy_at(strategy, preset, day)
         u = np.full((1, learned.n_uniforms), 0.5)
         t = np.array([float(time_h)])

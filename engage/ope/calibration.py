@@ -22,8 +22,6 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +40,7 @@ from engage.runs.logs import write_log
 from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.registry import strategy_from_label
 from engage.system.errors import ConfigError
+from engage.system.files import json_digest
 from engage.world.scenario import Scenario
 
 __all__ = [
@@ -132,7 +131,7 @@ def _unit(scenario: Scenario, config: CalibrationConfig, logging: str) -> pd.Dat
 def _unit_path(folder: Path, scenario: Scenario, config: CalibrationConfig, logging: str) -> Path:
     """``<folder>/<logging>-<digest>.parquet``: the digest names the world and the settings."""
     settings = {**dataclasses.asdict(config), "logging": logging, "scenario": repr(scenario)}
-    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    digest = json_digest(settings)[:12]
     name = "".join(c if c.isalnum() or c in "-_" else "_" for c in logging)
     return folder / f"{name}-{digest}.parquet"
 

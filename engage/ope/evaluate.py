@@ -539,8 +539,8 @@ def evaluate_target(
         if not mean_weight.contains(1.0):
             warn.append(
                 f"the mean importance weight is {mean_weight.format('.2f', undefined=True)}, not 1 "
-                "as it is in expectation: the log has seen too little of what the target does, and IPS and DR "
-                "are off (SNIPS divides by the mean weight)"
+                "as it is in expectation: the log has seen too little of what the target does, and "
+                "IPS and DR are off (SNIPS divides by the mean weight)"
             )
         warn += _support(sub, weight, scenario.n_positions)
         results.append(

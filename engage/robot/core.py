@@ -36,21 +36,19 @@ from engage.runs.simulation import replicate_generators
 from engage.strategies.base import Strategy
 from engage.strategies.registry import strategy_from_label
 from engage.system.errors import RequestError
+from engage.system.jsonio import json_float
 from engage.system.threads import one_torch_thread
+from engage.system.validation import Integer, check
 from engage.world.scenario import Scenario
 
-__all__ = ["OVERRIDE_BRANCH", "RobotCore", "json_float", "position_answer"]
+__all__ = ["DAY", "OVERRIDE_BRANCH", "RobotCore", "position_answer"]
 
 #: ``position_branch`` of an approach at a position the operator chose instead of the suggestion.
 OVERRIDE_BRANCH = "override"
 #: Longest accepted ``request_id``.
 MAX_REQUEST_ID = 200
-
-
-def json_float(value: float) -> float | None:
-    """``value`` for a JSON answer: ``None`` where it is NaN or infinite (JSON has neither)."""
-    value = float(value)
-    return value if math.isfinite(value) else None
+#: What a request's ``day`` takes: days count from 1.
+DAY = Integer(1)
 
 
 class RobotCore:
@@ -294,9 +292,7 @@ class RobotCore:
             del self.requests[request_id]
 
     def _day(self, request: dict[str, Any]) -> int:
-        day = request["day"]
-        if isinstance(day, bool) or not isinstance(day, int) or day < 1:
-            raise RequestError(f"day = {day!r}: must be an integer >= 1", field="day")
+        day = check("day", request["day"], DAY, error=RequestError, field="day")
         if self.day is not None and day < self.day:
             raise RequestError(
                 f"day = {day}: goes backwards (the last request was on day {self.day})",
@@ -305,32 +301,20 @@ class RobotCore:
         return day
 
     def _time(self, request: dict[str, Any]) -> float:
-        time_h = request["time_h"]
-        lo, hi = self.scenario.time_bounds_h
-        if isinstance(time_h, bool) or not isinstance(time_h, int | float):
-            raise RequestError(
-                f"time_h = {time_h!r}: must be a number of hours in [{lo:g}, {hi:g}]",
-                field="time_h",
-            )
-        if not (math.isfinite(time_h) and lo <= time_h <= hi):
-            raise RequestError(
-                f"time_h = {time_h!r}: outside the scenario's day [{lo:g}, {hi:g}] h",
-                field="time_h",
-            )
-        return float(time_h)
+        return self.scenario.check_time(request["time_h"], error=RequestError, field="time_h")
 
     def _given_position(self, request: dict[str, Any]) -> int | None:
         position = request.get("position")
         if position is None:
             return None
-        n = self.scenario.n_positions
-        if isinstance(position, bool) or not isinstance(position, int) or not 1 <= position <= n:
-            raise RequestError(
-                f"position = {position!r}: must be an integer in 1..{n} (positions are numbered "
-                "from 1)",
-                field="position",
-            )
-        return position
+        return check(
+            "position",
+            position,
+            Integer(1, self.scenario.n_positions),
+            error=RequestError,
+            why=" (positions are numbered from 1)",
+            field="position",
+        )
 
     def _approach_record(self, request: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         decision_id = request["decision_id"]

@@ -86,11 +86,12 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException
 
 from engage.robot import page, views
-from engage.robot.core import MAX_REQUEST_ID
+from engage.robot.core import DAY, MAX_REQUEST_ID
 from engage.robot.learner import Learner
 from engage.runs.provenance import engage_version
 from engage.system.errors import ConfigError, RequestError, StateError
 from engage.system.threads import single_threaded
+from engage.system.validation import PORT, Integer, check
 
 __all__ = [
     "AbandonAnswer",
@@ -502,11 +503,12 @@ def _error(
 def _valid_values(learner: Learner) -> dict[str, str]:
     """What each field accepts, in words, for the messages of invalid requests."""
     scenario = learner.core.scenario
-    lo, hi = scenario.time_bounds_h
     return {
-        "day": "an integer >= 1",
-        "time_h": f"a number of hours in [{lo:g}, {hi:g}]",
-        "position": f"an integer in 1..{scenario.n_positions} (positions are numbered from 1)",
+        "day": DAY.describe(),
+        "time_h": scenario.time_rule,
+        "position": (
+            f"{Integer(1, scenario.n_positions).describe()} (positions are numbered from 1)"
+        ),
         "decision_id": "a string such as 'app-000002'",
         "success": "true or false",
         "request_id": f"a non-empty string of at most {MAX_REQUEST_ID} characters",
@@ -574,8 +576,7 @@ class _Server(uvicorn.Server):
 
 
 def _listen(host: str, port: int) -> socket.socket:
-    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
-        raise ConfigError(f"--port {port!r}: must be an integer in 0..65535")
+    check("--port", port, PORT)
     try:
         family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
         sock = socket.create_server((host, port), family=family)

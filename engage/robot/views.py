@@ -44,17 +44,17 @@ Example:
 from __future__ import annotations
 
 import copy
-import math
 from typing import Any
 
 import numpy as np
 from scipy.special import ndtr
 
-from engage.robot.core import json_float, position_answer
+from engage.robot.core import position_answer
 from engage.robot.learner import Learner
 from engage.strategies.grid import LearningStrategy
 from engage.surrogates.hilbert.bernoulli import BernoulliHilbertGP
 from engage.system.errors import RequestError
+from engage.system.jsonio import json_float
 from engage.system.validation import Integer, check
 
 __all__ = ["COUNT_COLUMNS", "Z_95", "current_time", "policy_through_day", "surface", "today"]
@@ -97,7 +97,10 @@ def surface(learner: Learner, time_h: float | None = None) -> dict[str, Any]:
         RequestError: ``time_h`` is not a number inside the scenario's day (field ``time_h``).
     """
     core = learner.core
-    t = current_time(learner) if time_h is None else _checked_time(learner, time_h)
+    scenario = learner.core.scenario
+    t = current_time(learner)
+    if time_h is not None:
+        t = scenario.check_time(time_h, error=RequestError, field="time_h")
     trials = _trials_per_position(learner)
     result: dict[str, Any] = {
         "time_h": t,
@@ -243,19 +246,6 @@ def _posterior(
         probability = ndtr(mean / np.sqrt(1.0 + var))
         return probability, std, ndtr(mean - Z_95 * std), ndtr(mean + Z_95 * std), "probit"
     return mean, std, mean - Z_95 * std, mean + Z_95 * std, "probability"
-
-
-def _checked_time(learner: Learner, time_h: Any) -> float:
-    lo, hi = learner.core.scenario.time_bounds_h
-    if isinstance(time_h, bool) or not isinstance(time_h, int | float):
-        raise RequestError(
-            f"time_h = {time_h!r}: must be a number of hours in [{lo:g}, {hi:g}]", field="time_h"
-        )
-    if not (math.isfinite(time_h) and lo <= time_h <= hi):
-        raise RequestError(
-            f"time_h = {time_h!r}: outside the scenario's day [{lo:g}, {hi:g}] h", field="time_h"
-        )
-    return float(time_h)
 
 
 def _no_model_reason(learner: Learner) -> str | None:

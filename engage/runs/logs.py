@@ -35,6 +35,7 @@ import pandas as pd
 
 from engage.system.errors import ConfigError, LogFormatError
 from engage.system.files import atomic_write
+from engage.system.validation import show
 
 __all__ = [
     "CATEGORICAL_COLUMNS",
@@ -220,7 +221,7 @@ def validate_log(
             row = int(np.argmax(bad))
             valid = f"a finite number in {list(bounds)}" if bounds else "a finite number"
             raise LogFormatError(
-                f"{label}: row {row}, column {column} = {_show(log[column].iloc[row])}: {valid}"
+                f"{label}: row {row}, column {column} = {show(log[column].iloc[row])}: {valid}"
             )
         out[column] = values
     positions = pd.to_numeric(out["position"], errors="coerce").to_numpy(dtype=float)
@@ -231,7 +232,7 @@ def validate_log(
         row = int(np.argmax(bad))
         valid = f"an integer in 1..{n_positions}" if n_positions else "an integer"
         raise LogFormatError(
-            f"{label}: row {row}, column position = {_show(log['position'].iloc[row])}: {valid}"
+            f"{label}: row {row}, column position = {show(log['position'].iloc[row])}: {valid}"
         )
     out["position"] = positions.astype(np.int64)
     success = out["success"]
@@ -241,18 +242,11 @@ def validate_log(
         if bad.any():
             row = int(np.argmax(bad))
             raise LogFormatError(
-                f"{label}: row {row}, column success = {_show(success.iloc[row])}: "
+                f"{label}: row {row}, column success = {show(success.iloc[row])}: "
                 "must be 0/1 or true/false"
             )
         out["success"] = mapped.astype(bool)
     return out
-
-
-def _show(value: object) -> str:
-    """``repr`` of a cell value, without NumPy's ``np.float64(...)`` wrapper."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    return repr(value)
 
 
 def _as_outcome(value: object) -> bool | None:

@@ -38,7 +38,6 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import time
 import warnings
@@ -73,6 +72,7 @@ from engage.system.errors import (
 from engage.system.files import (
     atomic_write,
     check_writable,
+    json_digest,
     remove_temporaries,
     sha256,
     storage_error,
@@ -224,8 +224,7 @@ class StudyConfig:
         path = Path(self.scenario)
         if path.is_file():
             identity["scenario_content"] = path.read_text()
-        text = json.dumps(identity, sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return json_digest(identity)[:16]
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,6 @@ be re-weighted for off-policy evaluation.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -34,6 +33,7 @@ from engage.strategies.laws import DistanceLaw, _mass, one_hot, truncated_normal
 from engage.surrogates.base import Surrogate
 from engage.surrogates.presets import LearnerConfig
 from engage.system.errors import ConfigError
+from engage.system.validation import PROBABILITY, Real, check
 from engage.world.scenario import Scenario
 
 __all__ = [
@@ -89,19 +89,14 @@ class MixedPolicy:
         ):
             lo, hi = self.probabilities(decision)
             for name, value in ((mean_name, lo), (ci_name, hi)):
-                if isinstance(value, bool) or not (
-                    isinstance(value, int | float) and 0.0 <= value <= 1.0
-                ):
-                    raise ConfigError(f"{name} = {value!r}: must be a probability in [0, 1]")
+                check(name, value, PROBABILITY)
             if lo > hi:
                 raise ConfigError(
                     f"{mean_name} = {lo!r} > {ci_name} = {hi!r}: P_ci is cumulative, so it "
                     f"must be >= P_mean (Table I: 0.8 and 0.9)"
                 )
-        if not (math.isfinite(self.sigma_d2) and self.sigma_d2 > 0):
-            raise ConfigError(f"sigma_d2 = {self.sigma_d2!r}: must be a positive variance (m^2)")
-        if not (math.isfinite(self.z) and self.z >= 0):
-            raise ConfigError(f"z = {self.z!r}: must be a finite number >= 0 (1.96 for 95%)")
+        check("sigma_d2", self.sigma_d2, Real(0, closed="neither"), why=" (a variance, m^2)")
+        check("z", self.z, Real(0), why=" (1.96 for 95%)")
 
     def probabilities(self, decision: DecisionKind) -> tuple[float, float]:
         """``(P_mean, P_ci)`` of the ``"position"`` (Eq. 9) or ``"distance"`` (Eq. 12) rule."""
@@ -394,11 +389,7 @@ class DecayingMixedStrategy(PaperMixedStrategy):
 
     def _check_schedule(self) -> None:
         for name in ("n_half", "power"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (
-                isinstance(value, int | float) and math.isfinite(value) and value > 0
-            ):
-                raise ConfigError(f"{name} = {value!r}: must be a positive number")
+            check(name, getattr(self, name), Real(0, closed="neither"))
 
     def start(self, scenario: Scenario, n_replicates: int) -> None:
         """Validate the schedule (raising :class:`ConfigError`), then reset."""

@@ -33,7 +33,7 @@ from engage.strategies.laws import DistanceLaw, one_hot
 from engage.surrogates.base import Surrogate
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.presets import LearnerConfig
-from engage.system.errors import ConfigError
+from engage.system.validation import AnyOf, OneOf, Real, check
 from engage.world.scenario import Scenario
 
 __all__ = ["PAPER_BETA", "UCBStrategy", "srinivas_beta"]
@@ -133,18 +133,9 @@ class UCBStrategy(LearningStrategy):
         self._check()
 
     def _check(self) -> None:
-        if isinstance(self.beta, str):
-            if self.beta != "srinivas":
-                raise ConfigError(f"beta = {self.beta!r}: must be a number >= 0 or 'srinivas'")
-            if not (isinstance(self.delta, int | float) and 0 < self.delta < 1):
-                raise ConfigError(f"delta = {self.delta!r}: must lie in (0, 1)")
-        elif not (
-            isinstance(self.beta, int | float)
-            and not isinstance(self.beta, bool)
-            and math.isfinite(self.beta)
-            and self.beta >= 0
-        ):
-            raise ConfigError(f"beta = {self.beta!r}: must be a number >= 0 or 'srinivas'")
+        check("beta", self.beta, AnyOf(Real(0), OneOf("srinivas")))
+        if self.beta == "srinivas":
+            check("delta", self.delta, Real(0, 1, closed="neither"))
 
     def start(self, scenario: Scenario, n_replicates: int) -> None:
         """Validate ``beta`` and ``delta`` (raising :class:`ConfigError`); reset the surrogate."""

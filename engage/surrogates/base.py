@@ -50,6 +50,7 @@ from engage.surrogates.hyperparameters import (
     PAPER_HYPERPARAMETERS,
     GPHyperparameters,
 )
+from engage.system.validation import Integer, Pair, Real, check
 
 __all__ = [
     "HYPERPARAMETER_FIELDS",
@@ -213,10 +214,10 @@ class CheckedSurrogate(Surrogate):
             ConfigError: A count is not a positive integer, a domain is not a finite
                 ``lower < upper``, or the initial hyperparameters are invalid for the engine.
         """
-        n_rep = checks.check_count("n_replicates", n_replicates)
-        n_pos = checks.check_count("n_positions", n_positions)
-        time_bounds = checks.check_interval("time_bounds_h", time_bounds_h)
-        distance_bounds = checks.check_interval("distance_bounds_m", distance_bounds_m)
+        n_rep = check("n_replicates", n_replicates, Integer(1))
+        n_pos = check("n_positions", n_positions, Integer(1))
+        time_bounds = check("time_bounds_h", time_bounds_h, Pair(Real()))
+        distance_bounds = check("distance_bounds_m", distance_bounds_m, Pair(Real()))
         checks.check_hyperparameters(
             self.initial_hyperparameters, "initial_hyperparameters", self.hyperparameter_rule
         )

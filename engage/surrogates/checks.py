@@ -1,6 +1,8 @@
 """Input checks shared by every engine: one error contract for data and configuration.
 
-Use these functions at every public entry point of a surrogate (they are called by
+Counts, domains and other single arguments are checked by :func:`engage.system.validation.check`;
+these functions check what is particular to a surrogate's data. Use them at every public entry
+point of a surrogate (they are called by
 :class:`~engage.surrogates.base.CheckedSurrogate`, so an engine gets them by deriving from it).
 Each raises one of engage's own errors, both ``ValueError`` subclasses:
 
@@ -15,10 +17,10 @@ a call costs a few NumPy passes over its arrays, whatever the number of replicat
 
 Example:
     >>> import numpy as np
-    >>> check_count("n_replicates", 0)
+    >>> check_correlation(1.5)
     Traceback (most recent call last):
     ...
-    engage.system.errors.ConfigError: n_replicates = 0 must be a positive integer
+    engage.system.errors.ConfigError: position_correlation = 1.5: must be a number in [0, 1] ...
     >>> trials = check_trials(
     ...     np.array([0, 1]), np.array([1.0, 2.0]), np.array([0.5, 1.5]), np.array([1.0, 0.0]),
     ...     np.array([True, False]), 2, 2, (0.0, 12.0), (0.0, 5.0))
@@ -29,8 +31,6 @@ Example:
 from __future__ import annotations
 
 import math
-import numbers
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from engage.surrogates.hyperparameters import HYPERPARAMETER_FIELDS, GPHyperparameters
 from engage.system.errors import ConfigError, InputDataError
+from engage.system.validation import Real, check, show
 
 __all__ = [
     "EXACT_RULE",
@@ -47,44 +48,20 @@ __all__ = [
     "HyperparameterRule",
     "Trials",
     "check_correlation",
-    "check_count",
     "check_grid",
     "check_hyperparameter_grid",
     "check_hyperparameter_rows",
     "check_hyperparameters",
-    "check_interval",
     "check_model_index",
     "check_points",
     "check_trials",
-    "show",
 ]
 
 FloatArray = NDArray[np.float64]
 Bounds = tuple[float, float]
 
 
-def show(value: object) -> str:
-    """A value as a message shows it: ``nan``, ``12.5``, ``3`` (not ``np.float64(12.5)``).
-
-    Example:
-        >>> show(np.float64(12.5)), show(float("nan"))
-        ('12.5', 'nan')
-    """
-    return repr(value.item() if isinstance(value, np.generic) else value)
-
-
 # -- configuration ---------------------------------------------------------------------------
-
-
-def check_count(name: str, value: object) -> int:
-    """``value`` as an ``int`` if it is a positive integer, else :class:`ConfigError`."""
-    try:
-        ok = not isinstance(value, bool) and int(value) == value and value >= 1  # type: ignore[call-overload, operator]
-    except (TypeError, ValueError, OverflowError):
-        ok = False
-    if not ok:
-        raise ConfigError(f"{name} = {show(value)} must be a positive integer")
-    return int(value)  # type: ignore[call-overload]
 
 
 def check_correlation(value: object) -> float:
@@ -92,24 +69,12 @@ def check_correlation(value: object) -> float:
 
     The ``position_correlation`` ``rho`` of the shared model across positions.
     """
-    rho = float(value) if isinstance(value, numbers.Real) else math.nan
-    if isinstance(value, bool) or not 0.0 <= rho <= 1.0:
-        raise ConfigError(
-            f"position_correlation = {value!r} must be a number in [0, 1] "
-            "(0: independent positions, 1: position ignored)"
-        )
-    return rho
-
-
-def check_interval(name: str, bounds: Sequence[float]) -> Bounds:
-    """``bounds`` as a ``(lower, upper)`` float pair if finite with ``lower < upper``."""
-    try:
-        lower, upper = (float(b) for b in bounds)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} = {bounds!r} must be a pair (lower, upper) of numbers") from None
-    if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
-        raise ConfigError(f"{name} = ({lower!r}, {upper!r}) must be finite with lower < upper")
-    return lower, upper
+    return check(
+        "position_correlation",
+        value,
+        Real(0, 1),
+        why=" (0: independent positions, 1: position ignored)",
+    )
 
 
 @dataclass(frozen=True)

@@ -32,10 +32,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
@@ -51,6 +48,7 @@ from engage.surrogates.hilbert.bernoulli import (
 from engage.surrogates.hilbert.gaussian import HilbertGP
 from engage.surrogates.hilbert.sizing import PAPER_BASIS_SPEC, spec_for_bounds
 from engage.system.errors import ConfigError
+from engage.system.validation import Integer, Real, check
 
 __all__ = [
     "ENGINES",
@@ -160,12 +158,7 @@ def check_noise_variance(noise_variance: object, preset: str, likelihood: str) -
         ...
         engage.system.errors.ConfigError: noise_variance = 1.0 with preset 'fitted': ...: paper)
     """
-    if isinstance(noise_variance, bool) or not (
-        isinstance(noise_variance, int | float | np.integer | np.floating)
-        and math.isfinite(noise_variance)
-        and noise_variance > 0
-    ):
-        raise ConfigError(f"noise_variance = {noise_variance!r}: must be a finite number > 0")
+    check("noise_variance", noise_variance, Real(0, closed="neither"))
     if likelihood == "bernoulli":
         raise ConfigError(
             f"noise_variance = {noise_variance!r} with likelihood 'bernoulli': the probit "
@@ -275,18 +268,8 @@ class LearnerConfig:
                 )
         if self.noise_variance is not None:
             check_noise_variance(self.noise_variance, self.preset, self.likelihood)
-        if isinstance(self.min_trials_to_fit, bool) or not (
-            isinstance(self.min_trials_to_fit, int | np.integer) and self.min_trials_to_fit >= 0
-        ):
-            raise ConfigError(
-                f"min_trials_to_fit = {self.min_trials_to_fit!r}: must be an integer >= 0"
-            )
-        if isinstance(self.refit_every_days, bool) or not (
-            isinstance(self.refit_every_days, int | np.integer) and self.refit_every_days >= 1
-        ):
-            raise ConfigError(
-                f"refit_every_days = {self.refit_every_days!r}: must be an integer >= 1"
-            )
+        check("min_trials_to_fit", self.min_trials_to_fit, Integer(0))
+        check("refit_every_days", self.refit_every_days, Integer(1))
 
     def make_surrogate(self) -> Surrogate:
         """A fresh surrogate for this configuration."""

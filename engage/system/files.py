@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import json
 import os
 import stat
 import tempfile
@@ -38,6 +39,7 @@ __all__ = [
     "check_writable",
     "file_digest",
     "fsync_folder",
+    "json_digest",
     "remove_temporaries",
     "sha256",
     "storage_error",
@@ -50,6 +52,16 @@ TEMPORARY_SUFFIX = ".tmp"
 def sha256(data: bytes) -> str:
     """Hex SHA-256 of ``data``."""
     return hashlib.sha256(data).hexdigest()
+
+
+def json_digest(value: object) -> str:
+    """Hex SHA-256 of ``value``'s JSON with sorted keys: a digest of a configuration.
+
+    Example:
+        >>> json_digest({"b": 1, "a": [2, 3]}) == json_digest({"a": [2, 3], "b": 1})
+        True
+    """
+    return sha256(json.dumps(value, sort_keys=True).encode())
 
 
 def file_digest(path: str | Path, chunk_bytes: int = 1 << 20) -> tuple[int, str]:

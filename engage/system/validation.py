@@ -46,9 +46,12 @@ import numpy as np
 from engage.system.errors import ConfigError
 
 __all__ = [
+    "AnyOf",
     "Constraint",
     "Integer",
     "OneOf",
+    "PORT",
+    "PROBABILITY",
     "Pair",
     "Real",
     "check",
@@ -183,12 +186,14 @@ class Real:
             ``"neither"``.
         finite: Refuse ``nan`` and infinities (default); with ``False`` an unbounded end admits
             its infinity.
+        what: What the value is, for messages (``"a probability"``; default ``"a number"``).
     """
 
     low: float | None = None
     high: float | None = None
     closed: str = "both"
     finite: bool = True
+    what: str = "a number"
 
     def __post_init__(self) -> None:
         if self.closed not in _BRACKETS:
@@ -213,17 +218,17 @@ class Real:
 
     def describe(self) -> str:
         """``"a number in [0, 1]"``, ``"a positive number"``, ``"a finite number"``."""
-        low, high = self.low, self.high
+        low, high, what = self.low, self.high, self.what
         if low is not None and high is not None:
             opening, closing = _BRACKETS[self.closed]
-            return f"a number in {opening}{low:g}, {high:g}{closing}"
+            return f"{what} in {opening}{low:g}, {high:g}{closing}"
         if low == 0 and self.closed in ("neither", "right"):
-            return "a positive number"
+            return what.replace("a ", "a positive ", 1)
         if low is not None:
-            return f"a number {'>=' if self.closed in ('both', 'left') else '>'} {low:g}"
+            return f"{what} {'>=' if self.closed in ('both', 'left') else '>'} {low:g}"
         if high is not None:
-            return f"a number {'<=' if self.closed in ('both', 'right') else '<'} {high:g}"
-        return "a finite number" if self.finite else "a number"
+            return f"{what} {'<=' if self.closed in ('both', 'right') else '<'} {high:g}"
+        return what.replace("a ", "a finite ", 1) if self.finite else what
 
 
 @dataclass(frozen=True)
@@ -282,6 +287,39 @@ class OneOf:
     def describe(self) -> str:
         """``"one of 'expanded', 'percentile'"``."""
         return "one of " + ", ".join(repr(v) for v in self.values)
+
+
+@dataclass(frozen=True)
+class AnyOf:
+    """A value that satisfies one of several constraints (the first that takes it normalises it)."""
+
+    options: tuple[Any, ...]
+
+    def __init__(self, *options: Any) -> None:
+        object.__setattr__(self, "options", tuple(options))
+
+    def normalise(self, value: Any) -> Any:
+        """The first option's normal form of ``value``, or ``None``."""
+        for option in self.options:
+            normal = option.normalise(value)
+            if normal is not None:
+                return normal
+        return None
+
+    def describe(self) -> str:
+        """``"a number >= 0 or 'srinivas'"``."""
+        return " or ".join(
+            option.describe().removeprefix("one of ")
+            if isinstance(option, OneOf)
+            else option.describe()
+            for option in self.options
+        )
+
+
+#: A probability: a number in ``[0, 1]``.
+PROBABILITY = Real(0, 1, what="a probability")
+#: A TCP port (0: any free port).
+PORT = Integer(0, 65535, what="a port number")
 
 
 def check(

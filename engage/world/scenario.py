@@ -21,11 +21,16 @@ Example:
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from engage.system.errors import ConfigError
+from engage.system.validation import show
 
 __all__ = [
     "ArrivalProfile",
@@ -283,6 +288,51 @@ class Scenario:
     def max_probability(self) -> float:
         """The largest ground-truth success probability over all positions."""
         return max(p.model.max_probability for p in self.positions)
+
+    @property
+    def time_rule(self) -> str:
+        """What a time of day takes in this world, in words: ``a number of hours in [0, 12]``."""
+        lo, hi = self.time_bounds_h
+        return f"a number of hours in [{lo:g}, {hi:g}]"
+
+    def check_time(
+        self,
+        time_h: object,
+        name: str = "time_h",
+        error: type[Exception] = ConfigError,
+        **error_fields: object,
+    ) -> float:
+        """``time_h`` as a float if it is a time of this world's day, else ``error``.
+
+        The one time-of-day check of engage (a request, a view, a command's ``--time``).
+
+        Args:
+            time_h: The time given.
+            name: How the value is named in the message.
+            error: The exception to raise (``RequestError`` for a request).
+            **error_fields: Passed to ``error`` (``field="time_h"``).
+
+        Raises:
+            error: ``time_h = 'noon': must be a number of hours in [0, 12]``, or ``time_h = 12.5:
+                outside the scenario's day [0, 12] h (the time domain)``.
+
+        Example:
+            >>> from engage.world.scenario_file import load_scenario
+            >>> load_scenario("paper").check_time(13.0)  # doctest: +ELLIPSIS
+            Traceback (most recent call last):
+            ...
+            engage.system.errors.ConfigError: time_h = 13.0: outside the scenario's day [0, 12] ...
+        """
+        lo, hi = self.time_bounds_h
+        if not isinstance(time_h, numbers.Real) or isinstance(time_h, bool | np.bool_):
+            raise error(f"{name} = {show(time_h)}: must be {self.time_rule}", **error_fields)
+        if not (math.isfinite(time_h) and lo <= time_h <= hi):
+            raise error(
+                f"{name} = {show(time_h)}: outside the scenario's day [{lo:g}, {hi:g}] h "
+                "(the time domain)",
+                **error_fields,
+            )
+        return float(time_h)
 
     def probability(
         self, position_index: ArrayLike, time_h: ArrayLike, distance_m: ArrayLike

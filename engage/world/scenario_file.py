@@ -32,6 +32,7 @@ from typing import Any
 import tomllib
 
 from engage.system.errors import ConfigError
+from engage.system.validation import show
 from engage.world.scenario import ArrivalProfile, Bump, BumpModel, GridModel, Position, Scenario
 
 __all__ = [
@@ -289,7 +290,7 @@ class _Validator:
         self.label = label
 
     def fail(self, field: str, value: Any, valid: str) -> None:
-        raise ConfigError(f"{self.label}: {field} = {_show(value)}: {valid}")
+        raise ConfigError(f"{self.label}: {field} = {show(value)}: {valid}")
 
     def keys(
         self,
@@ -361,59 +362,6 @@ class _Validator:
         if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
             self.fail(field, list(xs), "strictly increasing values")
         return xs
-
-
-# -- messages -----------------------------------------------------------------------------------
-
-#: Integers with more digits than this are shown abbreviated in messages.
-_SHOWN_DIGITS = 20
-#: The longest value a message shows before cutting it with "…".
-_SHOWN_CHARS = 120
-
-
-def _show(value: Any) -> str:
-    """``value`` for a one-line message: its ``repr``, with huge integers and long values cut.
-
-    Example:
-        >>> _show(10**400), _show(-(10**25) - 7), _show([0.5, 2]), _show("high")
-        ('1000…000 (401 digits)', '-1000…007 (26 digits)', '[0.5, 2]', "'high'")
-    """
-    shown = _shown(value, depth=0)
-    return shown if len(shown) <= _SHOWN_CHARS else shown[: _SHOWN_CHARS - 1] + "…"
-
-
-def _shown(value: Any, depth: int) -> str:
-    if isinstance(value, int) and not isinstance(value, bool):
-        return _show_int(value)
-    if isinstance(value, Mapping | list | tuple):
-        if depth >= 3:
-            return "{…}" if isinstance(value, Mapping) else "[…]"
-        if isinstance(value, Mapping):
-            items = [f"{k!r}: {_shown(v, depth + 1)}" for k, v in list(value.items())[:8]]
-            more = ", …" if len(value) > 8 else ""
-            return "{" + ", ".join(items) + more + "}"
-        items = [_shown(v, depth + 1) for v in value[:8]]
-        more = ", …" if len(value) > 8 else ""
-        return "[" + ", ".join(items) + more + "]"
-    text = repr(value)
-    return text if len(text) <= _SHOWN_CHARS else text[: _SHOWN_CHARS - 1] + "…"
-
-
-def _show_int(value: int) -> str:
-    """An integer as it is, or ``1000…000 (401 digits)`` beyond :data:`_SHOWN_DIGITS` digits.
-
-    The digits are counted without converting the whole number to text, which Python refuses
-    beyond 4300 digits.
-    """
-    x = abs(value)
-    if x < 10**_SHOWN_DIGITS:
-        return str(value)
-    digits = int(x.bit_length() * math.log10(2))  # the count, or one less
-    if 10**digits <= x:
-        digits += 1
-    head = x // 10 ** (digits - 4)
-    sign = "-" if value < 0 else ""
-    return f"{sign}{head}…{x % 1000:03d} ({digits} digits)"
 
 
 # -- writing ------------------------------------------------------------------------------------
@@ -543,7 +491,7 @@ def _toml_string(text: str, field: str) -> str:
             out.append(f"\\u{code:04X}")
         elif 0xD800 <= code <= 0xDFFF:
             raise ConfigError(
-                f"{field} = {_show(text)}: holds a lone surrogate ({code:#x}), which TOML cannot "
+                f"{field} = {show(text)}: holds a lone surrogate ({code:#x}), which TOML cannot "
                 "write; valid: a string of Unicode characters"
             )
         else:

@@ -222,7 +222,7 @@ def test_parse_errors(label, message):
          "shared model keeps fixed hyperparameters (valid preset: paper); fitting its kernel is "
          "not implemented"),
         ("ucb:refit_every_days=0", "refit_every_days = 0: must be an integer >= 1"),
-        ("paper-mixed:noise_variance=0", "noise_variance = 0.0: must be a finite number > 0"),
+        ("paper-mixed:noise_variance=0", "noise_variance = 0.0: must be a positive number"),
         ("ucb:noise_variance=1", "noise_variance = 1.0 with preset 'fitted': that preset fits its "
          "noise by marginal likelihood (valid preset: paper)"),
         ("paper-mixed:likelihood=bernoulli,noise_variance=1", "noise_variance = 1.0 with "
@@ -232,11 +232,11 @@ def test_parse_errors(label, message):
         ("paper-mixed:p_mean=1.5", "p_mean = 1.5: must be a probability in [0, 1]"),
         ("paper-mixed:p_mean=0.95", "p_mean = 0.95 > p_ci = 0.9: P_ci is cumulative, so it must "
          "be >= P_mean (Table I: 0.8 and 0.9)"),
-        ("paper-mixed:sigma_d2=0", "sigma_d2 = 0.0: must be a positive variance (m^2)"),
+        ("paper-mixed:sigma_d2=0", "sigma_d2 = 0.0: must be a positive number (a variance, m^2)"),
         ("decaying-mixed:n_half=0", "n_half = 0.0: must be a positive number"),
         ("decaying-mixed:power=-1", "power = -1.0: must be a positive number"),
         ("ucb:beta=-1", "beta = -1.0: must be a number >= 0 or 'srinivas'"),
-        ("ucb:beta=srinivas,delta=1.5", "delta = 1.5: must lie in (0, 1)"),
+        ("ucb:beta=srinivas,delta=1.5", "delta = 1.5: must be a number in (0, 1)"),
     ],
 )  # fmt: skip
 def test_value_errors_at_build_name_the_label(label, message):

@@ -49,7 +49,7 @@ def test_make_surrogate_engines(engine, cls):
         ({"min_trials_to_fit": 2.5}, r"min_trials_to_fit = 2.5"),
         (
             {"preset": "paper", "engine": "exact", "position_correlation": 1.5},
-            r"position_correlation = 1.5 must be a number in \[0, 1\]",
+            r"position_correlation = 1.5: must be a number in \[0, 1\]",
         ),
         (
             {"preset": "paper", "engine": "fast", "position_correlation": 0.5},
@@ -91,7 +91,10 @@ def test_noise_variance_changes_the_posterior_as_a_dense_solve_says():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"preset": "paper", "noise_variance": 0.0}, r"noise_variance = 0.0: must be a finite"),
+        (
+            {"preset": "paper", "noise_variance": 0.0},
+            r"noise_variance = 0.0: must be a positive number",
+        ),
         ({"preset": "paper", "noise_variance": float("inf")}, r"noise_variance = inf"),
         ({"preset": "paper", "noise_variance": True}, r"noise_variance = True"),
         ({"preset": "fitted", "noise_variance": 1.0}, r"valid preset: paper"),

@@ -18,13 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
-from engage.surrogates.checks import EXACT_RULE, Trials, check_count
+from engage.surrogates.checks import EXACT_RULE, Trials
 from engage.surrogates.exact.cholesky import (
     CholeskyGP,
     NumericalWarning,
     append_trials,
     warn_jitter,
 )
+from engage.system.validation import Integer, check
 
 __all__ = ["ExactIncrementalGP", "NumericalWarning"]
 
@@ -90,7 +91,7 @@ class ExactIncrementalGP(CheckedSurrogate):
     # -- lifecycle -------------------------------------------------------------------------
     def _start(self) -> None:
         """Create ``n_replicates x n_positions`` empty models (the GP prior)."""
-        max_grids = check_count("max_cached_grids", self.max_cached_grids)
+        max_grids = check("max_cached_grids", self.max_cached_grids, Integer(1))
         self.models_ = [
             [CholeskyGP(self.initial_hyperparameters, max_grids) for _ in range(self.n_positions)]
             for _ in range(self.n_replicates)

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
-from engage.surrogates.checks import EXACT_RULE, Trials, check_correlation, check_count
+from engage.surrogates.checks import EXACT_RULE, Trials, check_correlation
 from engage.surrogates.exact.cholesky import (
     CholeskyGP,
     ExactGridCache,
@@ -31,6 +31,7 @@ from engage.surrogates.exact.cholesky import (
     warn_jitter,
 )
 from engage.system.errors import ConfigError
+from engage.system.validation import Integer, check
 
 __all__ = ["SharedPositionGP"]
 
@@ -287,7 +288,7 @@ class SharedPositionGP(CheckedSurrogate):
             ConfigError: if ``position_correlation`` is not in ``[0, 1]``.
         """
         rho = check_correlation(self.position_correlation)
-        max_grids = check_count("max_cached_grids", self.max_cached_grids)
+        max_grids = check("max_cached_grids", self.max_cached_grids, Integer(1))
         self.models_ = [
             _SharedGP(self.initial_hyperparameters, self.n_positions, rho, max_grids)
             for _ in range(self.n_replicates)

@@ -44,12 +44,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from engage.surrogates.bounds import DEFAULT_BOUNDS
 from engage.system.errors import ConfigError
+from engage.system.validation import Integer, Pair, Real, check
+
+#: What a range of lengthscales takes: ``0 < min <= max < inf``.
+LENGTHSCALE_RANGE = Pair(Real(0, closed="neither"), strict=False)
 
 __all__ = [
     "BOUNDARY_MARGIN",
@@ -114,13 +117,9 @@ class BasisConfig:
 
     def __post_init__(self) -> None:
         for name in ("m_time", "m_distance"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"BasisConfig.{name} = {value!r} must be a positive integer")
+            check(f"BasisConfig.{name}", getattr(self, name), Integer(1))
         for name in ("c_time", "c_distance"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 1.0):
-                raise ConfigError(f"BasisConfig.{name} = {value!r} must be a finite number > 1")
+            check(f"BasisConfig.{name}", getattr(self, name), Real(1, closed="neither"))
 
     @property
     def n_features(self) -> int:
@@ -190,12 +189,8 @@ def basis_for_lengthscales(
         ("time", time_bounds, min_lengthscale_t, max_lengthscale_t),
         ("distance", distance_bounds, min_lengthscale_d, max_lengthscale_d),
     ):
-        if not (math.isfinite(low) and math.isfinite(high) and high > low):
-            raise ConfigError(f"{name} bounds ({low}, {high}) must be finite with low < high")
-        if not (0.0 < lo <= hi and math.isfinite(hi)):
-            raise ConfigError(
-                f"{name} lengthscale range [{lo}, {hi}] must satisfy 0 < min <= max < inf"
-            )
+        check(f"{name} bounds", (low, high), Pair(Real()))
+        check(f"{name} lengthscale range", (lo, hi), LENGTHSCALE_RANGE)
         half = 0.5 * (high - low)
         big_l = max(half + boundary_margin * hi, 1.2 * half)
         m = math.ceil(round(2.0 * big_l * spectral_cutoff / (math.pi * lo), 9))

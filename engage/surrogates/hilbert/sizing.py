@@ -59,11 +59,13 @@ from dataclasses import dataclass
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.hilbert.basis import (
     BOUNDARY_MARGIN,
+    LENGTHSCALE_RANGE,
     PAPER_BASIS,
     SPECTRAL_CUTOFF,
     BasisConfig,
 )
 from engage.system.errors import ConfigError
+from engage.system.validation import Pair, Real, check
 
 __all__ = [
     "MAX_BASIS_FUNCTIONS",
@@ -179,10 +181,7 @@ class BasisSpec:
             ("time", time_lengthscales_h),
             ("distance", distance_lengthscales_m),
         ):
-            if not (0.0 < lo <= hi and math.isfinite(hi)):
-                raise ConfigError(
-                    f"{name} lengthscale range [{lo}, {hi}] must satisfy 0 < min <= max < inf"
-                )
+            check(f"{name} lengthscale range", (lo, hi), LENGTHSCALE_RANGE)
             specs.append(InputBasisSpec(boundary_margin * hi, spectral_cutoff / lo))
         (t0, t1), (d0, d1) = time_lengthscales_h, distance_lengthscales_m
         return cls(
@@ -206,11 +205,7 @@ class BasisSpec:
             ("time", time_bounds_h, self.time),
             ("distance", distance_bounds_m, self.distance),
         ):
-            low, high = float(low), float(high)
-            if not (math.isfinite(low) and math.isfinite(high) and high > low):
-                raise ConfigError(
-                    f"{_FIELDS[name]} = [{low}, {high}] must be finite with low < high"
-                )
+            low, high = check(_FIELDS[name], [float(low), float(high)], Pair(Real()))
             sizes[name] = spec.size(0.5 * (high - low))
         (m_t, c_t), (m_d, c_d) = sizes["time"], sizes["distance"]
         if m_t + m_d > self.max_features:
