@@ -1,7 +1,9 @@
 """What the paper reports: Table I and the headline numbers of Sec. IV, in one place.
 
 The report puts engage's measurements beside these values; nothing else in engage should type
-them. Each :class:`PaperValue` cites where in the paper it appears.
+them. Each :class:`PaperValue` cites where in the paper it appears. This module imports nothing:
+it stands below every package, so a strategy takes Eq. 8's ``1.96`` (:data:`Z_95`) from here as
+the report takes the Sec. IV numbers.
 
 Example:
     >>> PAPER_VALUES["random"].value
@@ -12,7 +14,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["PAPER_VALUES", "TABLE_I", "PaperValue"]
+__all__ = ["PAPER_VALUES", "TABLE_I", "Z_95", "PaperValue"]
+
+#: The ``1.96`` of Eqs 8 and 11: the paper's 95% bound is ``mean + 1.96 sqrt(var)``. engage
+#: uses it wherever a 95% band follows the paper (the mixed policy, UCB's default ``beta``, the
+#: operator page's bands, ``engage predict``, the Wilson intervals of the OPE calibration);
+#: intervals computed from a level take ``engage.analysis.intervals.normal_quantile`` instead.
+Z_95 = 1.96
 
 
 @dataclass(frozen=True)

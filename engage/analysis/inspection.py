@@ -21,14 +21,15 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from engage.analysis.intervals import normal_quantile
 from engage.runs.logs import validate_log
 from engage.surrogates import Surrogate
 from engage.world.scenario import Scenario
 
 __all__ = ["decisions_through_day", "posterior_grid", "surrogate_from_log"]
 
-#: 95% two-sided normal quantile (the paper's "95% C.I.", Eq. 8).
-Z95 = 1.959963984540054
+#: 95% two-sided normal quantile (the band of the posterior on the grid).
+Z95 = normal_quantile(0.95)
 
 
 def posterior_grid(

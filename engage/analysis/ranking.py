@@ -34,15 +34,20 @@ from tqdm.auto import tqdm
 from engage.analysis.intervals import format_interval, mean_interval
 from engage.analysis.reproduction import Comparison
 from engage.analysis.summary import daily_rates, expected_regret
-from engage.runs.study import StudyConfig, check_study_folder, load_manifest, load_study, run_study
+from engage.runs.study import (
+    StudyConfig,
+    check_study_folder,
+    load_manifest,
+    load_study,
+    run_world_study,
+)
 from engage.strategies import MixedPolicy
 from engage.system.errors import ConfigError
-from engage.system.files import atomic_write
 from engage.system.validation import Integer, check
 from engage.world.baselines import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.world.family import generate_worlds
 from engage.world.scenario import BumpModel, GridModel, Scenario
-from engage.world.scenario_file import load_scenario, scenario_to_toml
+from engage.world.scenario_file import load_scenario
 
 __all__ = [
     "EXPLOIT_SHARE", "FINAL_DAYS", "NEAR_CEILING", "PAIR_COLUMNS", "RANKING_COLUMNS",
@@ -284,11 +289,11 @@ def _collect(
     for world in tqdm(chosen, desc="worlds", unit="world", disable=not progress):
         path, study = folder.absolute() / WORLDS / f"{world.name}.toml", folder / world.name
         if run:
-            _write_world(path, world)
-            run_study(config.study_config(str(path)), study, workers=workers, progress=False)
+            config_ = config.study_config(str(path))
+            log = run_world_study(config_, world, path, study, workers, config.strategies)
         else:
             world = _check_study(config, path, study, world)
-        log = load_study(study, config.strategies)
+            log = load_study(study, config.strategies)
         log = log[log["replicate"] < config.n_replicates]  # a study extended beyond the config
         done = log.groupby("strategy", observed=False)["replicate"].nunique().to_dict()
         if min(done.values()) < config.n_replicates:
@@ -312,14 +317,6 @@ def _check_study(config: RankingConfig, path: Path, study: Path, world: Scenario
             "run run_world_ranking in another folder"
         )
     return written
-
-
-def _write_world(path: Path, world: Scenario) -> None:
-    """Write ``world``'s TOML to ``path`` unless the file already holds exactly that text."""
-    text = scenario_to_toml(world)
-    if not (path.is_file() and path.read_text() == text):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, text.encode())
 
 
 def _world_table(config: RankingConfig, world: Scenario, log: pd.DataFrame) -> pd.DataFrame:

@@ -43,14 +43,13 @@ from engage.analysis.resampling import percentile_interval, resample_indices
 from engage.analysis.summary import replicate_day_matrix, summarize_study, time_constant_interval
 from engage.analysis.time_constant import per_replicate_time_constants
 from engage.paper import PAPER_VALUES
-from engage.runs.study import StudyConfig, load_study, run_study
+from engage.runs.study import StudyConfig, load_study, run_study, run_world_study
 from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
 from engage.system.errors import ConfigError
-from engage.system.files import atomic_write
 from engage.system.randomness import as_generator
 from engage.world.baselines import arrivals_per_day_expected, optimal_expected, random_expected
 from engage.world.scenario import BumpModel, Scenario
-from engage.world.scenario_file import load_scenario, scenario_to_toml
+from engage.world.scenario_file import load_scenario
 
 __all__ = [
     "READINGS",
@@ -375,27 +374,27 @@ def run_sensitivity(
         first = group[0]
         bar.set_postfix_str(name)
         world = reading_world(first, base)
-        source: str | Path
-        if world is base and not isinstance(scenario, Scenario):
-            source = scenario
-        else:
-            source = folder / "worlds" / f"{name}.toml"
-            source.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(source, scenario_to_toml(world).encode())
+        named = world is base and not isinstance(
+            scenario, Scenario
+        )  # the world as the user named it
+        world_file = folder / "worlds" / f"{name}.toml"
         config = StudyConfig(
             strategies=(first.strategy_label,),
             n_replicates=n_replicates,
             n_days=n_days,
             seed=seed,
-            scenario=str(source),
+            scenario=str(scenario if named else world_file),
             preset="paper",
             engine=engine,
             step_minutes=first.step_minutes,
             position_interval_minutes=first.position_interval_minutes,
             block_size=block_size,
         )
-        run_study(config, folder / name, workers=workers, progress=False)
-        log = load_study(folder / name)
+        if named:
+            run_study(config, folder / name, workers=workers, progress=False)
+            log = load_study(folder / name)
+        else:
+            log = run_world_study(config, world, world_file, folder / name, workers)
         exact = {
             "random": random_expected(world),
             "optimal": optimal_expected(world),

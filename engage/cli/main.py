@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from engage.cli.argtypes import PORT_TYPE, int_at_least, number, scenario_option
+from engage.paper import Z_95
 from engage.system.errors import ConfigError, EngageError
 from engage.system.jsonio import dumps
 from engage.system.validation import Real
@@ -423,7 +424,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         print(
             f"position {args.position} at {args.time:g} h ({result['n_observations']} trials): "
             f"best distance {grid[best]:.2f} m, mean {result['mean'][best]:.3f} "
-            f"± {1.96 * result['std'][best]:.3f} (95%)"
+            f"± {Z_95 * result['std'][best]:.3f} (95%)"
         )
     return 0
 

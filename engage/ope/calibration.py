@@ -36,6 +36,7 @@ from engage.ope.logdata import ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
 from engage.ope.targets import FrozenTarget, fit_target
 from engage.ope.truth import TIME_PANELS, smoothed_value, true_value
+from engage.paper import Z_95
 from engage.runs.logs import write_log
 from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies.registry import strategy_from_label
@@ -179,7 +180,7 @@ def calibration_runs(
     return pd.concat([done[lg] for lg in config.logging], ignore_index=True)
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
     """The Wilson score interval of a binomial proportion.
 
     Example:

@@ -64,7 +64,7 @@ from engage.ope.truth import distance_rule
 from engage.strategies.laws import DistanceLaw
 from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
-from engage.system.validation import check
+from engage.system.validation import AnyOf, OneOf, Real, check
 from engage.world.scenario import Scenario
 
 __all__ = [
@@ -381,15 +381,13 @@ def _auto_bandwidth(
 
 
 _TRIAL_FIELDS = tuple(TrialTerms.__dataclass_fields__)
+#: What ``bandwidth`` takes: ``"auto"`` (the plug-in choice) or a positive width in metres.
+BANDWIDTH = AnyOf(OneOf("auto"), Real(0, closed="neither", what="a width (m)"))
 
 
 def _check_smoothing(bandwidth: float | str, kernel: str) -> None:
-    if kernel not in KERNELS:
-        raise ConfigError(f"kernel = {kernel!r}: must be one of {', '.join(KERNELS)}")
-    if bandwidth != "auto" and not (
-        isinstance(bandwidth, int | float) and not isinstance(bandwidth, bool) and bandwidth > 0
-    ):
-        raise ConfigError(f"bandwidth = {bandwidth!r}: must be 'auto' or a positive number (m)")
+    check("kernel", kernel, OneOf(*KERNELS))
+    check("bandwidth", bandwidth, BANDWIDTH)
 
 
 def evaluate(

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
+from engage.paper import Z_95
 from engage.robot.core import position_answer
 from engage.robot.learner import Learner
 from engage.strategies.grid import LearningStrategy
@@ -57,10 +58,8 @@ from engage.system.errors import RequestError
 from engage.system.jsonio import json_float
 from engage.system.validation import Integer, check
 
-__all__ = ["COUNT_COLUMNS", "Z_95", "current_time", "policy_through_day", "surface", "today"]
+__all__ = ["COUNT_COLUMNS", "current_time", "policy_through_day", "surface", "today"]
 
-#: The half-width of the 95% band in standard deviations (the paper's ``z``, Eqs 8 and 11).
-Z_95 = 1.96
 #: The counts :func:`today` gives per position, in order.
 COUNT_COLUMNS = ("approaches", "successes", "failures", "abandoned", "pending")
 

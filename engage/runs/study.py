@@ -79,6 +79,8 @@ from engage.system.files import (
 )
 from engage.system.interrupts import Interrupt, ignore_interrupts, stop_on_signals
 from engage.system.validation import Integer, check
+from engage.world.scenario import Scenario
+from engage.world.scenario_file import save_scenario
 
 __all__ = [
     "EXACT_BLOCK_SIZE",
@@ -94,6 +96,7 @@ __all__ = [
     "plan_units",
     "run_study",
     "run_unit",
+    "run_world_study",
     "verify_study",
 ]
 
@@ -656,6 +659,38 @@ def _run(
     ]
     write_manifest(folder, manifest)
     return result
+
+
+def run_world_study(
+    config: StudyConfig,
+    world: Scenario,
+    world_file: str | Path,
+    folder: str | Path,
+    workers: int = 1,
+    strategies: Sequence[str] | None = None,
+) -> pd.DataFrame:
+    """One study in a world given in code: the world written to a file, the study run, its log.
+
+    ``world`` is saved to ``world_file`` (:func:`~engage.world.scenario_file.save_scenario`:
+    unchanged if it already holds it), ``config`` runs with that file as its scenario into
+    ``folder`` (resuming what is done), and the trials are loaded. The sensitivity study (one
+    study per reading's world) and the ranking across worlds (one per world) run through it.
+
+    Args:
+        config: The study; its ``scenario`` is replaced by ``world_file``.
+        world: The world.
+        world_file: Where the world's TOML goes; the study's identity records this path as
+            given, so give the same one to resume.
+        folder: The study folder.
+        workers: Local worker processes.
+        strategies: Load only these strategies (default: all).
+
+    Returns:
+        :func:`load_study` of the folder.
+    """
+    path = save_scenario(world, world_file)
+    run_study(dataclasses.replace(config, scenario=str(path)), folder, workers, progress=False)
+    return load_study(folder, strategies)
 
 
 def load_manifest(folder: str | Path) -> dict:

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr, ndtri
 
+from engage.paper import Z_95
 from engage.strategies.base import DISTANCE_COLUMNS, POSITION_COLUMNS, Decision
 from engage.strategies.grid import (
     DEFAULT_GRID_POINTS,
@@ -80,7 +81,7 @@ class MixedPolicy:
     p_mean_d: float | None = None
     p_ci_d: float | None = None
     sigma_d2: float = 0.25
-    z: float = 1.96
+    z: float = Z_95
 
     def __post_init__(self) -> None:
         for decision, mean_name, ci_name in (

@@ -22,6 +22,7 @@ import torch
 from botorch.acquisition.analytic import UpperConfidenceBound
 from numpy.typing import ArrayLike, NDArray
 
+from engage.paper import Z_95
 from engage.strategies.base import Decision
 from engage.strategies.grid import (
     DEFAULT_GRID_POINTS,
@@ -39,7 +40,7 @@ from engage.world.scenario import Scenario
 __all__ = ["PAPER_BETA", "UCBStrategy", "srinivas_beta"]
 
 #: ``beta`` of the paper's 95% bound: BoTorch's UCB is ``mean + sqrt(beta) sd``, so ``1.96^2``.
-PAPER_BETA = 1.96**2
+PAPER_BETA = Z_95**2
 
 
 def srinivas_beta(n_candidates: int, t: ArrayLike, delta: float = 0.1) -> NDArray[np.float64]:

@@ -238,10 +238,12 @@ class Pair:
     Args:
         element: The constraint of each member (default: any finite number).
         strict: ``low < high`` (default); ``False`` allows ``low == high``.
+        ordered: The members are a range (default); ``False``: any two valid members (a shape).
     """
 
     element: Integer | Real = Real()
     strict: bool = True
+    ordered: bool = True
 
     def normalise(self, value: Any) -> tuple[Any, Any] | None:
         """``(low, high)`` with each member normalised, if valid, else ``None``."""
@@ -252,7 +254,7 @@ class Pair:
         low, high = (self.element.normalise(v) for v in value)
         if low is None or high is None:
             return None
-        if high < low or (self.strict and high == low):
+        if self.ordered and (high < low or (self.strict and high == low)):
             return None
         return low, high
 
@@ -264,6 +266,8 @@ class Pair:
                 kind = kind[len(article) :]
                 break
         kind = kind.replace("integer", "integers", 1).replace("number", "numbers", 1)
+        if not self.ordered:
+            return f"a pair of {kind}"
         order = "low < high" if self.strict else "low <= high"
         return f"a pair (low, high) of {kind} with {order}"
 

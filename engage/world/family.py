@@ -55,12 +55,12 @@ Example:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from engage.system.validation import PROBABILITY, Integer, Pair, Real, check
 from engage.world.scenario import Bump, BumpModel, Scenario
 from engage.world.scenario_file import parse_scenario
 
@@ -128,65 +128,36 @@ class WorldSpec:
 
     def __post_init__(self) -> None:
         """Check every range: ordered, finite and inside its bounds."""
-        _check_range("n_positions", self.n_positions, 1, integer=True)
-        _check_range("bumps_per_position", self.bumps_per_position, 1, integer=True)
-        _check_range("peak", self.peak, 0.0, high=1.0)
-        _check_range("time_width", self.time_width, 0.0, strict=True)
-        _check_range("distance_width", self.distance_width, 0.0, strict=True)
-        _check_range("grid_probability", (self.grid_probability,) * 2, 0.0, high=1.0)
-        _check_range("grid_noise", (self.grid_noise,) * 2, 0.0)
-        for value in self.grid_shape:
-            _check_range("grid_shape", (value, value), 2, integer=True)
-        if len(self.grid_shape) != 2:
-            raise ValueError(f"grid_shape = {self.grid_shape!r}: two integers (times, distances)")
-        _check_range("arrival_peaks", self.arrival_peaks, 1, integer=True)
-        _check_range("arrival_peak_height", self.arrival_peak_height, 0.0)
-        _check_range("arrival_peak_width", self.arrival_peak_width, 0.0, strict=True)
-        _check_range("arrival_knots", (self.arrival_knots,) * 2, 2, integer=True)
-        _check_range("arrivals_per_day", self.arrivals_per_day, 0.0, strict=True)
-        _check_range("rate_unit_s", (self.rate_unit_s,) * 2, 0.0, strict=True)
-        for name in ("time_bounds_h", "distance_bounds_m"):
-            low, high = getattr(self, name)
-            if not (math.isfinite(low) and math.isfinite(high) and low < high):
-                raise ValueError(f"{name} = {(low, high)!r}: an interval (low, high), low < high")
+        counts = Pair(Integer(1), strict=False)
+        ranges = {
+            "n_positions": counts,
+            "bumps_per_position": counts,
+            "peak": Pair(Real(0, 1), strict=False),
+            "time_width": _POSITIVE_RANGE,
+            "distance_width": _POSITIVE_RANGE,
+            "arrival_peaks": counts,
+            "arrival_peak_height": Pair(Real(0), strict=False),
+            "arrival_peak_width": _POSITIVE_RANGE,
+            "arrivals_per_day": _POSITIVE_RANGE,
+            "time_bounds_h": Pair(Real()),
+            "distance_bounds_m": Pair(Real()),
+        }
+        for name, constraint in ranges.items():
+            check(name, getattr(self, name), constraint, error=ValueError)
+        check("grid_probability", self.grid_probability, PROBABILITY, error=ValueError)
+        check("grid_noise", self.grid_noise, Real(0), error=ValueError)
+        check("grid_shape", self.grid_shape, Pair(Integer(2), ordered=False), error=ValueError)
+        check("arrival_knots", self.arrival_knots, Integer(2), error=ValueError)
+        check("rate_unit_s", self.rate_unit_s, Real(0, closed="neither"), error=ValueError)
         if self.day_length_h is not None:
-            _check_range("day_length_h", self.day_length_h, 0.0, strict=True)
+            check("day_length_h", self.day_length_h, _POSITIVE_RANGE, error=ValueError)
         if self.max_distance_m is not None:
-            _check_range("max_distance_m", self.max_distance_m, self.distance_bounds_m[0], True)
+            above = Pair(Real(self.distance_bounds_m[0], closed="neither"), strict=False)
+            check("max_distance_m", self.max_distance_m, above, error=ValueError)
 
 
-def _check_range(
-    name: str,
-    value: Any,
-    low: float,
-    strict: bool = False,
-    high: float | None = None,
-    integer: bool = False,
-) -> None:
-    """Raise ``ValueError`` unless ``value`` is an ordered pair inside ``[low, high]``.
-
-    ``strict`` excludes ``low`` itself; ``integer`` asks for integers (not booleans).
-    """
-    kind = "integers" if integer else "numbers"
-    bound = f"> {low}" if strict else f">= {low}"
-    if high is not None:
-        bound += f" and <= {high}"
-    valid = f"{name} = {value!r}: a range (low, high) of {kind}, low <= high, each {bound}"
-    try:
-        a, b = value
-    except (TypeError, ValueError):
-        raise ValueError(valid) from None
-    for x in (a, b):
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ValueError(valid)
-        if integer and not isinstance(x, int):
-            raise ValueError(valid)
-        if not math.isfinite(x) or x < low or (strict and x == low):
-            raise ValueError(valid)
-        if high is not None and x > high:
-            raise ValueError(valid)
-    if a > b:
-        raise ValueError(valid)
+#: A range ``(low, high)`` of positive numbers, ``low <= high``.
+_POSITIVE_RANGE = Pair(Real(0, closed="neither"), strict=False)
 
 
 def generate_world(seed: int, spec: WorldSpec | None = None) -> Scenario:
@@ -203,8 +174,7 @@ def generate_world(seed: int, spec: WorldSpec | None = None) -> Scenario:
     Raises:
         ValueError: ``seed`` is not a non-negative integer.
     """
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed = {seed!r}: a non-negative integer")
+    check("seed", seed, Integer(0), error=ValueError)
     spec = spec or WorldSpec()
     seed = int(seed)
     rng = np.random.default_rng(seed)
@@ -265,8 +235,7 @@ def generate_worlds(n: int, seed: int = 0, spec: WorldSpec | None = None) -> lis
     Raises:
         ValueError: ``n`` or ``seed`` is not a non-negative integer.
     """
-    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-        raise ValueError(f"n = {n!r}: a non-negative integer")
+    check("n", n, Integer(0), error=ValueError)
     return [generate_world(seed + i, spec) for i in range(n)]
 
 

@@ -32,6 +32,7 @@ from typing import Any
 import tomllib
 
 from engage.system.errors import ConfigError
+from engage.system.files import atomic_write
 from engage.system.validation import show
 from engage.world.scenario import ArrivalProfile, Bump, BumpModel, GridModel, Position, Scenario
 
@@ -40,6 +41,7 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
     "read_scenario_text",
+    "save_scenario",
     "scenario_from_text",
     "scenario_to_toml",
 ]
@@ -448,6 +450,27 @@ def scenario_to_toml(scenario: Scenario) -> str:
                 "file (valid: BumpModel or GridModel)"
             )
     return "\n".join(lines) + "\n"
+
+
+def save_scenario(scenario: Scenario, path: str | Path) -> Path:
+    """Write ``scenario`` to ``path`` as TOML, unless the file already holds exactly that text.
+
+    The write is atomic (:func:`engage.system.files.atomic_write`) and the folder is created;
+    a file that already holds the text is left as it is (its time stamps too), so a resumed
+    run that writes its worlds again changes nothing.
+
+    Returns:
+        ``path``, as a :class:`~pathlib.Path`.
+
+    Raises:
+        StorageError: The write was refused.
+    """
+    path = Path(path)
+    text = scenario_to_toml(scenario)
+    if not (path.is_file() and path.read_text(encoding="utf-8") == text):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, text.encode("utf-8"))
+    return path
 
 
 def _toml_float(value: float) -> str:
