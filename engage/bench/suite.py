@@ -55,15 +55,11 @@ def _write_figure(
     against: str | None,
 ) -> None:
     """Draw the whole studies (:func:`~engage.plots.bench.plot_study_comparison`) into ``path``."""
-    import io
-
+    from engage.plots import write_figure
     from engage.plots.bench import plot_study_comparison
-    from engage.system.files import atomic_write
 
     fig = plot_study_comparison(new, old, against=against, memory_target_gb=PEAK_MEMORY_TARGET_GB)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format=Path(path).suffix[1:], dpi=150)
-    atomic_write(path, buffer.getvalue())
+    write_figure(fig, path, dpi=150, tight=False)
 
 
 def main(

@@ -35,6 +35,7 @@ Example:
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -76,6 +77,7 @@ from engage.plots.style import (
     strategy_colour,
 )
 from engage.plots.world import plot_arrivals, plot_optimal_policy, plot_surfaces
+from engage.system.files import atomic_write
 from engage.system.paths import figures_dir
 
 __all__ = [
@@ -114,12 +116,33 @@ __all__ = [
     "plot_time_constant_by_reading",
     "position_colour",
     "save_figure",
+    "write_figure",
     "strategy_colour",
 ]
 
 
+def write_figure(fig: Figure, path: str | Path, dpi: int = 150, tight: bool = True) -> Path:
+    """Render ``fig`` in the format of ``path``'s suffix and write it atomically.
+
+    Args:
+        fig: The figure.
+        path: Where it goes (``.png``, ``.svg``, ``.pdf``).
+        dpi: Resolution of raster formats.
+        tight: Crop to the drawn area (``bbox_inches="tight"``).
+
+    Returns:
+        ``path``, as a :class:`~pathlib.Path`.
+
+    Raises:
+        StorageError: The write was refused (nothing is left behind).
+    """
+    path = Path(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=path.suffix[1:], dpi=dpi, bbox_inches="tight" if tight else None)
+    atomic_write(path, buffer.getvalue())
+    return path
+
+
 def save_figure(fig: Figure, name: str, dpi: int = 150) -> Path:
     """Write ``fig`` to ``reports/figures/<name>.png`` and return the path."""
-    path = figures_dir() / f"{name}.png"
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    return path
+    return write_figure(fig, figures_dir() / f"{name}.png", dpi=dpi)

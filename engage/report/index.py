@@ -18,6 +18,7 @@ from engage.report.deviations import DEVIATIONS
 from engage.report.html import write_index_html
 from engage.runs.provenance import run_provenance
 from engage.system.clock import utc_timestamp
+from engage.system.files import atomic_write
 from engage.system.paths import reports_dir
 
 __all__ = ["INDEX_TABLES", "RUNS_DIR", "build_index"]
@@ -112,7 +113,7 @@ def build_index(smoke: bool = False) -> Path:
     )
     lines.append("")
     path = root / "index.md"
-    path.write_text("\n".join(lines))
+    atomic_write(path, "\n".join(lines).encode("utf-8"))
     write_index_html(root)  # the same page, read offline in a browser
     return path
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from engage.report.index import RUNS_DIR, build_index
 from engage.system.clock import utc_timestamp
+from engage.system.files import atomic_write
 from engage.system.paths import project_root, reports_dir
 
 __all__ = ["SEQUENTIAL_GROUPS", "execute_notebook", "main"]
@@ -71,7 +72,7 @@ def execute_notebook(notebook: Path, smoke: bool = False) -> float:
         raise RuntimeError(f"notebook {notebook.name} failed: {type(err).__name__}: {err}") from err
     elapsed = time.perf_counter() - start
     body, _ = HTMLExporter().from_notebook_node(nbformat.read(output, as_version=4))
-    (html_dir / f"{notebook.stem}.html").write_text(body)
+    atomic_write(html_dir / f"{notebook.stem}.html", body.encode("utf-8"))
     runs_dir = reports_dir() / RUNS_DIR
     runs_dir.mkdir(exist_ok=True)
     record = {
@@ -79,7 +80,7 @@ def execute_notebook(notebook: Path, smoke: bool = False) -> float:
         "smoke": bool(smoke),
         "finished": utc_timestamp(),
     }
-    (runs_dir / f"{notebook.stem}.json").write_text(json.dumps(record, indent=2))
+    atomic_write(runs_dir / f"{notebook.stem}.json", json.dumps(record, indent=2).encode())
     return elapsed
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from engage.analysis.reproduction import Comparison
+from engage.system.files import atomic_write
 from engage.system.paths import tables_dir
 
 __all__ = ["record_comparison", "save_table"]
@@ -21,9 +22,9 @@ __all__ = ["record_comparison", "save_table"]
 def save_table(frame: pd.DataFrame, name: str, floatfmt: str = ".4g") -> Path:
     """Write ``frame`` to ``reports/tables/<name>.csv`` and ``.md``; returns the Markdown path."""
     folder = tables_dir()
-    frame.to_csv(folder / f"{name}.csv", index=False)
+    atomic_write(folder / f"{name}.csv", frame.to_csv(index=False).encode("utf-8"))
     path = folder / f"{name}.md"
-    path.write_text(frame.to_markdown(index=False, floatfmt=floatfmt) + "\n")
+    atomic_write(path, (frame.to_markdown(index=False, floatfmt=floatfmt) + "\n").encode("utf-8"))
     return path
 
 
@@ -31,5 +32,5 @@ def record_comparison(notebook: str, rows: Sequence[Comparison]) -> Path:
     """Save a notebook's rows of the "paper vs engage" table for :func:`build_index`."""
     frame = pd.DataFrame([r.__dict__ for r in rows], columns=list(Comparison.__dataclass_fields__))
     path = tables_dir() / f"comparison-{notebook}.csv"
-    frame.to_csv(path, index=False)
+    atomic_write(path, frame.to_csv(index=False).encode("utf-8"))
     return path

@@ -29,7 +29,6 @@ Example:
 from __future__ import annotations
 
 import json
-import os
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +36,7 @@ from typing import Any
 
 from engage.system.clock import utc_timestamp
 from engage.system.errors import StateError
-from engage.system.files import fsync_folder
+from engage.system.files import AppendOnlyFile, atomic_write, truncate_file
 
 __all__ = ["EventLog", "LogContents", "canonical_json", "checksum"]
 
@@ -77,7 +76,7 @@ class EventLog:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self._fd: int | None = None
+        self._file = AppendOnlyFile(self.path)
 
     def append(self, record: dict[str, Any]) -> int:
         """Write ``record`` (plus ``at`` and ``crc32``) as one line, flush and fsync it.
@@ -93,18 +92,7 @@ class EventLog:
         record["crc32"] = checksum(record)
         line = (canonical_json(record) + "\n").encode()
         try:
-            if self._fd is None:
-                self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-                fsync_folder(self.path.parent)
-            start = os.lseek(self._fd, 0, os.SEEK_END)
-            try:
-                written = os.write(self._fd, line)
-                if written != len(line):
-                    raise OSError(f"short write ({written} of {len(line)} bytes)")
-                os.fsync(self._fd)
-            except OSError:
-                os.ftruncate(self._fd, start)  # take back a partial line
-                raise
+            self._file.append(line)
         except OSError as err:
             raise StateError(
                 f"{self.path}: could not append event {record.get('seq')}: {err}"
@@ -113,9 +101,7 @@ class EventLog:
 
     def close(self) -> None:
         """Close the file descriptor (appending reopens it)."""
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        self._file.close()
 
     def read(self) -> LogContents:
         """Read and verify every line.
@@ -165,9 +151,6 @@ class EventLog:
             f.seek(contents.good_bytes)
             fragment = f.read()
         aside = self.path.with_name(f"events.torn-{contents.good_bytes}.jsonl")
-        aside.write_bytes(fragment)
-        with open(self.path, "r+b") as f:
-            f.truncate(contents.good_bytes)
-            os.fsync(f.fileno())
-        fsync_folder(self.path.parent)
+        atomic_write(aside, fragment)
+        truncate_file(self.path, contents.good_bytes)
         return aside

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from engage.system.errors import StateError
-from engage.system.files import atomic_write, fsync_folder, sha256
+from engage.system.files import atomic_write, replace_folder, sha256, write_new_file
 
 __all__ = [
     "FORMAT",
@@ -183,15 +183,8 @@ def write_snapshot(
             "tree": tree,
         }
         for name, payload in (("arrays.npz", data), ("meta.json", _sealed(meta))):
-            with open(tmp / name, "wb") as f:
-                f.write(payload)
-                f.flush()
-                os.fsync(f.fileno())
-        fsync_folder(tmp)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-        fsync_folder(root)
+            write_new_file(tmp / name, payload)
+        replace_folder(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -28,6 +28,7 @@ import errno
 import hashlib
 import json
 import os
+import shutil
 import stat
 import tempfile
 from pathlib import Path
@@ -35,14 +36,18 @@ from pathlib import Path
 from engage.system.errors import StorageError
 
 __all__ = [
+    "AppendOnlyFile",
     "atomic_write",
     "check_writable",
     "file_digest",
     "fsync_folder",
     "json_digest",
     "remove_temporaries",
+    "replace_folder",
     "sha256",
     "storage_error",
+    "truncate_file",
+    "write_new_file",
 ]
 
 #: Suffix of :func:`atomic_write`'s temporary files (``.<name>.<random>.tmp``).
@@ -115,6 +120,89 @@ def atomic_write(path: str | Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_new_file(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` and fsync it, without a rename.
+
+    For a file inside a temporary folder that :func:`replace_folder` then moves into place
+    whole (a robot's snapshot): the folder's rename is what makes the change atomic.
+
+    Raises:
+        OSError: The write was refused.
+    """
+    with open(path, "wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def replace_folder(prepared: str | Path, target: str | Path) -> None:
+    """Put the folder ``prepared`` (every file in it fsync'd) in the place of ``target``.
+
+    ``prepared`` is fsync'd, any old ``target`` removed, ``prepared`` renamed to ``target`` and
+    the parent fsync'd; a reader sees the old folder, no folder, or the new one, never half of
+    the new one.
+
+    Raises:
+        OSError: A step was refused (``prepared`` is left for the caller to remove).
+    """
+    prepared, target = Path(prepared), Path(target)
+    fsync_folder(prepared)
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(prepared, target)
+    fsync_folder(target.parent)
+
+
+def truncate_file(path: str | Path, size: int) -> None:
+    """Cut the file at ``path`` to ``size`` bytes, durably (the file and its folder fsync'd)."""
+    with open(path, "r+b") as handle:
+        handle.truncate(size)
+        os.fsync(handle.fileno())
+    fsync_folder(Path(path).parent)
+
+
+class AppendOnlyFile:
+    """A file that grows by whole records, each on disk before :meth:`append` returns.
+
+    The file is opened for appending on the first record (and its folder fsync'd, so that the
+    file's creation is durable too); each record is written with one ``write`` and fsync'd; a
+    write that fails or is short is taken back (the file is truncated to where it was), so the
+    file never ends in half a record that this process wrote.
+
+    Args:
+        path: The file (created if missing).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._fd: int | None = None
+
+    def append(self, data: bytes) -> None:
+        """Append ``data`` and fsync it.
+
+        Raises:
+            OSError: The write failed (disk full, permissions); the file is as it was.
+        """
+        if self._fd is None:
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            fsync_folder(self.path.parent)
+        start = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            written = os.write(self._fd, data)
+            if written != len(data):
+                raise OSError(f"short write ({written} of {len(data)} bytes)")
+            os.fsync(self._fd)
+        except OSError:
+            os.ftruncate(self._fd, start)  # take back a partial record
+            raise
+
+    def close(self) -> None:
+        """Close the file (a later :meth:`append` reopens it)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def _new_file_mode(path: Path) -> int:
