@@ -38,9 +38,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtr
+from scipy.special import ndtr, ndtri
 
-__all__ = ["MASS_BRANCHES", "DistanceLaw", "one_hot", "truncated_normal_pdf"]
+__all__ = [
+    "MASS_BRANCHES",
+    "DistanceLaw",
+    "one_hot",
+    "truncated_normal_pdf",
+    "truncated_normal_ppf",
+]
 
 #: Distance branches whose logged ``distance_density`` is the *probability* of the chosen grid
 #: distance, not a density: strategies that choose among the grid points ``x*`` at random
@@ -70,6 +76,27 @@ def truncated_normal_pdf(
     density = np.exp(-0.5 * x * x) / (np.sqrt(2 * np.pi) * sigma)
     density = density / _mass((lower - mu) / sigma, (upper - mu) / sigma)
     return np.where((d >= lower) & (d <= upper), density, 0.0)
+
+
+def truncated_normal_ppf(
+    w: ArrayLike, mu: ArrayLike, sigma: ArrayLike, lower: float, upper: float
+) -> NDArray[np.float64]:
+    """Inverse CDF of ``N(mu, sigma^2)`` truncated to ``[lower, upper]``, at ``w`` in [0, 1).
+
+    ``d = mu + sigma Phi^-1(Phi(a) + w (Phi(b) - Phi(a)))`` with ``a = (lower - mu) / sigma``,
+    ``b = (upper - mu) / sigma``; evaluated through the upper tail when the probability exceeds
+    1/2, so both tails keep full precision. Exact for ``w ~ U[0, 1)``: the result has the truncated
+    law. Arrays broadcast.
+    """
+    w, mu, sigma = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (w, mu, sigma)))
+    a = (lower - mu) / sigma
+    b = (upper - mu) / sigma
+    mass = _mass(a, b)
+    p = ndtr(a) + w * mass  # the CDF level, from below
+    q = ndtr(-b) + (1.0 - w) * mass  # 1 - p, from above
+    with np.errstate(invalid="ignore"):
+        x = np.where(p < 0.5, ndtri(p), -ndtri(q))
+    return np.clip(mu + sigma * x, lower, upper)
 
 
 def one_hot(index: ArrayLike, n: int, weight: ArrayLike = 1.0) -> NDArray[np.float64]:
@@ -203,11 +230,12 @@ class DistanceLaw:
         lo, hi = self.bounds_m
         column = d.ndim == 1
         x = d[:, None] if column else d  # n x m
-        out = np.where((x >= lo) & (x <= hi), self.uniform_weight[:, None] / self.width, 0.0)
-        for c in range(self.normal_weight.shape[1]):
-            out = out + self.normal_weight[:, c, None] * truncated_normal_pdf(
+        out = np.zeros(np.broadcast_shapes(x.shape, (self.n, 1)))
+        for c in range(self.normal_weight.shape[1]):  # the Normals first, then the uniform:
+            out = out + self.normal_weight[:, c, None] * truncated_normal_pdf(  # Eq. 12's order
                 x, self.normal_centre[:, c, None], self.normal_sigma[:, c, None], lo, hi
             )
+        out = out + np.where((x >= lo) & (x <= hi), self.uniform_weight[:, None] / self.width, 0.0)
         return out[:, 0] if column else out
 
     def mass_at(self, d: ArrayLike, atol: float = 1e-9) -> NDArray[np.float64]:

@@ -20,7 +20,6 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtr, ndtri
 
 from engage.paper import Z_95
 from engage.strategies.base import DISTANCE_COLUMNS, POSITION_COLUMNS, Decision
@@ -30,7 +29,7 @@ from engage.strategies.grid import (
     at_position,
     best_position,
 )
-from engage.strategies.laws import DistanceLaw, _mass, one_hot, truncated_normal_pdf
+from engage.strategies.laws import DistanceLaw, one_hot, truncated_normal_ppf
 from engage.surrogates.base import Surrogate
 from engage.surrogates.presets import LearnerConfig
 from engage.system.errors import ConfigError
@@ -43,8 +42,6 @@ __all__ = [
     "DecayingMixedStrategy",
     "MixedPolicy",
     "PaperMixedStrategy",
-    "truncated_normal_pdf",
-    "truncated_normal_ppf",
 ]
 
 #: Branch names of Eqs 9 and 12, by branch code 0, 1, 2.
@@ -113,27 +110,6 @@ class MixedPolicy:
 #: Table I of the paper: ``P_mean = 0.8``, ``P_ci = 0.9`` (position and distance),
 #: ``sigma_d^2 = 0.25``, and the 95% bound ``z = 1.96`` of Eqs 8 and 11.
 PAPER_POLICY = MixedPolicy()
-
-
-def truncated_normal_ppf(
-    w: ArrayLike, mu: ArrayLike, sigma: ArrayLike, lower: float, upper: float
-) -> NDArray[np.float64]:
-    """Inverse CDF of ``N(mu, sigma^2)`` truncated to ``[lower, upper]``, at ``w`` in [0, 1).
-
-    ``d = mu + sigma Phi^-1(Phi(a) + w (Phi(b) - Phi(a)))`` with ``a = (lower - mu) / sigma``,
-    ``b = (upper - mu) / sigma``; evaluated through the upper tail when the probability exceeds
-    1/2, so both tails keep full precision. Exact for ``w ~ U[0, 1)``: the result has the truncated
-    law. Arrays broadcast.
-    """
-    w, mu, sigma = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (w, mu, sigma)))
-    a = (lower - mu) / sigma
-    b = (upper - mu) / sigma
-    mass = _mass(a, b)
-    p = ndtr(a) + w * mass  # the CDF level, from below
-    q = ndtr(-b) + (1.0 - w) * mass  # 1 - p, from above
-    with np.errstate(invalid="ignore"):
-        x = np.where(p < 0.5, ndtri(p), -ndtri(q))
-    return np.clip(mu + sigma * x, lower, upper)
 
 
 def _branch(r: NDArray[np.float64], p_mean: NDArray, p_ci: NDArray) -> NDArray[np.int64]:
@@ -249,81 +225,127 @@ class PaperMixedStrategy(LearningStrategy):
         return np.full(np.shape(n_trials), float(self.policy.sigma_d2))
 
     # -- the laws (what the decisions draw from) ------------------------------------------
+    def _position_rule(self, time_h: NDArray[np.float64]) -> _PositionRule:
+        """The candidates of Eqs 7 and 8 and the branch probabilities of Eq. 9."""
+        post = self.grid_posterior(time_h)
+        p_mean, p_ci = self.branch_probabilities(self.n_trials, "position")
+        return _PositionRule(
+            best_position(post.mean),  # Eq. 7
+            best_position(post.upper(self.policy.z)),  # Eq. 8
+            post.mean.shape[1],
+            p_mean,
+            p_ci,
+        )
+
     def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
         """Eq. 9's law: ``P_mean 1[k = p_mean] + (P_ci - P_mean) 1[k = p_std] + (1 - P_ci)/|P|``."""
+        return self._position_rule(time_h).law()
+
+    def _distance_rule(
+        self, position: NDArray[np.int64], time_h: NDArray[np.float64]
+    ) -> _DistanceRule:
+        """The centres of Eqs 10 and 11, ``sigma_d`` and the branch probabilities of Eq. 12."""
         post = self.grid_posterior(time_h)
-        n_pos = post.mean.shape[1]
-        p_mean, p_ci = self.branch_probabilities(self.n_trials, "position")
-        return (
-            one_hot(best_position(post.mean), n_pos, p_mean)
-            + one_hot(best_position(post.upper(self.policy.z)), n_pos, p_ci - p_mean)
-            + ((1.0 - p_ci) / n_pos)[:, None]
+        grid = self.grid_.distances
+        mean = at_position(post.mean, position)  # B x G
+        std = at_position(post.std, position)
+        n = self.n_trials
+        p_mean, p_ci = self.branch_probabilities(n, "distance")
+        return _DistanceRule(
+            grid[np.argmax(mean, axis=-1)],  # Eq. 10
+            grid[np.argmax(mean + self.policy.z * std, axis=-1)],  # Eq. 11
+            np.sqrt(self.distance_variance(n)),
+            self.grid_.bounds_m,
+            p_mean,
+            p_ci,
         )
 
     def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
         """Eq. 12's law: ``P_mean TN(d_mean) + (P_ci - P_mean) TN(d_std) + (1 - P_ci) U(D)``."""
-        post = self.grid_posterior(time_h)
-        grid = self.grid_.distances
-        mean = at_position(post.mean, position)
-        std = at_position(post.std, position)
-        d_mean = grid[np.argmax(mean, axis=-1)]  # Eq. 10
-        d_std = grid[np.argmax(mean + self.policy.z * std, axis=-1)]  # Eq. 11
-        n = self.n_trials
-        p_mean, p_ci = self.branch_probabilities(n, "distance")
-        sigma = np.sqrt(self.distance_variance(n))
-        return DistanceLaw.mixture(
-            self.grid_.bounds_m,
-            weights=np.stack([p_mean, p_ci - p_mean], axis=1),
-            centres=np.stack([d_mean, d_std], axis=1),
-            sigma=sigma,
-            uniform=1.0 - p_ci,
-        )
+        return self._distance_rule(position, time_h).law()
 
-    # -- the decisions ---------------------------------------------------------------------
+    # -- the decisions: a draw from each law, and the law at the draw -------------------------
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
-        """Eq. 9, with the candidates of Eqs 7 and 8, and the position's total probability."""
-        post = self.grid_posterior(time_h)
-        n_pos = post.mean.shape[1]
-        p_mean_at = best_position(post.mean)  # Eq. 7
-        p_std_at = best_position(post.upper(self.policy.z))  # Eq. 8
+        """Eq. 9: the branch picks a candidate of Eqs 7-8 or a uniform position; its law's mass."""
+        rule = self._position_rule(time_h)
         r, w = u[:, POSITION_COLUMNS.start], u[:, POSITION_COLUMNS.start + 1]
-        uniform = np.minimum((w * n_pos).astype(np.int64), n_pos - 1)
-        p_mean, p_ci = self.branch_probabilities(self.n_trials, "position")
-        branch = _branch(r, p_mean, p_ci)
-        position = np.choose(branch, [p_mean_at, p_std_at, uniform])
-        probability = (
-            p_mean * (position == p_mean_at)
-            + (p_ci - p_mean) * (position == p_std_at)
-            + (1.0 - p_ci) / n_pos
-        )
+        uniform = np.minimum((w * rule.n_positions).astype(np.int64), rule.n_positions - 1)
+        branch = _branch(r, rule.p_mean, rule.p_ci)
+        position = np.choose(branch, [rule.mean_at, rule.upper_at, uniform])
+        probability = rule.law()[np.arange(position.size), position]
         return Decision(position, probability, BRANCHES[branch])
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
-        """Eq. 12 (Normals truncated to D), with the centres of Eqs 10-11, and its density."""
-        post = self.grid_posterior(time_h)
-        grid = self.grid_.distances
-        lo, hi = self.grid_.bounds_m
-        mean = at_position(post.mean, position)  # B x G
-        std = at_position(post.std, position)
-        d_mean = grid[np.argmax(mean, axis=-1)]  # Eq. 10
-        d_std = grid[np.argmax(mean + self.policy.z * std, axis=-1)]  # Eq. 11
+        """Eq. 12 (Normals truncated to D): a draw from the distance law, and its density there."""
+        rule = self._distance_rule(position, time_h)
+        lo, hi = rule.bounds_m
         r, w = u[:, DISTANCE_COLUMNS.start], u[:, DISTANCE_COLUMNS.start + 1]
-        n = self.n_trials
-        p_mean, p_ci = self.branch_probabilities(n, "distance")
-        sigma = np.sqrt(self.distance_variance(n))
-        branch = _branch(r, p_mean, p_ci)
-        centre = np.where(branch == 0, d_mean, d_std)
+        branch = _branch(r, rule.p_mean, rule.p_ci)
+        centre = np.where(branch == 0, rule.mean_at, rule.upper_at)
         distance = np.where(
-            branch == 2, lo + w * self.grid_.width, truncated_normal_ppf(w, centre, sigma, lo, hi)
+            branch == 2, lo + w * (hi - lo), truncated_normal_ppf(w, centre, rule.sigma, lo, hi)
         )
-        density = (
-            p_mean * truncated_normal_pdf(distance, d_mean, sigma, lo, hi)
-            + (p_ci - p_mean) * truncated_normal_pdf(distance, d_std, sigma, lo, hi)
-            + (1.0 - p_ci) / self.grid_.width
+        return Decision(distance, rule.law().density(distance), BRANCHES[branch])
+
+
+@dataclass(frozen=True)
+class _DistanceRule:
+    """Eq. 12 at one decision, per replicate: its two centres, ``sigma_d`` and probabilities.
+
+    Args:
+        mean_at: ``B`` distances of Eq. 10 (the best posterior mean).
+        upper_at: ``B`` distances of Eq. 11 (the best upper bound).
+        sigma: ``B`` standard deviations ``sigma_d`` of the Normals.
+        bounds_m: ``D``.
+        p_mean: ``B`` probabilities of the mean branch.
+        p_ci: ``B`` cumulative probabilities of the mean and ci branches.
+    """
+
+    mean_at: NDArray[np.float64]
+    upper_at: NDArray[np.float64]
+    sigma: NDArray[np.float64]
+    bounds_m: tuple[float, float]
+    p_mean: NDArray[np.float64]
+    p_ci: NDArray[np.float64]
+
+    def law(self) -> DistanceLaw:
+        """The :class:`~engage.strategies.laws.DistanceLaw` of Eq. 12."""
+        return DistanceLaw.mixture(
+            self.bounds_m,
+            weights=np.stack([self.p_mean, self.p_ci - self.p_mean], axis=1),
+            centres=np.stack([self.mean_at, self.upper_at], axis=1),
+            sigma=self.sigma,
+            uniform=1.0 - self.p_ci,
         )
-        return Decision(distance, density, BRANCHES[branch])
+
+
+@dataclass(frozen=True)
+class _PositionRule:
+    """Eq. 9 at one decision time, per replicate: its two candidates and branch probabilities.
+
+    Args:
+        mean_at: ``B`` positions of Eq. 7 (the best posterior mean).
+        upper_at: ``B`` positions of Eq. 8 (the best upper bound).
+        n_positions: ``|P|``.
+        p_mean: ``B`` probabilities of the mean branch.
+        p_ci: ``B`` cumulative probabilities of the mean and ci branches.
+    """
+
+    mean_at: NDArray[np.int64]
+    upper_at: NDArray[np.int64]
+    n_positions: int
+    p_mean: NDArray[np.float64]
+    p_ci: NDArray[np.float64]
+
+    def law(self) -> NDArray[np.float64]:
+        """The ``B x P`` table of Eq. 9's probabilities."""
+        return (
+            one_hot(self.mean_at, self.n_positions, self.p_mean)
+            + one_hot(self.upper_at, self.n_positions, self.p_ci - self.p_mean)
+            + ((1.0 - self.p_ci) / self.n_positions)[:, None]
+        )
 
 
 class DecayingMixedStrategy(PaperMixedStrategy):

@@ -11,13 +11,12 @@ from scipy import stats
 
 from engage.paper import TABLE_I
 from engage.runs.simulation import SimulationConfig, simulate
+from engage.strategies.laws import truncated_normal_pdf, truncated_normal_ppf
 from engage.strategies.mixed import (
     PAPER_POLICY,
     DecayingMixedStrategy,
     MixedPolicy,
     PaperMixedStrategy,
-    truncated_normal_pdf,
-    truncated_normal_ppf,
 )
 from engage.surrogates.exact import ExactIncrementalGP
 from engage.system.errors import ConfigError
