@@ -7,7 +7,8 @@
 - no import circle inside ``engage/``;
 - no module longer than :data:`MAX_LINES`;
 - matplotlib and seaborn are imported only by ``engage/plots/`` and ``engage/explorer/``;
-- no private name (``_name``) is imported across a sub-package border;
+- no private name (``_name``) is imported from another module, and a module's ``__all__``
+  lists only what it defines (no re-exports; a package's ``__init__`` is its face);
 - two modules share a name only where :data:`SHARED_NAMES` says why;
 - nothing in the repository cites files outside it (the workplace's design notes).
 """
@@ -209,18 +210,42 @@ def test_only_plots_and_the_explorer_draw():
     assert offenders == []
 
 
-def _subpackage(module: str) -> str:
-    return module if MODULES[module].name == "__init__.py" else module.rsplit(".", 1)[0]
-
-
-def test_no_private_name_crosses_a_subpackage_border():
+def test_no_private_name_is_imported_from_another_module():
     crossings = []
     for name, path in MODULES.items():
         for module, names in _imports(path):
-            if module not in MODULES or _subpackage(module) == _subpackage(name):
-                continue
-            crossings += [f"{name} <- {module}.{n}" for n in names if n.startswith("_")]
+            if module in MODULES and module != name:
+                crossings += [f"{name} <- {module}.{n}" for n in names if n.startswith("_")]
     assert crossings == []
+
+
+def _public(path: Path) -> tuple[set[str], list[str]]:
+    """The names a module defines at its top level, and its ``__all__``."""
+    tree = ast.parse(path.read_text())
+    defined: set[str] = set()
+    listed: list[str] = []
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            defined.add(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names = {n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)}
+            defined |= names
+            if "__all__" in names and isinstance(node.value, ast.List | ast.Tuple):
+                listed = [e.value for e in node.value.elts if isinstance(e, ast.Constant)]
+    return defined, listed
+
+
+def test_a_module_exports_only_what_it_defines():
+    """No re-export: one name, one import path (a package's ``__init__`` is its face)."""
+    borrowed = {}
+    for name, path in MODULES.items():
+        if path.name == "__init__.py":
+            continue
+        defined, listed = _public(path)
+        if extra := [n for n in listed if n not in defined]:
+            borrowed[name] = extra
+    assert borrowed == {}
 
 
 def test_module_names_are_distinct_but_for_the_stated_mirrors():

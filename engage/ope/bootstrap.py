@@ -42,7 +42,7 @@ from engage.analysis.resampling import (
     percentile_interval,
     resample_counts,
 )
-from engage.ope.estimators import _checked, _dr_terms
+from engage.ope.estimators import checked_trials, dr_terms
 from engage.system.errors import ConfigError
 from engage.system.randomness import as_generator
 from engage.system.validation import Integer, OneOf, check
@@ -143,7 +143,7 @@ def day_sums(
         >>> s.days.tolist(), s.sum_dr.tolist()  # a: 0.5 + 2 * 0.5; b: 1 + (0.5 + 3 * -0.5)
         (['a', 'b'], [1.5, 0.0])
     """
-    r, w, ql, qt = _checked(reward, weight, q_logged, q_target)
+    r, w, ql, qt = checked_trials(reward, weight, q_logged, q_target)
     labels = np.asarray(day)
     if labels.ndim != 1:
         raise ConfigError(f"day: has shape {labels.shape}; it must be 1-D, one label per trial")
@@ -162,7 +162,7 @@ def day_sums(
     k = days.size
     dr = None
     if ql is not None and qt is not None:
-        dr = np.bincount(index, weights=_dr_terms(r, w, ql, qt), minlength=k)
+        dr = np.bincount(index, weights=dr_terms(r, w, ql, qt), minlength=k)
     return DaySums(
         days=days,
         n=np.bincount(index, minlength=k).astype(np.int64),

@@ -44,7 +44,9 @@ from engage.system.errors import ConfigError
 
 __all__ = [
     "OPESums",
+    "checked_trials",
     "doubly_robust",
+    "dr_terms",
     "effective_sample_size",
     "ips",
     "pareto_k",
@@ -93,7 +95,7 @@ def _weights(weight: ArrayLike) -> Vector:
     return w
 
 
-def _checked(
+def checked_trials(
     reward: ArrayLike,
     weight: ArrayLike,
     q_logged: ArrayLike | None = None,
@@ -129,7 +131,7 @@ def _checked(
     return r, w, checked[0], checked[1]
 
 
-def _dr_terms(r: Vector, w: Vector, q_logged: Vector, q_target: Vector) -> Vector:
+def dr_terms(r: Vector, w: Vector, q_logged: Vector, q_target: Vector) -> Vector:
     """Per-trial doubly robust terms ``q_target + w (r - q_logged)``, shape ``n``."""
     return q_target + w * (r - q_logged)
 
@@ -160,7 +162,7 @@ def ips(reward: ArrayLike, weight: ArrayLike) -> float:
         >>> ips([1.0, 0.0, 1.0], [2.0, 2.0, 0.25])  # (2 + 0 + 0.25) / 3
         0.75
     """
-    r, w, _, _ = _checked(reward, weight)
+    r, w, _, _ = checked_trials(reward, weight)
     return _ratio(np.sum(w * r), r.size)
 
 
@@ -186,7 +188,7 @@ def snips(reward: ArrayLike, weight: ArrayLike) -> float:
         >>> snips([1.0, 0.0, 1.0], [2.0, 2.0, 0.25])  # 2.25 / 4.25 = 9 / 17
         0.5294117647058824
     """
-    r, w, _, _ = _checked(reward, weight)
+    r, w, _, _ = checked_trials(reward, weight)
     return _ratio(np.sum(w * r), np.sum(w))
 
 
@@ -223,8 +225,8 @@ def doubly_robust(
     if q_logged is None or q_target is None:
         missing = "q_logged" if q_logged is None else "q_target"
         raise ConfigError(f"{missing}: is None; the doubly robust estimate needs both q arrays")
-    r, w, ql, qt = _checked(reward, weight, q_logged, q_target)
-    return _ratio(np.sum(_dr_terms(r, w, ql, qt)), r.size)
+    r, w, ql, qt = checked_trials(reward, weight, q_logged, q_target)
+    return _ratio(np.sum(dr_terms(r, w, ql, qt)), r.size)
 
 
 def effective_sample_size(weight: ArrayLike) -> float:
@@ -389,14 +391,14 @@ class OPESums:
             >>> round(s.dr, 6), round(s.snips, 6)
             (0.548333, 0.529412)
         """
-        r, w, ql, qt = _checked(reward, weight, q_logged, q_target)
+        r, w, ql, qt = checked_trials(reward, weight, q_logged, q_target)
         has_dr = ql is not None and qt is not None
         return cls(
             n=int(r.size),
             sum_w=float(np.sum(w)),
             sum_w2=float(np.sum(w * w)),
             sum_wr=float(np.sum(w * r)),
-            sum_dr=float(np.sum(_dr_terms(r, w, ql, qt))) if has_dr else 0.0,
+            sum_dr=float(np.sum(dr_terms(r, w, ql, qt))) if has_dr else 0.0,
             n_dr=int(r.size) if has_dr else 0,
             max_w=float(w.max()) if w.size else 0.0,
             n_zero=int(np.count_nonzero(w == 0)),

@@ -32,7 +32,7 @@ base), :mod:`~engage.surrogates.checks` (the one error contract), :mod:`~engage.
 engines), :mod:`~engage.surrogates.fitting` (every fit), :mod:`~engage.surrogates.presets`.
 """
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
+from engage.surrogates.base import Surrogate
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning, SharedPositionGP
@@ -47,6 +47,7 @@ from engage.surrogates.hilbert import (
     HilbertGP,
     spec_for_bounds,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.presets import (
     ENGINES,
     FITTED_START,

@@ -46,18 +46,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from engage.surrogates import checks
 from engage.surrogates.hyperparameters import (
-    HYPERPARAMETER_FIELDS,
-    PAPER_HYPERPARAMETERS,
     GPHyperparameters,
 )
 from engage.system.validation import Integer, Pair, Real, check
 
 __all__ = [
-    "HYPERPARAMETER_FIELDS",
     "Moments",
-    "PAPER_HYPERPARAMETERS",
     "CheckedSurrogate",
-    "GPHyperparameters",
     "Surrogate",
     "WeightSpaceSampler",
 ]

@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters, Surrogate
+from engage.surrogates.base import Surrogate
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.checks import check_correlation
 from engage.surrogates.exact import ExactIncrementalGP, SharedPositionGP
@@ -47,6 +47,7 @@ from engage.surrogates.hilbert.bernoulli import (
 )
 from engage.surrogates.hilbert.gaussian import HilbertGP
 from engage.surrogates.hilbert.sizing import PAPER_BASIS_SPEC, spec_for_bounds
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.system.errors import ConfigError
 from engage.system.validation import Integer, Real, check
 
@@ -59,7 +60,6 @@ __all__ = [
     "check_noise_variance",
     "make_bernoulli_surrogate",
     "make_surrogate",
-    "refit",
 ]
 
 PRESETS = ("paper", "fitted")

@@ -12,7 +12,7 @@ GPyTorch switches from Cholesky to conjugate gradients above 800 points).
 
 Example:
     >>> import numpy as np
-    >>> from engage.surrogates.base import PAPER_HYPERPARAMETERS
+    >>> from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
     >>> x = np.array([[2.0, 1.0]])
     >>> mean, var = reference_predict(x, np.array([1.0]), PAPER_HYPERPARAMETERS, x)
     >>> round(float(mean[0]), 4), round(float(var[0]), 4)

@@ -12,7 +12,7 @@ from engage.plots.fixed_vs_fitted import plot_hyperparameter_trajectories, plot_
 from engage.runs.simulation import SimulationConfig, simulate
 from engage.strategies import make_strategy
 from engage.surrogates import DEFAULT_BOUNDS, LearnerConfig
-from engage.surrogates.base import PAPER_HYPERPARAMETERS
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
 
 
 @pytest.fixture(autouse=True)

@@ -9,8 +9,8 @@ import pytest
 from dense_gp import DISTANCE_BOUNDS, FITTED, GRID, TIME_BOUNDS, numpy_kernel, numpy_posterior
 from scipy.linalg import cho_factor, cho_solve
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.reference import reference_joint, reference_predict
 
 

@@ -12,9 +12,9 @@ from botorch.acquisition.analytic import UpperConfidenceBound
 from dense_gp import DISTANCE_BOUNDS, FITTED, GRID, TIME_BOUNDS
 from gpytorch.kernels import IndexKernel, RBFKernel, ScaleKernel
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.exact import ExactIncrementalGP, NumericalWarning, SharedPositionGP
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.reference import exact_settings
 from engage.system.errors import ConfigError
 

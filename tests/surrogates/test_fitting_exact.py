@@ -11,9 +11,9 @@ import pytest
 import torch
 from dense_gp import FITTED, numpy_kernel, numpy_posterior
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting.exact import cold_start, fit_exact
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.reference import (
     AdditiveGP,
     exact_mll,

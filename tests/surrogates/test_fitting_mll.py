@@ -20,7 +20,6 @@ from weight_space_data import (
     stats_of,
 )
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS
 from engage.surrogates.bounds import DEFAULT_BOUNDS
 from engage.surrogates.fitting import mll, newton, weight_space
 from engage.surrogates.fitting.mll import mll_value_and_grad_batched, weight_space_mll
@@ -31,6 +30,7 @@ from engage.surrogates.hilbert import (
     SufficientStatistics,
     hyperparameter_tensor,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
 
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])
 GRID_DISTANCES = np.linspace(0.0, 5.0, 51)

@@ -22,7 +22,6 @@ from weight_space_data import (
     wiggly_data,
 )
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import DEFAULT_BOUNDS, HyperparameterBounds
 from engage.surrogates.fitting import mll, newton, refit, weight_space
 from engage.surrogates.fitting.mll import mll_value_and_grad_batched, weight_space_mll
@@ -35,6 +34,7 @@ from engage.surrogates.hilbert import (
     SufficientStatistics,
     hyperparameter_tensor,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.presets import FITTED_START
 from engage.system.errors import ConfigError
 

@@ -25,14 +25,15 @@ from engage.strategies.mixed import PaperMixedStrategy
 from engage.strategies.thompson import ThompsonStrategy
 from engage.strategies.ucb import UCBStrategy
 from engage.surrogates import make_bernoulli_surrogate
-from engage.surrogates.base import GPHyperparameters
+from engage.surrogates.fitting import refit
 from engage.surrogates.hilbert import PAPER_BASIS, HilbertBasis, hyperparameter_tensor
 from engage.surrogates.hilbert.bernoulli import (
     BERNOULLI_FITTED,
     BERNOULLI_PAPER,
     BernoulliHilbertGP,
 )
-from engage.surrogates.presets import LearnerConfig, refit
+from engage.surrogates.hyperparameters import GPHyperparameters
+from engage.surrogates.presets import LearnerConfig
 from engage.surrogates.reference import exact_settings
 from engage.system.errors import ConfigError
 

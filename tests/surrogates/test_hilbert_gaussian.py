@@ -18,7 +18,6 @@ from weight_space_data import (
     random_trials,
 )
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.hilbert import (
     FITTED_BASIS,
     PAPER_BASIS,
@@ -26,6 +25,7 @@ from engage.surrogates.hilbert import (
     HilbertGP,
     hyperparameter_tensor,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 
 #: Times of the accuracy grid, boundaries included.
 GRID_TIMES = np.array([0.0, 0.25, 3.0, 6.0, 9.5, 11.75, 12.0])

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from dense_gp import numpy_posterior
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.bounds import HyperparameterBounds
 from engage.surrogates.fitting.weight_space import fit_hilbert_gp
 from engage.surrogates.hilbert.basis import (
@@ -30,6 +29,7 @@ from engage.surrogates.hilbert.sizing import (
     InputBasisSpec,
     spec_for_bounds,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.presets import LearnerConfig, make_bernoulli_surrogate, make_surrogate
 from engage.system.errors import ConfigError
 

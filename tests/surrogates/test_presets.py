@@ -11,8 +11,8 @@ from engage.surrogates import (
     LearnerConfig,
     make_surrogate,
 )
-from engage.surrogates.base import PAPER_HYPERPARAMETERS
 from engage.surrogates.fitting.exact import fit_exact
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS
 from engage.surrogates.presets import FITTED_START
 from engage.surrogates.reference import exact_mll
 from engage.system.errors import ConfigError

@@ -29,7 +29,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from other_world import OTHER_WORLD_TOML
 
-from engage.surrogates.base import GPHyperparameters, Surrogate
+from engage.surrogates.base import Surrogate
+from engage.surrogates.hyperparameters import GPHyperparameters
 from engage.surrogates.presets import LearnerConfig
 from engage.world.scenario import Scenario
 from engage.world.scenario_file import load_scenario, scenario_from_text

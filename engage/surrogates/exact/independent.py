@@ -17,17 +17,17 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
+from engage.surrogates.base import CheckedSurrogate
 from engage.surrogates.checks import EXACT_RULE, Trials
 from engage.surrogates.exact.cholesky import (
     CholeskyGP,
-    NumericalWarning,
     append_trials,
     warn_jitter,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.system.validation import Integer, check
 
-__all__ = ["ExactIncrementalGP", "NumericalWarning"]
+__all__ = ["ExactIncrementalGP"]
 
 FloatArray = NDArray[np.float64]
 

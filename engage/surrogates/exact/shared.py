@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, CheckedSurrogate, GPHyperparameters
+from engage.surrogates.base import CheckedSurrogate
 from engage.surrogates.checks import EXACT_RULE, Trials, check_correlation
 from engage.surrogates.exact.cholesky import (
     CholeskyGP,
@@ -30,6 +30,7 @@ from engage.surrogates.exact.cholesky import (
     rbf,
     warn_jitter,
 )
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.system.errors import ConfigError
 from engage.system.validation import Integer, check
 

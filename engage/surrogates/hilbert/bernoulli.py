@@ -53,10 +53,10 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-from engage.surrogates.base import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.surrogates.checks import PROBIT_RULE, Trials
 from engage.surrogates.hilbert.basis import DTYPE, HALF_LOG_2PI, BasisConfig
 from engage.surrogates.hilbert.engine import BasisSurrogate
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 
 __all__ = [
     "BERNOULLI_ENGINES",

@@ -38,11 +38,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["covariance_products", "grid_moments", "rank_one_update"]
+__all__ = ["REORDER", "covariance_products", "grid_moments", "rank_one_update"]
 
 #: The floating-point liberties the prediction takes: reordered sums and fused multiply-adds, so
 #: that its loops vectorise (no assumption that values are finite).
-_REORDER = {"reassoc", "contract"}
+REORDER = {"reassoc", "contract"}
 
 
 @njit(cache=True, nogil=True)
@@ -116,7 +116,7 @@ def rank_one_update(
             mean[k, a] += step[i] * w[i, a]
 
 
-@njit(cache=True, nogil=True, fastmath=_REORDER)
+@njit(cache=True, nogil=True, fastmath=REORDER)
 def grid_moments(
     cov: NDArray[np.float64],
     mean: NDArray[np.float64],

@@ -19,12 +19,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from torch import Tensor
 
-from engage.surrogates.base import (
-    PAPER_HYPERPARAMETERS,
-    CheckedSurrogate,
-    GPHyperparameters,
-    WeightSpaceSampler,
-)
+from engage.surrogates.base import CheckedSurrogate, WeightSpaceSampler
 from engage.surrogates.caches import GridCaches
 from engage.surrogates.checks import Trials, check_hyperparameter_rows
 from engage.surrogates.hilbert.basis import (
@@ -35,6 +30,7 @@ from engage.surrogates.hilbert.basis import (
 )
 from engage.surrogates.hilbert.sizing import BasisSpec
 from engage.surrogates.hilbert.statistics import hyperparameter_tensor, tensor_to_hyperparameters
+from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 from engage.system.errors import InputDataError
 
 __all__ = ["BasisSurrogate", "WeightGridCache"]

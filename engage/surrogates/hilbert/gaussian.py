@@ -19,11 +19,11 @@ from numpy.typing import NDArray
 from torch import Tensor
 
 from engage.surrogates.checks import Trials
-from engage.surrogates.hilbert.basis import DTYPE, FITTED_BASIS, PAPER_BASIS
+from engage.surrogates.hilbert.basis import DTYPE
 from engage.surrogates.hilbert.engine import BasisSurrogate
 from engage.surrogates.hilbert.statistics import SufficientStatistics
 
-__all__ = ["FITTED_BASIS", "PAPER_BASIS", "HilbertGP"]
+__all__ = ["HilbertGP"]
 
 
 class HilbertGP(BasisSurrogate):
@@ -60,6 +60,7 @@ class HilbertGP(BasisSurrogate):
 
     Example:
         >>> import numpy as np
+        >>> from engage.surrogates.hilbert.basis import PAPER_BASIS
         >>> gp = HilbertGP(basis=PAPER_BASIS)
         >>> gp.start(2, 3, (0.0, 12.0), (0.0, 5.0))
         >>> gp.observe(np.array([0, 2]), np.array([1.0, 6.0]), np.array([2.0, 3.0]),

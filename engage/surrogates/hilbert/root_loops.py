@@ -35,7 +35,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 # the draw takes the covariance form's prediction's liberties (reordered sums, fused multiply-adds)
-from engage.surrogates.hilbert.covariance_loops import _REORDER
+from engage.surrogates.hilbert.covariance_loops import REORDER
 
 __all__ = ["root_grid_draws", "root_products"]
 
@@ -78,7 +78,7 @@ def root_products(
     return v
 
 
-@njit(cache=True, nogil=True, fastmath=_REORDER)
+@njit(cache=True, nogil=True, fastmath=REORDER)
 def root_grid_draws(
     root: NDArray[np.float64],
     mean: NDArray[np.float64],
