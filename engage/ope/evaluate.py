@@ -370,8 +370,8 @@ def _auto_bandwidth(
     beside the standard error and the intervals hold their coverage (Hall 1992). At ``h_MSE``
     the bias is of the order of the standard error -- more so as the reward model's curvature,
     which the plug-in reads, is flatter than the truth's -- and the 95% intervals of
-    deterministic targets covered the truth in 83-89% of simulated logs (measured,
-    :mod:`engage.ope.calibration`).
+    deterministic targets covered the truth too rarely in simulated logs
+    (:mod:`engage.ope.calibration`; docs/ope.md gives the coverage).
     """
     bias = sub.smoothing_bias.mean(axis=0)
     weights = np.stack([sub.weights(h, bounds, kernel) for h in grid], axis=1)  # n x H

@@ -584,9 +584,9 @@ def _listen(host: str, port: int) -> socket.socket:
         raise ConfigError(
             f"--host {host} --port {port}: cannot listen there ({err.strerror or err})"
         ) from None
-    # Accepted connections inherit this. Measured without it: on a kept-alive connection each
-    # answer waited ~40 ms (Nagle's algorithm against the client's delayed ACK), 4 ms with it
-    # or with a socket uvicorn binds itself.
+    # Accepted connections inherit this: without it, on a kept-alive connection each answer
+    # waits for Nagle's algorithm against the client's delayed ACK (docs/performance.md, "The
+    # robot's service").
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     return sock
 

@@ -108,8 +108,8 @@ def check_log_destination(out: str | Path, option: str = "--out") -> Path:
 
 #: Trial-log columns that hold a different value for nearly every trial. Parquet's dictionary
 #: encoding gives up on them after its first megabyte, but only after building (and keeping, to
-#: the end of the column) a hash table of their values: written plainly, a 150-replicate,
-#: 60-day unit needs 56 MB instead of 102 MB on top of the log, and its file is 13 MB, not 14.
+#: the end of the column) a hash table of their values: written plainly, a unit's write needs
+#: about half the memory on top of the log, and its file is smaller (docs/performance.md).
 PER_TRIAL_COLUMNS: tuple[str, ...] = ("distance_m", "p_true", "distance_density")
 
 

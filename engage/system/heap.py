@@ -3,8 +3,8 @@
 A simulation grows its log a day at a time in parts of about 100 KB per column (150 replicates x
 82 trials x 8 bytes), below glibc's ``mmap`` threshold, so the parts live on the heap; when the
 log is assembled the parts are freed, but glibc keeps the freed pages mapped, and the resident
-memory of a study worker stays as if the parts were still there (measured: 60 MB of a
-150-replicate, 60-day unit). :func:`release_free_memory` asks the allocator to return them
+memory of a study worker stays as if the parts were still there (docs/performance.md gives the
+size). :func:`release_free_memory` asks the allocator to return them
 (glibc's ``malloc_trim(0)``, which also releases free pages inside the heap), the same remedy as
 Dask's ``trim_memory`` for its workers. :mod:`engage.bench.memory` calls it before each reading, so
 that a leak is not hidden in memory freed earlier. Elsewhere (another C library, another system)

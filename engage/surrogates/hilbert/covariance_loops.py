@@ -16,9 +16,9 @@ Both functions work on NumPy views of the engine's tensors (``Tensor.numpy()`` s
 and are checked against the batched torch step in
 ``tests/surrogates/test_hilbert_covariance_loops.py`` (agreement to rounding, 1e-13, on both
 likelihoods and on another world). The compiled code is cached next to this file (``cache=True``):
-the first process compiles it (a few seconds, once per checkout), later ones load it (measured: 0.46
-s to import Numba and 0.74 s for the first call, once per process; the engine imports this module at
-its first covariance-form step, so a process that never runs one pays nothing).
+the first process compiles it (once per checkout), later ones load it (once per process: importing
+Numba and the first call; docs/performance.md gives the cost). The engine imports this module at
+its first covariance-form step, so a process that never runs one pays nothing.
 
 Example:
     >>> import numpy as np
