@@ -308,7 +308,7 @@ def _collect(
 def _check_study(config: RankingConfig, path: Path, study: Path, world: Scenario) -> Scenario:
     """The world of ``study`` if it is ``world`` under ``config``; ``ConfigError`` otherwise."""
     expected = config.study_config(str(path))
-    if not path.is_file() or load_manifest(study)["config_hash"] != expected.hash():
+    if not path.is_file() or load_manifest(study).config_hash != expected.hash():
         raise ConfigError(f"{study}: holds no study of this configuration; run run_world_ranking")
     written = load_scenario(path)
     if written != world:

@@ -365,7 +365,7 @@ def _cmd_summary(args: argparse.Namespace) -> int:
     from engage.world.scenario_file import load_scenario
 
     manifest = load_manifest(args.folder)
-    world = load_scenario(manifest["config"]["scenario"])
+    world = load_scenario(manifest.config["scenario"])
     summary = summarize_study(load_study(args.folder), world)
     if args.json:
         print(dumps(summary))

@@ -41,7 +41,7 @@ import dataclasses
 import json
 import time
 import warnings
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,9 +53,15 @@ from engage.runs.logs import parquet_bytes
 from engage.runs.manifest import (
     MANIFEST,
     TRIALS,
+    Manifest,
+    UnitName,
     UnitProblem,
+    UnitRecord,
     check_units,
+    folder_of,
     read_manifest,
+    replicates_done,
+    strategy_folder,
     unit_files,
     write_manifest,
 )
@@ -113,11 +119,6 @@ FAST_BLOCK_SIZE = 150
 EXACT_BLOCK_SIZE = 10
 
 
-def _folder_name(label: str) -> str:
-    """A file-system-safe folder name for a strategy label."""
-    return label.replace(":", "__").replace("=", "-").replace(",", "_")
-
-
 @dataclass(frozen=True)
 class StudyConfig:
     """Everything that defines a study's results.
@@ -161,7 +162,7 @@ class StudyConfig:
             raise ConfigError("strategies is empty: give at least one strategy")
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"strategies = {list(self.strategies)}: a strategy is repeated")
-        folders = [_folder_name(label) for label in self.strategies]
+        folders = [strategy_folder(label) for label in self.strategies]
         if len(set(folders)) != len(folders):
             raise ConfigError(
                 f"strategies = {list(self.strategies)}: two labels share a folder name"
@@ -240,20 +241,17 @@ class Unit:
 
     @property
     def filename(self) -> str:
-        """``<strategy folder>/replicates-<start>-<stop>.parquet``."""
-        return f"{_folder_name(self.strategy)}/replicates-{self.start:05d}-{self.stop:05d}.parquet"
+        """``<strategy folder>/replicates-<start>-<stop>.parquet`` (:class:`UnitName`)."""
+        return str(UnitName(strategy_folder(self.strategy), self.start, self.stop))
 
     @classmethod
     def from_path(cls, path: Path) -> Unit | None:
-        """Parse a unit file's path (``None`` for anything else, e.g. temporary files)."""
-        stem = path.name
-        if not (stem.startswith("replicates-") and stem.endswith(".parquet")):
-            return None
-        try:
-            start, stop = (int(x) for x in stem[len("replicates-") : -len(".parquet")].split("-"))
-        except ValueError:
-            return None
-        return cls(path.parent.name, start, stop)
+        """The unit of a unit file's path (``None`` for anything else, e.g. temporary files).
+
+        Its ``strategy`` is the file's strategy folder (the label itself for a plain name).
+        """
+        name = UnitName.parse(path)
+        return None if name is None else cls(name.folder, name.start, name.stop)
 
 
 @dataclass
@@ -282,18 +280,6 @@ class StudyResult:
     recomputed: list[str] = field(default_factory=list)
 
 
-def _done_replicates(records: Iterable[str], strategy: str) -> set[int]:
-    """Replicates of ``strategy`` covered by the unit files named in ``records``."""
-    prefix = _folder_name(strategy) + "/"
-    done: set[int] = set()
-    for name in records:
-        if name.startswith(prefix):
-            unit = Unit.from_path(Path(name))
-            if unit is not None:
-                done.update(range(unit.start, unit.stop))
-    return done
-
-
 def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Unit]:
     """The units still to run: every replicate not in a recorded unit, in blocks.
 
@@ -303,10 +289,10 @@ def plan_units(config: StudyConfig, folder: str | Path | None = None) -> list[Un
     same units.
     """
     manifest = read_manifest(folder) if folder is not None else None
-    records = list((manifest or {}).get("units", {}))
     units = []
     for strategy in config.strategies:
-        done = _done_replicates(records, strategy)
+        folder_name = strategy_folder(strategy)
+        done = manifest.done_replicates(folder_name) if manifest is not None else set()
         size = config.block_size_for(strategy)
         for start in range(0, config.n_replicates, size):
             stop = min(start + size, config.n_replicates)
@@ -332,14 +318,14 @@ class UnitOutcome:
         trials: Approaches simulated.
         successes: Approaches that succeeded.
         seconds: Wall time in the worker.
-        record: The written file's ``{"size", "sha256"}``, for the manifest.
+        record: The written file's size and SHA-256, for the manifest.
     """
 
     unit: Unit
     trials: int
     successes: int
     seconds: float
-    record: dict
+    record: UnitRecord
 
 
 def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> UnitOutcome:
@@ -379,7 +365,7 @@ def run_unit(config: StudyConfig, unit: Unit, folder: str | Path) -> UnitOutcome
         trials=len(log),
         successes=int(log["success"].sum()),
         seconds=time.perf_counter() - start,
-        record={"size": len(data), "sha256": sha256(data)},
+        record=UnitRecord(len(data), sha256(data)),
     )
 
 
@@ -409,14 +395,14 @@ def _nearest_existing(path: Path) -> Path:
     return Path("/")
 
 
-def _check_same_study(config: StudyConfig, folder: Path, old: dict | None) -> None:
+def _check_same_study(config: StudyConfig, folder: Path, old: Manifest | None) -> None:
     """Refuse a folder that holds another study's results (or unlisted trial files)."""
     if old is None:
         if unit_files(folder):
             raise ConfigError(f"{folder}: holds trial files but no {MANIFEST}; refusing to mix")
         return
-    if old.get("config_hash") != config.hash():
-        old_identity = old.get("identity", {})
+    if old.config_hash != config.hash():
+        old_identity = old.identity
         new_identity = config.identity()
         differing = sorted(
             k
@@ -491,7 +477,7 @@ def _local_outcomes(
 _JOBLIB_CANCELLED = r"\d+ tasks which were still being processed by the workers have been cancelled"
 
 
-def _remove_unrecorded(folder: Path, manifest: dict) -> None:
+def _remove_unrecorded(folder: Path, manifest: Manifest) -> None:
     """Remove unit files a stopped worker finished after the study stopped recording.
 
     A worker can rename its finished file into place in the moment between the interrupt and its
@@ -569,7 +555,7 @@ def run_study(
 
 
 def _run(
-    config: StudyConfig, folder: Path, old: dict | None, workers: int, client, progress: bool
+    config: StudyConfig, folder: Path, old: Manifest | None, workers: int, client, progress: bool
 ) -> StudyResult:
 
     try:
@@ -577,27 +563,23 @@ def _run(
     except OSError as err:
         raise storage_error(folder, err, "cannot create folder") from None
     remove_temporaries(folder / TRIALS)  # left by units in flight when a run was killed
-    folders = [_folder_name(label) for label in config.strategies]
-    good, problems = check_units(folder, old or {}, folders)
+    folders = [strategy_folder(label) for label in config.strategies]
+    good, problems = check_units(folder, old, folders)
     _recompute(folder, problems)
-    others = {
-        name: record
-        for name, record in (old or {}).get("units", {}).items()
-        if name.split("/", 1)[0] not in folders
-    }
     now = utc_timestamp()
-    manifest = {
-        "config": config.to_dict(),
-        "strategies": list(dict.fromkeys([*(old or {}).get("strategies", []), *config.strategies])),
-        "identity": config.identity(),
-        "config_hash": config.hash(),
-        "provenance": run_provenance(),
-        "created": (old or {}).get("created", now),
-        "updated": now,
-        "complete": False,
-        "runs": (old or {}).get("runs", []),
-        "units": {**others, **good},
-    }
+    others = {n: r for n, r in (old.units if old else {}).items() if folder_of(n) not in folders}
+    manifest = Manifest(
+        config=config.to_dict(),
+        identity=config.identity(),
+        config_hash=config.hash(),
+        strategies=list(dict.fromkeys([*(old.strategies if old else []), *config.strategies])),
+        provenance=run_provenance(),
+        created=old.created if old else now,
+        updated=now,
+        complete=False,
+        runs=old.runs if old else [],
+        units={**others, **good},
+    )
     write_manifest(folder, manifest)
     units = plan_units(config, folder)
     total_units = len(good) + len(units)
@@ -618,8 +600,8 @@ def _run(
             # tasks still running; the study says so itself, in one line.
             warnings.filterwarnings("ignore", _JOBLIB_CANCELLED, UserWarning)
             for outcome in outcomes:
-                manifest["units"][outcome.unit.filename] = outcome.record
-                manifest["updated"] = utc_timestamp()
+                manifest.units[outcome.unit.filename] = outcome.record
+                manifest.updated = utc_timestamp()
                 write_manifest(folder, manifest)
                 result.units_run += 1
                 result.trials += outcome.trials
@@ -646,10 +628,10 @@ def _run(
     remove_temporaries(folder / TRIALS)  # a lost Dask worker's partial file
     result.seconds = time.perf_counter() - start
     result.success_rate = successes / result.trials if result.trials else float("nan")
-    manifest["complete"] = True
-    manifest["runs"] = manifest["runs"] + [
+    manifest.complete = True
+    manifest.runs = manifest.runs + [
         {
-            "finished": manifest["updated"],
+            "finished": manifest.updated,
             "units_run": result.units_run,
             "units_skipped": result.units_skipped,
             "units_recomputed": len(problems),
@@ -693,7 +675,7 @@ def run_world_study(
     return load_study(folder, strategies)
 
 
-def load_manifest(folder: str | Path) -> dict:
+def load_manifest(folder: str | Path) -> Manifest:
     """The manifest of a study folder.
 
     Raises:
@@ -717,12 +699,12 @@ def load_study(folder: str | Path, strategies: Sequence[str] | None = None) -> p
             (each named); rerunning the study recomputes them.
     """
     manifest = load_manifest(folder)
-    order = list(manifest.get("strategies", manifest["config"]["strategies"]))
+    order = list(manifest.strategies)
     wanted = order if strategies is None else list(strategies)
     unknown = [s for s in wanted if s not in order]
     if unknown:
         raise ConfigError(f"{folder}: no strategy {unknown[0]!r} (the study has {order})")
-    good, problems = check_units(folder, manifest, [_folder_name(name) for name in wanted])
+    good, problems = check_units(folder, manifest, [strategy_folder(name) for name in wanted])
     if problems:
         shown = "; ".join(str(p) for p in problems[:3])
         more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
@@ -755,7 +737,7 @@ class StudyVerification:
     folder: Path
     strategies: list[str]
     n_replicates: int
-    good: dict[str, dict]
+    good: dict[str, UnitRecord]
     problems: list[UnitProblem]
     temporaries: list[str]
     done: dict[str, int]
@@ -781,9 +763,9 @@ class StudyVerification:
         """A human-readable report, one line per strategy and per problem."""
         out = [f"{self.folder}: {len(self.strategies)} strategies, {self.n_replicates} replicates"]
         for label in self.strategies:
-            prefix = _folder_name(label) + "/"
-            units = sum(name.startswith(prefix) for name in self.good)
-            bad = [p for p in self.problems if p.name.startswith(prefix)]
+            here = strategy_folder(label)
+            units = sum(folder_of(name) == here for name in self.good)
+            bad = [p for p in self.problems if folder_of(p.name) == here]
             done = self.done[label]
             state = "complete" if done >= self.n_replicates else "incomplete"
             out.append(
@@ -820,24 +802,24 @@ def verify_study(folder: str | Path) -> StudyVerification:
     """
     folder = Path(folder)
     manifest = load_manifest(folder)
-    strategies = list(manifest.get("strategies", manifest["config"].get("strategies", [])))
+    strategies = list(manifest.strategies)
     good, problems = check_units(folder, manifest)
-    known = {_folder_name(label) for label in strategies}
+    known = {strategy_folder(label) for label in strategies}
     problems += [  # a unit recorded for a strategy the manifest does not list
         UnitProblem(name, "recorded for a strategy the study does not have")
         for name in good
-        if name.split("/", 1)[0] not in known
+        if folder_of(name) not in known
     ]
-    good = {name: r for name, r in good.items() if name.split("/", 1)[0] in known}
+    good = {name: r for name, r in good.items() if folder_of(name) in known}
     temporaries = sorted(
         p.relative_to(folder).as_posix() for p in (folder / TRIALS).glob("*/.*.tmp")
     )
     return StudyVerification(
         folder=folder,
         strategies=strategies,
-        n_replicates=int(manifest["config"].get("n_replicates", 0)),
+        n_replicates=int(manifest.config.get("n_replicates", 0)),
         good=good,
         problems=sorted(problems, key=lambda p: p.name),
         temporaries=temporaries,
-        done={label: len(_done_replicates(good, label)) for label in strategies},
+        done={label: len(replicates_done(good, strategy_folder(label))) for label in strategies},
     )

@@ -243,7 +243,7 @@ def test_resuming_recomputes_nothing(ranked, monkeypatch, capsys):
     pd.testing.assert_frame_equal(again, table)
     assert "worlds" in capsys.readouterr().err  # the bar over the worlds
     for name in WORLD_NAMES:
-        assert load_manifest(folder / name)["runs"][-1]["units_run"] == 0
+        assert load_manifest(folder / name).runs[-1]["units_run"] == 0
 
 
 def test_the_same_config_gives_the_same_table_in_a_fresh_folder(ranked, tmp_path):
@@ -283,7 +283,7 @@ def test_a_reference_world_runs_the_same_study(ranked, tmp_path, monkeypatch):
     study = load_study(tmp_path / "paper")
     assert set(study["strategy"].astype(str)) == set(STRATEGIES)
     assert study["day"].max() == CONFIG.n_days
-    assert load_manifest(tmp_path / "paper")["config"]["n_replicates"] == CONFIG.n_replicates
+    assert load_manifest(tmp_path / "paper").config["n_replicates"] == CONFIG.n_replicates
     features = reference.drop_duplicates("world").set_index("world")
     assert features.loc["paper", "n_positions"] == 3
     assert features.loc[other.name, "n_positions"] == other.n_positions

@@ -4,12 +4,19 @@ recomputed on resume, and listed by ``engage study verify``."""
 import json
 import re
 import shutil
+from pathlib import Path
 
 import pandas as pd
 import pytest
 from engage_cli import run_cli
 
-from engage.runs.manifest import MANIFEST_VERSION, check_units, read_manifest
+from engage.runs.manifest import (
+    MANIFEST_VERSION,
+    UnitName,
+    check_units,
+    read_manifest,
+    strategy_folder,
+)
 from engage.runs.study import StudyConfig, load_study, run_study, verify_study
 from engage.system.errors import StudyIntegrityError, StudyIntegrityWarning
 
@@ -63,15 +70,38 @@ DAMAGE = {
 
 
 def test_the_manifest_records_every_unit_with_its_size_and_checksum(clean):
+    raw = json.loads((clean / "manifest.json").read_text())
+    assert raw["format"] == "engage-study"
+    assert raw["manifest_version"] == MANIFEST_VERSION
     manifest = read_manifest(clean)
-    assert manifest["format"] == "engage-study"
-    assert manifest["manifest_version"] == MANIFEST_VERSION
+    assert manifest.to_json() == raw  # the typed manifest writes back what it read
     files = sorted(p.relative_to(clean / "trials").as_posix() for p in clean.rglob("*.parquet"))
-    assert sorted(manifest["units"]) == files
-    for name, record in manifest["units"].items():
-        assert record["size"] == (clean / "trials" / name).stat().st_size
-        assert len(record["sha256"]) == 64
+    assert sorted(manifest.units) == files
+    for name, record in manifest.units.items():
+        assert record.size == (clean / "trials" / name).stat().st_size
+        assert len(record.sha256) == 64
     assert verify_study(clean).ok
+
+
+def test_unit_names_parse_back_and_reject_other_files():
+    name = UnitName("ucb__beta-2", 150, 300)
+    assert str(name) == "ucb__beta-2/replicates-00150-00300.parquet"
+    assert UnitName.parse(str(name)) == name and UnitName.parse(Path("x") / str(name)) == name
+    assert name.replicates == range(150, 300)
+    for other in (
+        "ucb/.replicates-00000-00002.parquet.tmp",
+        "replicates-00000-00002.parquet",
+        "ucb/replicates-a-b.parquet",
+        "ucb/manifest.json",
+    ):
+        assert UnitName.parse(other) is None
+    assert strategy_folder("ucb:beta=2,delta=0.1") == "ucb__beta-2_delta-0.1"
+
+
+def test_a_version_1_manifest_reads_with_nothing_recorded(tmp_path):
+    (tmp_path / "manifest.json").write_text(json.dumps({"config": {"strategies": ["random"]}}))
+    manifest = read_manifest(tmp_path)
+    assert manifest.strategies == ["random"] and manifest.units == {} and not manifest.complete
 
 
 @pytest.mark.parametrize("kind", list(DAMAGE))

@@ -103,7 +103,7 @@ def test_sigterm_in_process_keeps_finished_units_and_raises(tmp_path, slow_clean
     report = verify_study(folder)
     assert report.ok and not report.temporaries
     assert 1 <= len(report.good) < 8
-    assert read_manifest(folder)["complete"] is False
+    assert read_manifest(folder).complete is False
     result = run_study(SLOW, folder, workers=1, progress=False)
     assert result.units_skipped == len(report.good)
     pd.testing.assert_frame_equal(load_study(folder), slow_clean)
