@@ -37,6 +37,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from engage.strategies.laws import DistanceLaw
+from engage.system.errors import InputDataError
+from engage.system.validation import Integer, check, show
 from engage.world.scenario import Scenario
 
 __all__ = ["Decision", "Strategy", "POSITION_COLUMNS", "DISTANCE_COLUMNS"]
@@ -85,9 +87,54 @@ class Strategy(ABC):
     description: ClassVar[str]
 
     def start(self, scenario: Scenario, n_replicates: int) -> None:
-        """Reset all learned state for ``n_replicates`` fresh robots in ``scenario``."""
+        """Reset all learned state for ``n_replicates`` fresh robots in ``scenario``.
+
+        Raises:
+            ConfigError: ``n_replicates`` is not an integer >= 1.
+        """
+        self.n_replicates_ = check("n_replicates", n_replicates, Integer(1))
         self.scenario_ = scenario
-        self.n_replicates_ = n_replicates
+
+    def check_inputs(
+        self,
+        time_h: NDArray[np.float64],
+        u: NDArray[np.float64],
+        position: NDArray[np.int64] | None = None,
+    ) -> None:
+        """The input contract of :meth:`choose_position` and :meth:`choose_distance`.
+
+        Every strategy calls it first: ``B`` times, ``B x n_uniforms`` (or more) uniforms and,
+        for a distance, ``B`` positions in ``0..P-1``, for the ``B`` replicates of :meth:`start`.
+
+        Raises:
+            InputDataError: Naming the argument, its shape or value and what is expected.
+        """
+        n = self.n_replicates_
+        if np.shape(time_h) != (n,):
+            raise InputDataError(
+                f"time_h has shape {np.shape(time_h)}; expected ({n},) (one time per replicate)"
+            )
+        if np.ndim(u) != 2 or np.shape(u)[0] != n:
+            raise InputDataError(
+                f"u has shape {np.shape(u)}; expected ({n}, {self.n_uniforms}) (a row of uniforms "
+                "per replicate)"
+            )
+        if np.shape(u)[1] < self.n_uniforms:
+            raise InputDataError(
+                f"u has {np.shape(u)[1]} columns; {type(self).__name__} needs n_uniforms = "
+                f"{self.n_uniforms}"
+            )
+        if position is not None:
+            n_pos = self.scenario_.n_positions
+            if np.shape(position) != (n,):
+                raise InputDataError(
+                    f"position has shape {np.shape(position)}; expected ({n},) (one per replicate)"
+                )
+            if n and not (0 <= int(np.min(position)) and int(np.max(position)) < n_pos):
+                raise InputDataError(
+                    f"position = {show(np.asarray(position).tolist())}: every position must lie in "
+                    f"0..{n_pos - 1} (0-based)"
+                )
 
     @property
     def n_uniforms(self) -> int:

@@ -67,11 +67,13 @@ class GreedyStrategy(LearningStrategy):
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """Eq. 7 every time."""
+        self.check_inputs(time_h, u)
         return Decision.constant(best_position(self.grid_posterior(time_h).mean), 1.0, "greedy")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """Eq. 10 every time, at the grid point itself."""
+        self.check_inputs(time_h, u, position)
         mean = at_position(self.grid_posterior(time_h).mean, position)
         return Decision.constant(self.grid_.distances[np.argmax(mean, axis=-1)], np.inf, "greedy")

@@ -267,6 +267,7 @@ class PaperMixedStrategy(LearningStrategy):
     # -- the decisions: a draw from each law, and the law at the draw -------------------------
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """Eq. 9: the branch picks a candidate of Eqs 7-8 or a uniform position; its law's mass."""
+        self.check_inputs(time_h, u)
         rule = self._position_rule(time_h)
         r, w = u[:, POSITION_COLUMNS.start], u[:, POSITION_COLUMNS.start + 1]
         uniform = np.minimum((w * rule.n_positions).astype(np.int64), rule.n_positions - 1)
@@ -279,6 +280,7 @@ class PaperMixedStrategy(LearningStrategy):
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """Eq. 12 (Normals truncated to D): a draw from the distance law, and its density there."""
+        self.check_inputs(time_h, u, position)
         rule = self._distance_rule(position, time_h)
         lo, hi = rule.bounds_m
         r, w = u[:, DISTANCE_COLUMNS.start], u[:, DISTANCE_COLUMNS.start + 1]

@@ -45,10 +45,12 @@ class OracleStrategy(Strategy):
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """The position whose best achievable probability at ``t`` is highest."""
+        self.check_inputs(time_h, u)
         return Decision.constant(self.scenario_.optimal_position(time_h), 1.0, "optimal")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """The distance that maximises the true probability at this position and time."""
+        self.check_inputs(time_h, u, position)
         return Decision.constant(self.scenario_.best_distance(position, time_h), np.inf, "optimal")

@@ -48,6 +48,7 @@ class RandomStrategy(Strategy):
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``p = floor(u * |P|)``, each position with probability ``1/|P|``."""
+        self.check_inputs(time_h, u)
         n = self.scenario_.n_positions
         position = np.minimum((u[:, POSITION_COLUMNS.start] * n).astype(np.int64), n - 1)
         return Decision.constant(position, 1.0 / n, "uniform")
@@ -56,6 +57,7 @@ class RandomStrategy(Strategy):
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """``d = min D + u * |D|``, with density ``1/|D|``."""
+        self.check_inputs(time_h, u, position)
         lo, _ = self.scenario_.distance_bounds_m
         width = self.scenario_.distance_range_m
         distance = lo + u[:, DISTANCE_COLUMNS.start] * width

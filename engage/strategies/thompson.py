@@ -342,10 +342,6 @@ class ThompsonStrategy(LearningStrategy):
         """``Phi^-1`` of the sample columns, ``B x P x G`` or ``B x P x M`` (clipped off 0, 1)."""
         n_pos, n_grid = self.scenario_.n_positions, self._draw_size()
         columns = u[:, SAMPLE_COLUMNS_START : SAMPLE_COLUMNS_START + n_pos * n_grid]
-        if columns.shape[1] != n_pos * n_grid:
-            raise ValueError(
-                f"u has {u.shape[1]} columns; ThompsonStrategy needs n_uniforms = {self.n_uniforms}"
-            )
         tiny = 2.0**-60
         return ndtri(np.clip(columns, tiny, 1.0 - 2.0**-53)).reshape(-1, n_pos, n_grid)
 
@@ -412,10 +408,6 @@ class ThompsonStrategy(LearningStrategy):
     # -- the propensities (Monte Carlo from the arrival's stream) ---------------------------
     def _streams(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> list[_RowDraws]:
         """Each replicate's Monte Carlo draws at ``time_h``, seeded by the last column of ``u``."""
-        if u.shape[1] < self.n_uniforms:
-            raise ValueError(
-                f"u has {u.shape[1]} columns; ThompsonStrategy needs n_uniforms = {self.n_uniforms}"
-            )
         seeds = u[:, self.n_uniforms - 1]
         n_pos, n_grid = self.scenario_.n_positions, self.grid_.n_points
 
@@ -467,6 +459,7 @@ class ThompsonStrategy(LearningStrategy):
     # -- the decisions ---------------------------------------------------------------------
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``argmax_p max_g f_p[g]`` of one draw at the decision time."""
+        self.check_inputs(time_h, u)
         position = best_position(self.sample_grid(time_h, u))
         probability = self._position_probability(position, time_h, u)
         return Decision(position, probability, np.full(len(position), "thompson"))
@@ -475,6 +468,7 @@ class ThompsonStrategy(LearningStrategy):
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """``x*[argmax_g f_p[g]]`` at the chosen position, from a draw at the approach time."""
+        self.check_inputs(time_h, u, position)
         if self._weight_space():
             draw = at_position(self.sample_grid(time_h, u), position)
         else:

@@ -199,11 +199,13 @@ class UCBStrategy(LearningStrategy):
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """``argmax_p max_d UCB(p, d)`` at the decision time."""
+        self.check_inputs(time_h, u)
         return Decision.constant(best_position(self.acquisition(time_h)), 1.0, "ucb")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """``argmax_d UCB(p, d)`` at the chosen position and the approach time."""
+        self.check_inputs(time_h, u, position)
         ucb = at_position(self.acquisition(time_h), position)  # B x G
         return Decision.constant(self.grid_.distances[np.argmax(ucb, axis=-1)], np.inf, "ucb")
