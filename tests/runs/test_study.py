@@ -14,6 +14,7 @@ from engage.runs.study import (
     FAST_BLOCK_SIZE,
     StudyConfig,
     Unit,
+    load_manifest,
     load_study,
     plan_units,
     run_study,
@@ -244,3 +245,16 @@ def test_default_block_size_depends_on_the_engine():
     assert sizes["ucb:engine=exact"] == [10] * 40
     fixed = StudyConfig(strategies=("paper-mixed",), n_replicates=5, block_size=2)
     assert [u.stop - u.start for u in plan_units(fixed)] == [2, 2, 1]
+
+
+def test_a_study_in_a_world_given_in_code_writes_it_runs_and_resumes(tmp_path, other_scenario):
+    from engage.runs.study import run_world_study
+
+    config = StudyConfig(strategies=("random",), n_replicates=2, n_days=1)
+    world_file = tmp_path / "worlds" / "other.toml"
+    log = run_world_study(config, other_scenario, world_file, tmp_path / "study")
+    assert set(log["position"]) <= {1, 2, 3, 4} and log["time_h"].min() >= 6.0
+    assert load_manifest(tmp_path / "study").config["scenario"] == str(world_file)
+    again = run_world_study(config, other_scenario, world_file, tmp_path / "study")
+    pd.testing.assert_frame_equal(log, again)
+    assert load_manifest(tmp_path / "study").runs[-1]["units_run"] == 0

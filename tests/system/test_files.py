@@ -94,3 +94,51 @@ def test_check_writable_refuses_a_path_without_write_bits_even_for_root(tmp_path
         target.chmod(0o755)
     check_writable(target)  # writable again
     check_writable(tmp_path / "does-not-exist")  # a missing path is fine
+
+
+def test_an_append_only_file_grows_by_whole_records_and_takes_back_a_failed_one(
+    tmp_path, monkeypatch
+):
+    import os
+
+    from engage.system.files import AppendOnlyFile
+
+    log = AppendOnlyFile(tmp_path / "events.jsonl")
+    log.append(b"one\n")
+    log.append(b"two\n")
+    real_write = os.write
+
+    def short(fd, data):
+        return real_write(fd, data[:2])
+
+    monkeypatch.setattr(os, "write", short)
+    with pytest.raises(OSError, match="short write"):
+        log.append(b"three\n")
+    monkeypatch.setattr(os, "write", real_write)
+    log.close()
+    assert (tmp_path / "events.jsonl").read_bytes() == b"one\ntwo\n"
+    log.append(b"four\n")  # reopens
+    log.close()
+    assert (tmp_path / "events.jsonl").read_bytes() == b"one\ntwo\nfour\n"
+
+
+def test_a_prepared_folder_replaces_the_old_one_whole(tmp_path):
+    from engage.system.files import replace_folder, truncate_file, write_new_file
+
+    target = tmp_path / "snap"
+    target.mkdir()
+    (target / "old.txt").write_text("old")
+    prepared = tmp_path / ".tmp-snap"
+    prepared.mkdir()
+    write_new_file(prepared / "meta.json", b"{}")
+    replace_folder(prepared, target)
+    assert sorted(p.name for p in target.iterdir()) == ["meta.json"] and not prepared.exists()
+    truncate_file(target / "meta.json", 1)
+    assert (target / "meta.json").read_bytes() == b"{"
+
+
+def test_json_digest_ignores_key_order():
+    from engage.system.files import json_digest, sha256
+
+    assert json_digest({"a": 1, "b": [2]}) == json_digest({"b": [2], "a": 1})
+    assert json_digest({"a": 1}) == sha256(b'{"a": 1}')

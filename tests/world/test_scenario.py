@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -72,3 +74,21 @@ def test_arrival_profile_integral_is_exact():
     assert profile.expected_arrivals(0.0, 12.0) == pytest.approx(expected)
     assert profile.max_rate_per_hour == pytest.approx(12.0)
     assert profile.min_rate_per_hour == pytest.approx(4.0)
+
+
+def test_check_time_is_the_one_time_of_day_check(paper_world, other_scenario):
+    from engage.system.errors import ConfigError, RequestError
+
+    assert paper_world.check_time(0) == 0.0 and other_scenario.check_time(21.5) == 21.5
+    assert paper_world.time_rule == "a number of hours in [0, 12]"
+    for bad, words in (
+        (12.5, "outside the scenario's day [0, 12] h"),
+        (float("nan"), "outside"),
+        ("noon", "must be a number of hours in [0, 12]"),
+        (True, "must be"),
+    ):
+        with pytest.raises(ConfigError, match=re.escape(words)):
+            paper_world.check_time(bad)
+    with pytest.raises(RequestError) as info:
+        other_scenario.check_time(5.0, name="time_h", error=RequestError, field="time_h")
+    assert info.value.field == "time_h" and "[6, 22]" in str(info.value)

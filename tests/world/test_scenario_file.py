@@ -1,3 +1,4 @@
+import os
 import textwrap
 from dataclasses import replace
 
@@ -337,3 +338,16 @@ def test_a_lone_surrogate_cannot_be_written():
     world = replace(load_scenario("paper"), description="bad \ud800")
     with pytest.raises(ConfigError, match="description = 'bad \\\\ud800': holds a lone surrogate"):
         scenario_to_toml(world)
+
+
+def test_save_scenario_writes_a_world_once_and_reads_back(tmp_path, other_scenario):
+    from engage.world.scenario_file import save_scenario
+
+    path = save_scenario(other_scenario, tmp_path / "worlds" / "other.toml")
+    assert load_scenario(path) == other_scenario
+    first = path.stat().st_mtime_ns
+    os.utime(path, ns=(first - 10**9, first - 10**9))  # an older time stamp, kept if unchanged
+    save_scenario(other_scenario, path)
+    assert path.stat().st_mtime_ns == first - 10**9
+    save_scenario(load_scenario("paper"), path)
+    assert load_scenario(path).name == "paper"
