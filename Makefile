@@ -19,17 +19,21 @@ ALLOW_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
 
-.PHONY: help install test test-soak test-fast report lab bench lint format clean
+.PHONY: help install lock test test-soak test-fast report lab bench lint typecheck format clean
 
 ## Show this help.
 help:
 	@awk 'BEGIN {FS = ":.*"} /^## / {doc = substr($$0, 4); next} /^[a-zA-Z%\/._-]+:/ && doc {printf "  \033[1m%-18s\033[0m %s\n", $$1, doc; doc = ""} {doc = doc ? doc : ""}' $(MAKEFILE_LIST)
 
-$(STAMP): pyproject.toml
+# Every package at the exact version of requirements.lock (torch 2.13.0, the CPU build, among
+# them), then engage itself without resolving anything again: a report made in six months runs on
+# the same libraries (`make lock` rewrites the lock; the report's provenance says whether the
+# environment still matches it).
+$(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps -e .
 	@# The operator-page test drives Debian's chromium with Playwright (never `playwright install`).
 	@# As root, install the package if it is missing; otherwise, or if that fails, say so: the
 	@# test then skips, and the install goes on.
@@ -45,15 +49,20 @@ $(STAMP): pyproject.toml
 	  fi; }
 	touch $(STAMP)
 
-## Create the virtual environment .venv (torch 2.13.0 CPU, then engage[dev]); idempotent.
+## Create the virtual environment .venv from requirements.lock (torch 2.13.0 CPU, engage[dev]); idempotent.
 install: $(STAMP)
+
+## Rewrite requirements.lock from pyproject.toml (pip-tools), keeping the pins that still resolve.
+lock: install
+	$(BIN)/pip-compile --quiet --extra dev --strip-extras --no-emit-index-url --no-emit-find-links \
+	  --output-file requirements.lock pyproject.toml
 
 # Both cores; a worker that runs out of tests takes some from the other's queue (worksteal):
 # with the default load scheduling one worker sat idle for the last ~150 s of the suite.
 XDIST := -n 2 --dist worksteal
 
-## Run the whole test suite (notebooks in smoke mode, slow tests included), on both cores.
-test: install
+## Lint, type-check, then run the whole test suite (notebooks in smoke mode, slow tests included), on both cores.
+test: install lint typecheck
 	$(BIN)/python -m pytest -q $(XDIST) -m "not soak"
 
 ## Run the soak tests: the longest runs (memory over 300 full paper days, 5,000 trials on both
@@ -91,6 +100,10 @@ bench: install
 lint: install
 	$(BIN)/ruff check engage tests
 	$(BIN)/ruff format --check engage tests
+
+## Type-check engage/ with mypy (the strictness is pyproject.toml's [tool.mypy]).
+typecheck: install
+	$(BIN)/mypy
 
 ## Format the code with ruff.
 format: install

@@ -500,7 +500,8 @@ def posterior_error_along_run(
         for b in range(n_reps):
             exact = make_surrogate(preset, "exact")
             exact.start(1, n_pos, scenario.time_bounds_h, scenario.distance_bounds_m)
-            one = tuple(column[b : b + 1] for column in trials)
+            p_b, t_b, d_b, y_b = (column[b : b + 1] for column in trials)
+            one = (p_b, t_b, d_b, y_b)
             mean_e, std_e, counts[:, b : b + 1] = _replay(exact, one, checkpoints, grid_t, grid_d)
             # max over grid times and distances: C x T x 1 x P x G -> C x P
             mean_err[:, b] = np.abs(mean_e - mean_f[:, :, b : b + 1]).max(axis=(1, 4))[:, 0]

@@ -126,7 +126,9 @@ class Interval:
         nan = float("nan")
         get = row.get
         ends = [get(name + low), get(name + high)]
-        return cls(float(row[name]), *(nan if e is None or pd.isna(e) else float(e) for e in ends))
+        mean = float(row[name])
+        ci_low, ci_high = (nan if e is None or pd.isna(e) else float(e) for e in ends)
+        return cls(mean, ci_low, ci_high)
 
     def as_json(self) -> dict[str, float]:
         """``{"value": mean, "ci_low": low, "ci_high": high}``: the JSON of ``engage ope``."""

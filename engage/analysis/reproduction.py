@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from engage.analysis.intervals import format_interval
 from engage.analysis.time_constant import tau_reaching
@@ -184,7 +185,7 @@ def study_comparisons(row: Mapping[str, float], label: str) -> list[Comparison]:
     return rows
 
 
-def anchor_verdicts(row: Mapping[str, float]) -> dict[str, str]:
+def anchor_verdicts(row: Mapping[str, Any]) -> dict[str, str]:
     """Which of the paper's anchors a measured learning curve meets, by :data:`PAPER_VALUES` key.
 
     The anchors and what "meets" means (:func:`verdict` with :data:`TOLERANCES`):
@@ -246,7 +247,7 @@ def anchor_tau_bounds(
     r_1: float = PAPER_VALUES["day1"].value,
     r_inf: float = 0.52,
     random: float = PAPER_VALUES["random"].value,
-) -> list[dict[str, object]]:
+) -> list[dict[str, float | str]]:
     """The time constants each of the paper's anchors allows, if its curve were an exponential.
 
     Take the paper's mean learning curve to be ``r(d) = r_inf - (r_inf - r_1) exp(-(d - 1) /
@@ -278,7 +279,7 @@ def anchor_tau_bounds(
         >>> [(r["anchor"], round(r["tau_low"], 2), round(r["tau_high"], 2)) for r in rows[-2:]]
         [("the curve's anchors", 7.39, 10.24), ('all together', 7.39, 8.0)]
     """
-    rows: list[dict[str, object]] = []
+    rows: list[dict[str, float | str]] = []
 
     def ratio_rows(key: str, day: int) -> None:
         value, tol = PAPER_VALUES[key].value, TOLERANCES[key]

@@ -442,6 +442,7 @@ def summarize_study(
 
         def ratio(day: int, reps=reps, rates=rates) -> Interval:
             if reference is None:
+                assert exact_random is not None  # set whenever there is no reference
                 ci = mean_interval(_column(rates, day), level)
                 return Interval(
                     ci.mean / exact_random, ci.low / exact_random, ci.high / exact_random, ci.n

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -102,6 +103,7 @@ def _grid_start(
         b = np.where(var > 1e-12, (e_c @ y_c) / np.maximum(var, 1e-300), 0.0)
         a = y.mean() - b * e.mean(axis=1)
     elif r_1 is None:  # y - r_inf = b e
+        assert r_inf is not None  # not both None: the first branch
         a = np.full(len(taus), float(r_inf))
         b = (e @ (y - r_inf)) / np.maximum(np.einsum("gn,gn->g", e, e), 1e-300)
     elif r_inf is None:  # y - r_1 e = a (1 - e)
@@ -194,7 +196,7 @@ def fit_time_constant(
     def model(x: NDArray, *p: float) -> NDArray:
         values = iter(p)
         full = [next(values) if f else v for f, v in zip(free, fixed, strict=True)]
-        return _exponential(x, *full)
+        return _exponential(x, *cast(list[float], full))  # fixed entries are not None
 
     lower = np.array([r_lo, r_lo, tau_lo])[free]
     upper = np.array([r_hi, r_hi, tau_hi])[free]
@@ -222,6 +224,7 @@ def fit_time_constant(
         return TimeConstantFit(nan, nan, nan, "fit failed")
     values = iter(float(v) for v in params)
     r_inf_fit, r_1_fit, tau = (next(values) if f else v for f, v in zip(free, fixed, strict=True))
+    assert r_inf_fit is not None and r_1_fit is not None and tau is not None  # fixed: not None
     sse_1 = float(((y - _exponential(d, r_inf_fit, r_1_fit, tau)) ** 2).sum())
     k = sum(free)
     if k < 2:

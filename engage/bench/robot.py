@@ -68,6 +68,7 @@ def start_server(
     with RobotClient(f"http://127.0.0.1:{port}", retry_for_s=timeout_s) as client:
         while True:
             if process.poll() is not None:
+                assert process.stderr is not None  # stderr=PIPE
                 raise RuntimeError(f"engage serve exited: {process.stderr.read().decode()[-2000:]}")
             try:
                 client.healthz()

@@ -121,6 +121,7 @@ def main(
             print(format_study_table(results))
             print()
             if pairs:
+                assert against is not None  # pairs are measured only against a revision
                 print(f"## This code against {against}, measured in this run (median of {rounds})")
                 print()
                 print(format_comparison_table(pairs, against))

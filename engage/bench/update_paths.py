@@ -25,6 +25,7 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -127,11 +128,11 @@ def _bench_size(
         mean_module=base.mean_module,
         outcome_transform=None,
     )
-    model.initialize(
+    model.initialize(  # type: ignore[operator]  # untyped gpytorch: Module.__getattr__ hides it
         **{k: torch.tensor(getattr(HP, f), dtype=torch.float64) for f, k in PARAMETER_NAMES.items()}
     )
     model.eval()
-    state = {"model": model}
+    state: dict[str, Any] = {"model": model}  # then a conditioned model
     with exact_settings():
         model.posterior(torch.as_tensor(test(0)))  # caches needed before conditioning
 

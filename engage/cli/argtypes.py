@@ -16,8 +16,12 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from engage.system.validation import PORT, Integer, Real
+
+if TYPE_CHECKING:
+    from engage.world.scenario import Scenario
 
 __all__ = ["PORT_TYPE", "hours", "int_at_least", "integer", "number", "outcome", "scenario_option"]
 
@@ -109,7 +113,7 @@ def outcome(text: str) -> bool:
     return value
 
 
-def scenario_option(text: str, option: str = "--scenario"):
+def scenario_option(text: str, option: str = "--scenario") -> Scenario:
     """The :class:`~engage.world.scenario.Scenario` a command-line option names, errors prefixed.
 
     Raises:

@@ -35,6 +35,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from engage.cli.argtypes import PORT_TYPE, int_at_least, number, scenario_option
 from engage.paper import Z_95
@@ -48,7 +49,7 @@ __all__ = ["main"]
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line and exit status 2."""
 
-    def error(self, message: str) -> None:  # noqa: D102
+    def error(self, message: str) -> NoReturn:  # noqa: D102
         raise ConfigError(message)
 
 

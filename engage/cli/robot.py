@@ -81,9 +81,19 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
         description="A real robot's learner in a state folder: one request per command.",
     )
     commands = robot.add_subparsers(dest="robot_command", required=True, metavar="COMMAND")
-    day = {"type": int_at_least(1), "required": True, "metavar": "D", "help": "day, from 1"}
-    time = {"type": hours, "required": True, "metavar": "H", "help": "time of day in hours"}
-    request_id = {
+    day: dict[str, Any] = {
+        "type": int_at_least(1),
+        "required": True,
+        "metavar": "D",
+        "help": "day, from 1",
+    }
+    time: dict[str, Any] = {
+        "type": hours,
+        "required": True,
+        "metavar": "H",
+        "help": "time of day in hours",
+    }
+    request_id: dict[str, Any] = {
         "default": None,
         "metavar": "ID",
         "help": "idempotency key: the same key again repeats the first answer",

@@ -29,6 +29,7 @@ import copy
 import io
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -217,10 +218,15 @@ class Explorer:
         return self.run(strategy, preset).snapshots[int(day)]
 
     def _view(self, strategy: str, preset: str, day: int) -> _DayView:
-        key = (*self._key(strategy, preset), int(day), self.n_time, self.n_distance)
+        key: tuple[str | int, ...] = (
+            *self._key(strategy, preset),
+            int(day),
+            self.n_time,
+            self.n_distance,
+        )
         key += (self.n_decisions,)
         if key not in self._views:
-            learned = self.strategy_at(strategy, preset, day)
+            learned = cast(LearningStrategy, self.strategy_at(strategy, preset, day))
             grid = posterior_grid(
                 learned.surrogate_, self.world, n_time=self.n_time, n_distance=self.n_distance
             )
@@ -277,7 +283,7 @@ class Explorer:
         """
         view = self._view(strategy, preset, day)
         chosen = self.decision_at(strategy, preset, day, time_h)
-        learned = self.strategy_at(strategy, preset, day)
+        learned = cast(LearningStrategy, self.strategy_at(strategy, preset, day))
         mean_t, var_t = learned.surrogate_.predict_grid(np.array([float(time_h)]), view.distances)
         std_t = np.sqrt(np.maximum(var_t[0], 0.0))
         log = self.run(strategy, preset).log

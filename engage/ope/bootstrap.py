@@ -32,6 +32,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,7 +43,7 @@ from engage.analysis.resampling import (
     percentile_interval,
     resample_counts,
 )
-from engage.ope.estimators import checked_trials, dr_terms
+from engage.ope.estimators import Vector, checked_trials, dr_terms
 from engage.system.errors import ConfigError
 from engage.system.randomness import as_generator
 from engage.system.validation import Integer, OneOf, check
@@ -160,14 +161,14 @@ def day_sums(
         raise ConfigError(f"day: labels cannot be sorted ({err}); use one kind of label") from err
     index = index.reshape(-1)
     k = days.size
-    dr = None
+    dr = None  # np.bincount with weights gives float64 (its stubs say intp): the casts below
     if ql is not None and qt is not None:
-        dr = np.bincount(index, weights=dr_terms(r, w, ql, qt), minlength=k)
+        dr = cast(Vector, np.bincount(index, weights=dr_terms(r, w, ql, qt), minlength=k))
     return DaySums(
         days=days,
         n=np.bincount(index, minlength=k).astype(np.int64),
-        sum_w=np.bincount(index, weights=w, minlength=k),
-        sum_wr=np.bincount(index, weights=w * r, minlength=k),
+        sum_w=cast(Vector, np.bincount(index, weights=w, minlength=k)),
+        sum_wr=cast(Vector, np.bincount(index, weights=w * r, minlength=k)),
         sum_dr=dr,
     )
 
@@ -184,7 +185,7 @@ def _estimator_names(estimators: Sequence[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def _ratios(numerators: NDArray, denominators: NDArray) -> NDArray[np.float64]:
+def _ratios(numerators: ArrayLike, denominators: ArrayLike) -> NDArray[np.float64]:
     """Element-wise ratios, NaN where the denominator is 0."""
     num = np.asarray(numerators, dtype=np.float64)
     den = np.asarray(denominators, dtype=np.float64)
@@ -257,11 +258,12 @@ def day_bootstrap_from_sums(
     n_boot = check("n_boot", n_boot, Integer(1))
     level = check("level", level, LEVEL)
     check("interval", interval, OneOf(*INTERVALS))
-    parts = {
+    parts: dict[str, tuple[NDArray, NDArray]] = {
         "ips": (sums.sum_wr, sums.n),
         "snips": (sums.sum_wr, sums.sum_w),
-        "dr": (sums.sum_dr, sums.n),
     }
+    if sums.sum_dr is not None:
+        parts["dr"] = (sums.sum_dr, sums.n)
     values = {
         name: float(_ratios(np.sum(parts[name][0]), np.sum(parts[name][1]))) for name in names
     }

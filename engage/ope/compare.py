@@ -22,6 +22,7 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -97,14 +98,17 @@ def compare_targets(
     counts = resample_counts(days.size, n_boot, as_generator(seed))
     logging_boot = (counts @ success_per_day) / (counts @ counts_per_day)
     logging_mean = float(success_per_day.sum() / counts_per_day.sum())
-    rows, boots = [], []
+    rows: list[dict[str, Any]] = []
+    boots = []
     for label in targets:
         frozen = fit_target(label, scenario, data, fit_days)
         [result] = evaluate_target(
             frozen, data, model, estimators=(estimator,), n_boot=n_boot, level=level, seed=seed
         )
         sums = result.day_sums  # per evaluation day, in the order of `days`
+        assert sums is not None  # evaluate_target always sets them
         numerator = {"ips": sums.sum_wr, "snips": sums.sum_wr, "dr": sums.sum_dr}[estimator]
+        assert numerator is not None  # with the reward model, sum_dr is set
         denominator = sums.sum_w if estimator == "snips" else sums.n.astype(float)
         with np.errstate(invalid="ignore", divide="ignore"):
             boot = (counts @ numerator) / (counts @ denominator)

@@ -226,6 +226,7 @@ def doubly_robust(
         missing = "q_logged" if q_logged is None else "q_target"
         raise ConfigError(f"{missing}: is None; the doubly robust estimate needs both q arrays")
     r, w, ql, qt = checked_trials(reward, weight, q_logged, q_target)
+    assert ql is not None and qt is not None  # both q arrays given: checked_trials returns both
     return _ratio(np.sum(dr_terms(r, w, ql, qt)), r.size)
 
 
@@ -398,7 +399,9 @@ class OPESums:
             sum_w=float(np.sum(w)),
             sum_w2=float(np.sum(w * w)),
             sum_wr=float(np.sum(w * r)),
-            sum_dr=float(np.sum(dr_terms(r, w, ql, qt))) if has_dr else 0.0,
+            sum_dr=(
+                float(np.sum(dr_terms(r, w, ql, qt))) if ql is not None and qt is not None else 0.0
+            ),
             n_dr=int(r.size) if has_dr else 0,
             max_w=float(w.max()) if w.size else 0.0,
             n_zero=int(np.count_nonzero(w == 0)),

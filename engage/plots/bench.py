@@ -34,12 +34,35 @@ __all__ = ["StudyTiming", "plot_study_comparison"]
 class StudyTiming(Protocol):
     """What the figure reads of a timed study (:class:`engage.bench.studies.StudyBench` has it)."""
 
-    strategy: str
-    n_replicates: int
-    n_days: int
-    workers: int
-    seconds: float
-    peak_memory_bytes: int
+    @property
+    def strategy(self) -> str:
+        """The strategy label."""
+        ...
+
+    @property
+    def n_replicates(self) -> int:
+        """Replicates."""
+        ...
+
+    @property
+    def n_days(self) -> int:
+        """Days per replicate."""
+        ...
+
+    @property
+    def workers(self) -> int:
+        """Worker processes."""
+        ...
+
+    @property
+    def seconds(self) -> float:
+        """Wall time (s)."""
+        ...
+
+    @property
+    def peak_memory_bytes(self) -> int:
+        """Peak physical memory (bytes)."""
+        ...
 
 
 #: Bar colours: the revision compared against, then this code.

@@ -15,9 +15,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
@@ -68,7 +70,7 @@ class ExplorerView:
     band_high: NDArray[np.float64]
     seen: pd.DataFrame
     decisions: pd.DataFrame
-    chosen: Mapping[str, object]
+    chosen: Mapping[str, Any]
 
 
 def plot_explorer(world: Scenario, view: ExplorerView) -> Figure:
@@ -162,11 +164,12 @@ def plot_explorer(world: Scenario, view: ExplorerView) -> Figure:
         ax.set_title(f"Position {k + 1} at t = {time_h:.2f} h", fontsize=10)
     surfaces[0].set_ylabel("Approach distance (m)")
     bands[0].set_ylabel("P(engagement)")
-    handles = {}
+    handles: dict[str, Artist] = {}
     for ax in bands:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(label, handle)
     bands[0].legend(handles.values(), handles.keys(), loc="upper right", fontsize=8)
+    assert image is not None  # drawn: a scenario has at least one position
     fig.colorbar(image, cax=fig.add_subplot(gs[0, n_pos]), label="posterior mean")
 
     decisions = view.decisions

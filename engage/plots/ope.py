@@ -18,6 +18,9 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import cast
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -158,7 +161,8 @@ def plot_bandwidth_bias(table: pd.DataFrame) -> Figure:
     ax.loglog(ref_h, anchor * (ref_h / ref_h[1]), color="grey", ls=":", lw=1, label="∝ h")
     ax.set_xlabel("Bandwidth h (m)")
     ax.set_ylabel("|smoothing bias| (success rate)")
-    ax.xaxis.set_major_locator(FixedLocator(np.unique(np.round(h, 2))))
+    # FixedLocator takes any array of locations (its stubs say Sequence)
+    ax.xaxis.set_major_locator(FixedLocator(cast(Sequence[float], np.unique(np.round(h, 2)))))
     ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.grid(alpha=0.3, which="both")

@@ -118,11 +118,11 @@ def plot_robot_week(
     outcome = served[served["kind"] == "outcome"].set_index("decision_id")["success"]
     engaged = approaches["decision_id"].map(outcome).fillna(False).to_numpy(bool)
     x = _week_x(approaches, time_bounds_h)
-    colours = np.array([position_colour(p) for p in approaches["position"]])
+    dots = np.array([position_colour(p) for p in approaches["position"]])
     distance = approaches["distance_m"].to_numpy(float)
-    howfar.scatter(x[engaged], distance[engaged], s=30, c=colours[engaged], lw=0.8)
+    howfar.scatter(x[engaged], distance[engaged], s=30, c=dots[engaged], lw=0.8)
     howfar.scatter(
-        x[~engaged], distance[~engaged], s=30, facecolors="none", edgecolors=colours[~engaged], lw=1
+        x[~engaged], distance[~engaged], s=30, facecolors="none", edgecolors=dots[~engaged], lw=1
     )
     ref = reference[reference["kind"] == "approach"]
     howfar.scatter(_week_x(ref, time_bounds_h), ref["distance_m"], s=2.5, c="black", lw=0)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure
 
 from engage.plots.style import (
@@ -60,7 +61,7 @@ def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) 
     )
     axes = np.asarray(axes).reshape(3, n)
     width_max = float((frame["upper"] - frame["lower"]).max())
-    images = [None, None, None]
+    images: list[QuadMesh | None] = [None, None, None]
     for j, k in enumerate(positions):
         sub = frame[frame["position"] == k]
         t = np.sort(sub["time_h"].unique())
@@ -86,9 +87,11 @@ def plot_learned_model(frame: pd.DataFrame, trials: pd.DataFrame | None = None) 
         axes[2, j].set_xlabel("Time of day (h)")
     for i in range(3):
         axes[i, 0].set_ylabel("Approach distance (m)")
-    fig.colorbar(images[0], ax=list(axes[0]), label="P(engagement)")
-    fig.colorbar(images[1], ax=list(axes[1]), label="posterior mean")
-    fig.colorbar(images[2], ax=list(axes[2]), label="upper − lower (95%)")
+    truth, mean, width = images
+    assert truth is not None and mean is not None and width is not None  # drawn: n >= 1
+    fig.colorbar(truth, ax=list(axes[0]), label="P(engagement)")
+    fig.colorbar(mean, ax=list(axes[1]), label="posterior mean")
+    fig.colorbar(width, ax=list(axes[2]), label="upper − lower (95%)")
     return fig
 
 

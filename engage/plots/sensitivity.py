@@ -33,7 +33,7 @@ _PAPER_TAU = {"days": (7.0, 1.0), "approaches": (560.0, 80.0)}
 
 
 def _group_colours(groups: Sequence[str]) -> dict[str, str]:
-    palette = plt.get_cmap("tab10").colors
+    palette = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]  # stubs: a ListedColormap
     unique = list(dict.fromkeys(groups))
     return {g: to_hex(palette[i % len(palette)]) for i, g in enumerate(unique)}
 
@@ -104,7 +104,7 @@ def plot_time_constant_by_reading(table: pd.DataFrame) -> Figure:
 
 
 def plot_anchor_bounds(
-    bounds: Mapping[str, Sequence[Mapping[str, object]]], tau: float | None = None
+    bounds: Mapping[str, Sequence[Mapping[str, float | str]]], tau: float | None = None
 ) -> Figure:
     """The time constants each paper anchor allows, for one or more assumed ceilings.
 

@@ -10,6 +10,8 @@ Example:
 
 from __future__ import annotations
 
+from typing import cast
+
 import matplotlib
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
@@ -69,7 +71,7 @@ def strategy_colour(name: str) -> str:
     """The colour of strategy ``name`` (a stable fallback for names not in the table)."""
     if name in STRATEGY_COLOURS:
         return STRATEGY_COLOURS[name]
-    palette = plt.get_cmap("tab10").colors
+    palette = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]  # stubs: a ListedColormap
     return matplotlib.colors.to_hex(palette[sum(map(ord, name)) % len(palette)])
 
 
@@ -90,4 +92,7 @@ def draw_band(
     """A black mean line and, unless ``low`` is None, a grey band from ``low`` to ``high``."""
     ax.plot(x, mean, color="black", lw=1.5, label=label)
     if low is not None:
-        ax.fill_between(x, low, high, color="grey", alpha=0.3, lw=0, label=band_label)
+        # ``high`` is given with ``low``
+        ax.fill_between(
+            x, low, cast(ArrayLike, high), color="grey", alpha=0.3, lw=0, label=band_label
+        )

@@ -38,6 +38,7 @@ def plot_surfaces(scenario: Scenario, n_time: int = 241, n_distance: int = 101) 
         ax.set_title(f"Position {k + 1}: {scenario.positions[k].name}")
         ax.set_xlabel("Time of day (h)")
     axes[0].set_ylabel("Approach distance (m)")
+    assert image is not None  # drawn: a scenario has at least one position
     fig.colorbar(image, ax=list(axes), label="P(engagement)")
     return fig
 

@@ -46,7 +46,7 @@ import importlib
 import math
 from collections import OrderedDict
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -149,7 +149,7 @@ class _Encoder:
             n = self._remember(obj)
             return {"$id": n, "$list": [self.node(x, f"{path}[{i}]") for i, x in enumerate(obj)]}
         if type(obj) in (dict, OrderedDict):
-            return self._mapping(obj, path)
+            return self._mapping(cast(dict[Any, Any], obj), path)
         if isinstance(obj, np.ndarray):
             return self._array(obj, path, "$array")
         if isinstance(obj, torch.Tensor):
@@ -245,7 +245,7 @@ class _Decoder:
             if value not in self.memo:
                 raise SnapshotError(f"{path}: reference to object {value} before its definition")
             return self.memo[value]
-        n = tree.get("$id")
+        n: Any = tree.get("$id")  # an int in a well-formed tree
         if tag == "$list":
             out: Any = []
             self.memo[n] = out
@@ -284,7 +284,7 @@ class _Decoder:
         return flat[offset : offset + size].reshape(shape).copy()
 
     def _object(self, tree: dict[str, Any], n: int, path: str) -> object:
-        cls = _engage_class(tree["$object"], path)
+        cls: Any = _engage_class(tree["$object"], path)  # any engage class: its own __new__
         obj = cls.__new__(cls)
         self.memo[n] = obj
         state = {k: self.node(v, f"{path}.{k}") for k, v in tree["state"].items()}

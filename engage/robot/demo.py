@@ -52,7 +52,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import numpy as np
@@ -60,6 +60,7 @@ import pandas as pd
 
 from engage.robot.learner import Learner
 from engage.robot.people import Robot
+from engage.strategies.grid import LearningStrategy
 
 __all__ = [
     "RECORD_COLUMNS",
@@ -210,6 +211,7 @@ class RobotServer:
 
     def _start_process(self) -> None:
         try:
+            assert self.process is not None  # set by start() before this thread runs
             self.process.start()  # the first start waits for the forkserver's imports
         except BaseException as err:  # noqa: BLE001 - re-raised by _started()
             self._start_error = err
@@ -221,7 +223,7 @@ class RobotServer:
                 raise RuntimeError(f"{self.url}: the server process did not start in {timeout_s} s")
         if self._start_error is not None:
             raise RuntimeError(f"{self.url}: cannot start engage serve") from self._start_error
-        return self.process
+        return cast(multiprocessing.process.BaseProcess, self.process)  # set by start()
 
 
 def _serve_main(folder: str, port: int, log: str) -> None:
@@ -315,6 +317,7 @@ class RecordingRobot:
             return
         if (day, time_h) >= self.restart_at:
             self.restart_request = len(self._rows) + 1
+            assert self._restart is not None  # given with restart_at
             self._restart()
 
     def _record(self, kind: str, call: Callable[..., dict[str, Any]], *args: Any, **kwargs: Any):
@@ -322,8 +325,8 @@ class RecordingRobot:
         answer = call(*args, **kwargs)
         seconds = time.perf_counter() - start
         about = self._approaches.get(answer["decision_id"], answer) if kind == "outcome" else answer
-        probability = {"position": answer.get("probability"), "approach": answer.get("density")}
-        probability = probability.get(kind)
+        by_kind = {"position": answer.get("probability"), "approach": answer.get("density")}
+        probability = by_kind.get(kind)
         self._rows.append(
             {
                 "request": len(self._rows) + 1,
@@ -410,7 +413,8 @@ def posterior_difference(
     scenario = a.core.scenario
     times = np.linspace(*scenario.time_bounds_h, n_times)
     distances = np.linspace(*scenario.distance_bounds_m, n_distances)
-    model_a, model_b = a.model_view().surrogate_, b.model_view().surrogate_
+    model_a = cast(LearningStrategy, a.model_view()).surrogate_  # learning strategies
+    model_b = cast(LearningStrategy, b.model_view()).surrogate_
     mean = variance = 0.0
     points = 0
     for t in times:

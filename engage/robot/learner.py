@@ -382,6 +382,10 @@ class Learner:
         """Trials, pending decisions, days, model version, strategy (JSON-compatible)."""
         core = self.core
         decisions = [core.decisions[d] for d in core.approach_order]
+        days = 0
+        if core.day is not None:
+            assert core.first_day is not None  # set with the first day
+            days = core.day - core.first_day + 1
         return {
             "folder": str(self.folder),
             "state_id": self.manifest["state_id"],
@@ -390,7 +394,7 @@ class Learner:
             "seed": self.manifest["seed"],
             "day": core.day,
             "first_day": core.first_day,
-            "days": 0 if core.day is None else core.day - core.first_day + 1,
+            "days": days,
             "events": core.seq,
             "position_decisions": core.n_position_decisions,
             "approaches": len(decisions),

@@ -72,7 +72,7 @@ import signal
 import socket
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -355,7 +355,7 @@ class ErrorAnswer(BaseModel):
     field: str | None = Field(description="The request field at fault (null: none in particular).")
 
 
-_ERRORS = {
+_ERRORS: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorAnswer, "description": text}
     for status, text in (
         (404, "Unknown decision id."),
@@ -523,7 +523,7 @@ def _shown(value: Any) -> str:
 
 
 def _validation_message(
-    path: str, errors: list[dict[str, Any]], valid: dict[str, str]
+    path: str, errors: Sequence[dict[str, Any]], valid: dict[str, str]
 ) -> tuple[str, str | None]:
     """One line (and the field) for the first of FastAPI's validation errors."""
     kind = path.strip("/") or "request"

@@ -28,7 +28,7 @@ import tempfile
 from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -170,7 +170,7 @@ def write_snapshot(
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{seq:012d}-", dir=root))
     try:
         buffer = io.BytesIO()
-        np.savez(buffer, **arrays)
+        np.savez(buffer, **cast(dict[str, Any], arrays))  # stubs: a key could be allow_pickle
         data = buffer.getvalue()
         meta = {
             "format": SNAPSHOT_FORMAT,

@@ -50,8 +50,8 @@ def verify(folder: str | Path) -> dict[str, Any]:
     contents = EventLog(folder / "events.jsonl").read()
     snapshots = {}
     for path in snapshot_folders(folder):
-        snapshot = read_snapshot(path, manifest["state_id"])
-        snapshots[snapshot.seq] = snapshot
+        found = read_snapshot(path, manifest["state_id"])
+        snapshots[found.seq] = found
     text = (folder / manifest["scenario_file"]).read_text()
     scenario = scenario_from_text(text, str(folder / manifest["scenario_file"]))
     core = RobotCore(manifest["strategy"], scenario, manifest["seed"])

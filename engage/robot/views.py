@@ -204,7 +204,7 @@ def today(learner: Learner) -> dict[str, Any]:
         ``day`` is ``None`` and every count is 0.
     """
     core = learner.core
-    rows = [
+    rows: list[dict[str, Any]] = [
         {"position": k + 1, "name": p.name, **dict.fromkeys(COUNT_COLUMNS, 0)}
         for k, p in enumerate(core.scenario.positions)
     ]

@@ -273,13 +273,13 @@ def _simulate(
                 np.copyto(position_branch, codes, where=new)
             t = time_h[:, k]
             dist = strategy.choose_distance(position, t, u)
-            p = scenario.probability(position, t, dist.value)
-            success = outcome_u[:, k] < p
+            p_true = scenario.probability(position, t, dist.value)
+            success = outcome_u[:, k] < p_true
             strategy.observe(position, t, dist.value, success, active)
             day_cols["position"][k] = position  # rows of width x n: one contiguous write each
             day_cols["distance_m"][k] = dist.value
             day_cols["success"][k] = success
-            day_cols["p_true"][k] = p
+            day_cols["p_true"][k] = p_true
             day_cols["position_prob"][k] = position_prob
             day_cols["distance_density"][k] = dist.probability
             day_cols["position_branch"][k] = position_branch

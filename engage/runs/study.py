@@ -41,7 +41,7 @@ import dataclasses
 import json
 import time
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -431,7 +431,7 @@ def _connect(scheduler: str):
 
 def _dask_outcomes(
     client, config: StudyConfig, units: Sequence[Unit], folder: Path
-) -> Iterator[UnitOutcome]:
+) -> Generator[UnitOutcome, None, None]:
     """Run ``units`` on a Dask cluster; a worker that dies has its tasks rerun by the scheduler.
 
     Stopping early (an interrupt) cancels the tasks not yet finished.
@@ -448,7 +448,7 @@ def _dask_outcomes(
 
 def _local_outcomes(
     config: StudyConfig, units: Sequence[Unit], folder: Path, workers: int
-) -> Iterator[UnitOutcome]:
+) -> Generator[UnitOutcome, None, None]:
     """Run ``units`` here (``workers == 1``) or in joblib worker processes.
 
     Stopping early (an interrupt) terminates the worker processes: joblib aborts when its

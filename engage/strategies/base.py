@@ -83,7 +83,7 @@ class Strategy(ABC):
     trailing underscore), and implement :meth:`choose_position` and :meth:`choose_distance`.
     """
 
-    name: ClassVar[str]
+    name: str  # a class attribute; a wrapper strategy may set its own (explorer snapshots)
     description: ClassVar[str]
 
     def start(self, scenario: Scenario, n_replicates: int) -> None:

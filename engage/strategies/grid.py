@@ -21,7 +21,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import TypeVar, cast
 
 import numpy as np
 import pandas as pd
@@ -195,12 +195,14 @@ class LearningStrategy(Strategy):
     def _new_surrogate(self) -> Surrogate:
         if self.surrogate is not None:
             return copy.deepcopy(self.surrogate)
+        assert self.learner_ is not None  # without a surrogate, _learner gives a config
         return self.learner_.make_surrogate()
 
     def start(self, scenario: Scenario, n_replicates: int) -> None:
         """Reset: a fresh surrogate (the GP prior) for ``n_replicates x |P|`` models."""
         super().start(scenario, n_replicates)
-        self.grid_ = DistanceGrid(tuple(scenario.distance_bounds_m), self.n_grid)
+        bounds = cast(tuple[float, float], tuple(scenario.distance_bounds_m))
+        self.grid_ = DistanceGrid(bounds, self.n_grid)
         self.learner_ = self._learner()
         self.hyperparameter_history_: list[tuple[int, list]] = []
         surrogate = self._new_surrogate()
@@ -283,7 +285,7 @@ class LearningStrategy(Strategy):
         if hit is not None and all(
             a.shape == b.shape and np.array_equal(a, b) for a, b in zip(hit[0], arrays, strict=True)
         ):
-            return hit[1]
+            return cast(_T, hit[1])  # stored by compute() under this name
         value = compute()
         self._step_cache[name] = (tuple(a.copy() for a in arrays), value)
         return value

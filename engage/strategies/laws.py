@@ -266,7 +266,7 @@ class DistanceLaw:
         discrete = np.sum(self.atom_mass * np.asarray(values_at_atoms, dtype=np.float64), axis=1)
         return continuous + discrete
 
-    def rows(self, index: ArrayLike) -> DistanceLaw:
+    def rows(self, index: int | NDArray[np.integer] | NDArray[np.bool_]) -> DistanceLaw:
         """The law of the rows ``index`` (an integer or boolean index)."""
         return DistanceLaw(
             self.bounds_m,

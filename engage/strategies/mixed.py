@@ -16,7 +16,7 @@ be re-weighted for off-policy evaluation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -85,7 +85,7 @@ class MixedPolicy:
             ("position", "p_mean", "p_ci"),
             ("distance", "p_mean_d", "p_ci_d"),
         ):
-            lo, hi = self.probabilities(decision)
+            lo, hi = self.probabilities(cast(DecisionKind, decision))
             for name, value in ((mean_name, lo), (ci_name, hi)):
                 check(name, value, PROBABILITY)
             if lo > hi:

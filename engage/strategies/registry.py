@@ -52,6 +52,7 @@ import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any, cast
 
 from engage.strategies.base import Strategy
 from engage.strategies.greedy import GreedyStrategy
@@ -261,8 +262,9 @@ class StrategyLabel:
             )
         if not self.is_learning:
             return None
-        settings = {k: v for k, v in defaults.items() if v is not None}
-        settings.setdefault("preset", STRATEGIES[self.name].default_preset)
+        settings: dict[str, Any] = {k: v for k, v in defaults.items() if v is not None}
+        learning = cast(type[LearningStrategy], STRATEGIES[self.name])  # is_learning: a subclass
+        settings.setdefault("preset", learning.default_preset)
         settings |= {k: v for k, v in self.options if k in LEARNER_KEYS}
         with self._context():
             return LearnerConfig(**settings)
@@ -275,7 +277,7 @@ class StrategyLabel:
         """
         learner = self.learner(**defaults)
         kwargs = {k: v for k, v in self.options if k not in LEARNER_KEYS}
-        policy = {k: kwargs.pop(k) for k in _POLICY_KEYS if k in kwargs}
+        policy: dict[str, Any] = {k: kwargs.pop(k) for k in _POLICY_KEYS if k in kwargs}
         with self._context():
             if policy:
                 kwargs["policy"] = dataclasses.replace(PAPER_POLICY, **policy)

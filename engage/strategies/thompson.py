@@ -17,6 +17,7 @@ seed). :func:`argmax_counts` is the one count both rest on.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 import torch
@@ -336,7 +337,9 @@ class ThompsonStrategy(LearningStrategy):
         return isinstance(self.surrogate_, WeightSpaceSampler)
 
     def _draw_size(self) -> int:
-        return int(self.surrogate_.n_features) if self._weight_space() else self.grid_.n_points
+        if self._weight_space():  # the surrogate is a WeightSpaceSampler
+            return int(cast(WeightSpaceSampler, self.surrogate_).n_features)
+        return self.grid_.n_points
 
     def _normals(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """``Phi^-1`` of the sample columns, ``B x P x G`` or ``B x P x M`` (clipped off 0, 1)."""
@@ -364,7 +367,8 @@ class ThompsonStrategy(LearningStrategy):
 
     def _sample_grid(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray:
         if self._weight_space():
-            return self.surrogate_.sample_grid(time_h, self.grid_.distances, self._normals(u))
+            sampler = cast(WeightSpaceSampler, self.surrogate_)
+            return sampler.sample_grid(time_h, self.grid_.distances, self._normals(u))
         mean, root = self.grid_root(time_h)
         return mean + np.einsum("bpgh,bph->bpg", root, self._normals(u))
 

@@ -99,12 +99,12 @@ class SurrogateModel(Model):
         if q == 1 and X.dim() == 5:
             time, distance = X[..., 0, 0], X[..., 0, 1]  # G x B x P
             if bool((time == time[:1, :, :1]).all() and (distance == distance[:, :1, :1]).all()):
-                mean, var = self.surrogate.predict_grid(
+                grid_mean, grid_var = self.surrogate.predict_grid(
                     time[0, :, 0].detach().to(torch.float64).numpy(),
                     distance[:, 0, 0].detach().to(torch.float64).numpy(),
                 )  # B x P x G
-                mean = torch.as_tensor(mean).permute(2, 0, 1).unsqueeze(-1).to(X)
-                var = torch.as_tensor(var).permute(2, 0, 1).clamp_min(1e-12).to(X)
+                mean = torch.as_tensor(grid_mean).permute(2, 0, 1).unsqueeze(-1).to(X)
+                var = torch.as_tensor(grid_var).permute(2, 0, 1).clamp_min(1e-12).to(X)
                 # a diagonal operator: a dense 1 x 1 covariance would be Cholesky-factorised
                 # by torch's MultivariateNormal at construction, G x B x P times per call
                 return self._wrap(
@@ -115,9 +115,9 @@ class SurrogateModel(Model):
         flat = X.reshape(n_t, B, P, q, 2).detach().to(torch.float64).numpy()
         if q == 1:
             points = np.moveaxis(flat[..., 0, :], 0, 2)  # B x P x n_t x 2
-            mean, var = self.surrogate.predict_points(points)
-            mean = torch.as_tensor(np.moveaxis(mean, 2, 0)).reshape(*t_batch, B, P, 1)
-            var = torch.as_tensor(np.moveaxis(var, 2, 0)).reshape(*t_batch, B, P, 1)
+            point_mean, point_var = self.surrogate.predict_points(points)
+            mean = torch.as_tensor(np.moveaxis(point_mean, 2, 0)).reshape(*t_batch, B, P, 1)
+            var = torch.as_tensor(np.moveaxis(point_var, 2, 0)).reshape(*t_batch, B, P, 1)
             covariance = torch.clamp(var, min=1e-12).unsqueeze(-1)
         else:
             means, covs = zip(

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -185,8 +185,9 @@ def check_hyperparameter_grid(
         ConfigError: The nesting is not ``B x P``, or an entry is invalid under ``rule``.
     """
     n_rep, n_pos = shape
+    nested: Any = hyperparameters  # any object: a wrong nesting raises TypeError, caught here
     try:
-        ok = len(hyperparameters) == n_rep and all(len(row) == n_pos for row in hyperparameters)  # type: ignore[arg-type]
+        ok = len(nested) == n_rep and all(len(row) == n_pos for row in nested)
     except TypeError:
         ok = False
     if not ok:
@@ -194,7 +195,7 @@ def check_hyperparameter_grid(
             f"hyperparameters must be [replicate][position] nested lists of shape "
             f"{n_rep} x {n_pos} (B x P)"
         )
-    for b, row in enumerate(hyperparameters):  # type: ignore[arg-type]
+    for b, row in enumerate(nested):
         for p, hp in enumerate(row):
             check_hyperparameters(hp, f"hyperparameters[{b}][{p}]", rule)
 

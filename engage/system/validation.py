@@ -220,7 +220,8 @@ class Real:
         """``"a number in [0, 1]"``, ``"a positive number"``, ``"a finite number"``."""
         low, high, what = self.low, self.high, self.what
         if low is not None and high is not None:
-            opening, closing = _BRACKETS[self.closed]
+            brackets = _BRACKETS[self.closed]
+            opening, closing = brackets[0], brackets[1]
             return f"{what} in {opening}{low:g}, {high:g}{closing}"
         if low == 0 and self.closed in ("neither", "right"):
             return what.replace("a ", "a positive ", 1)

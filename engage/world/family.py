@@ -56,9 +56,10 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from engage.system.validation import PROBABILITY, Integer, Pair, Real, check
 from engage.world.scenario import Bump, BumpModel, Scenario
@@ -312,7 +313,8 @@ def _grid(
     model = BumpModel(tuple(Bump(**b) for b in bumps))
     table = model.probability(tg[:, None], dg[None, :])
     table = table + rng.normal(0.0, spec.grid_noise, size=table.shape) if spec.grid_noise else table
-    table = np.round(np.clip(table, 0.0, spec.peak[1]), _GRID_DECIMALS)
+    # np.round's stubs give float16 for a clipped float64 array
+    table = cast(NDArray[np.float64], np.round(np.clip(table, 0.0, spec.peak[1]), _GRID_DECIMALS))
     table = np.clip(table, 0.0, spec.peak[1])  # rounding up must not pass the top
     return {
         "time_h": [round(float(x), 6) for x in tg],

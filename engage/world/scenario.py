@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -326,7 +326,7 @@ class Scenario:
         lo, hi = self.time_bounds_h
         if not isinstance(time_h, numbers.Real) or isinstance(time_h, bool | np.bool_):
             raise error(f"{name} = {show(time_h)}: must be {self.time_rule}", **error_fields)
-        if not (math.isfinite(time_h) and lo <= time_h <= hi):
+        if not (math.isfinite(time_h) and lo <= cast(float, time_h) <= hi):
             raise error(
                 f"{name} = {show(time_h)}: outside the scenario's day [{lo:g}, {hi:g}] h "
                 "(the time domain)",

@@ -25,6 +25,7 @@ import os
 import re
 import sys
 from collections.abc import Mapping, Sequence
+from collections.abc import Set as AbstractSet
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -299,7 +300,7 @@ class _Validator:
         table: Mapping[str, Any],
         allowed: set[str],
         where: str,
-        required: set[str] = frozenset(),
+        required: AbstractSet[str] = frozenset(),
     ) -> None:
         prefix = f"{where}." if where else ""
         for key in table:

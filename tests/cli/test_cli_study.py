@@ -18,25 +18,15 @@ FIELDS = (
 )
 
 
+#: The study of this module: two strategies, 4 robots, 21 days.
+STUDY = ("study", "--strategy", "paper-mixed", "--strategy", "random", "--replicates", "4",
+         "--days", "21")  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     folder = tmp_path_factory.mktemp("study") / "s"
-    result = run_cli(
-        "study",
-        "--strategy",
-        "paper-mixed",
-        "--strategy",
-        "random",
-        "--replicates",
-        "4",
-        "--days",
-        "21",
-        "--out",
-        str(folder),
-        "--workers",
-        "1",
-        "--quiet",
-    )
+    result = run_cli(*STUDY, "--out", str(folder), "--workers", "1", "--quiet")
     assert result.returncode == 0, result.stderr
     return folder
 
@@ -63,21 +53,7 @@ def test_summary_text(study):
 
 
 def test_rerun_resumes_and_other_config_is_refused(study):
-    again = run_cli(
-        "study",
-        "--strategy",
-        "paper-mixed",
-        "--strategy",
-        "random",
-        "--replicates",
-        "4",
-        "--days",
-        "21",
-        "--out",
-        str(study),
-        "--workers",
-        "1",
-    )
+    again = run_cli(*STUDY, "--out", str(study), "--workers", "1")
     assert again.returncode == 0 and "0 units run" in again.stdout
     other = run_cli(
         "study",

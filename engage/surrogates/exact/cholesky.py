@@ -63,7 +63,9 @@ class NumericalWarning(RuntimeWarning):
     """A surrogate hit numerical trouble and repaired it (e.g. by adding jitter)."""
 
 
-def rbf(scale: float, lengthscale: float, a: FloatArray, b: FloatArray) -> FloatArray:
+def rbf(
+    scale: float, lengthscale: float, a: FloatArray | float, b: FloatArray | float
+) -> FloatArray:
     """``scale * exp(-(a_i - b_j)^2 / (2 lengthscale^2))``, shape ``a.shape + b.shape``."""
     out = np.subtract.outer(a, b)
     out *= out
@@ -144,12 +146,12 @@ class CholeskyGP:
         return upper
 
     # -- kernels ---------------------------------------------------------------------------
-    def k_time(self, t: FloatArray) -> FloatArray:
+    def k_time(self, t: FloatArray | float) -> FloatArray:
         """``k_t(T_train, t)``, ``n x len(t)`` (or ``n`` for scalar ``t``)."""
         hp = self.hp
         return rbf(hp.time_outputscale, hp.time_lengthscale_h, self.inputs[: self.n, 0], t)
 
-    def k_distance(self, d: FloatArray) -> FloatArray:
+    def k_distance(self, d: FloatArray | float) -> FloatArray:
         """``k_d(D_train, d)``, ``n x len(d)`` (or ``n`` for scalar ``d``)."""
         hp = self.hp
         return rbf(hp.distance_outputscale, hp.distance_lengthscale_m, self.inputs[: self.n, 1], d)
@@ -203,6 +205,7 @@ class CholeskyGP:
         if n == self.capacity:
             self._grow()
         if n > 0:
+            assert k is not None  # the caller gives the kernel column whenever n > 0
             lvec = self.solve(k, overwrite=True)
             pivot_sq = self.diagonal - float(lvec @ lvec)
         else:

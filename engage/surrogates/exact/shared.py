@@ -73,12 +73,16 @@ class _SharedGP(CholeskyGP):
         same = self.positions[: self.n, None] == np.asarray(position)[None, :]
         return rho + (1.0 - rho) * same
 
-    def k_cross(self, x: FloatArray, position: ArrayLike) -> FloatArray:
+    def k_cross(  # type: ignore[override]  # by design: takes the position too
+        self, x: FloatArray, position: ArrayLike
+    ) -> FloatArray:
         """``k(X_train, x)`` for points ``x`` (``q x 2``) at ``position`` (``q``), ``n x q``."""
         return (self.k_time(x[:, 0]) + self.k_distance(x[:, 1])) * self.position_factor(position)
 
     # -- updates ---------------------------------------------------------------------------
-    def append(self, t: float, d: float, y: float, position: int) -> float | None:
+    def append(  # type: ignore[override]  # by design: takes the position too
+        self, t: float, d: float, y: float, position: int
+    ) -> float | None:
         """Add one trial at ``position``; return the pivot before jitter if it needed jitter.
 
         As :meth:`CholeskyGP.append` with ``k = c_p (k_t(T, t) + k_d(D, d))``; the grid cache gains
@@ -106,7 +110,9 @@ class _SharedGP(CholeskyGP):
         rebuild with the jitter rule of :meth:`append`. Returns the pivots that needed jitter.
         """
         n = self.n
-        x, y, positions = (a[:n].copy() for a in (self.inputs, self.outcomes, self.positions))
+        x = self.inputs[:n].copy()
+        y = self.outcomes[:n].copy()
+        positions = self.positions[:n].copy()
         return self._refactorise(
             hp,
             lambda: self.k_cross(x, positions),
@@ -128,7 +134,9 @@ class _SharedGP(CholeskyGP):
 
         return self._grid_cache(grid, width, prior)
 
-    def _time_terms(self, t: float, cache: ExactGridCache) -> list[tuple[float, float, FloatArray]]:
+    def _time_terms(  # type: ignore[override]  # by design: one term per position
+        self, t: float, cache: ExactGridCache
+    ) -> list[tuple[float, float, FloatArray]]:
         """Per position ``p``: ``(a^T v, ||a||^2, M_p^T a)``, ``a = L^-1 (c_p k_t(T, t))``.
 
         One triangular solve per position plus O(n P G).
@@ -176,14 +184,16 @@ class _SharedGP(CholeskyGP):
         return mean, cov
 
     # -- arbitrary points ------------------------------------------------------------------
-    def _point_terms(self, x: FloatArray, position: NDArray[np.int64]) -> FloatArray:
+    def _point_terms(  # type: ignore[override]  # by design: takes the position too
+        self, x: FloatArray, position: NDArray[np.int64]
+    ) -> FloatArray:
         """``A = L^-1 k(X, x)`` for points ``x`` (``q x 2``) at ``position`` (``q``), ``n x q``."""
         cross = self.k_cross(x, position)
         if x.shape[0] == 1:
             return self.solve(cross[:, 0], overwrite=True)[:, None]
         return self.solve_many(cross)
 
-    def predict_points(
+    def predict_points(  # type: ignore[override]  # by design: takes the position too
         self, x: FloatArray, position: NDArray[np.int64]
     ) -> tuple[FloatArray, FloatArray]:
         """Marginal mean and latent variance at points ``x`` (``q x 2``) at ``position`` (``q``)."""
@@ -196,7 +206,7 @@ class _SharedGP(CholeskyGP):
         var = prior - np.einsum("ij,ij->j", a, a)
         return mean, np.maximum(var, 0.0)
 
-    def joint_points(
+    def joint_points(  # type: ignore[override]  # by design: takes the position too
         self, x: FloatArray, position: NDArray[np.int64]
     ) -> tuple[FloatArray, FloatArray]:
         """Joint mean and covariance at points ``x`` (``q x 2``) at ``position`` (``q``)."""

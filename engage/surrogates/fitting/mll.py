@@ -236,8 +236,9 @@ def _evaluate(
     for start in range(0, count, chunk_size):
         part = slice(start, min(start + chunk_size, count))
         rows = torch.arange(part.start, part.stop) if index is None else index[part]
+        gram, phi_y, phi_one, yy, sum_y, n = (t[rows] for t in fields)
         v, g, o, h = _value_and_grad_chunk(
-            theta[part], *(t[rows] for t in fields), omega, m_time, hessian
+            theta[part], gram, phi_y, phi_one, yy, sum_y, n, omega, m_time, hessian
         )
         value[part], grad[part], ok[part] = v, g, o
         if hess is not None and h is not None:

@@ -15,6 +15,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import scipy.optimize
@@ -179,7 +180,7 @@ def fit_hyperparameters(
         reasons = dict(fit.messages)
         for j in np.flatnonzero(~fit.failed.numpy()):
             if problem := _result_problem(thetas[j], start_values[j], final_values[j]):
-                reasons[j] = f"FloatingPointError: {problem}"
+                reasons[cast(int, j)] = f"FloatingPointError: {problem}"  # an np.intp key
         bad = np.zeros(len(index), dtype=bool)
         bad[list(reasons)] = True
         failed[index] = bad

@@ -56,6 +56,7 @@ from torch import Tensor
 from engage.surrogates.checks import PROBIT_RULE, Trials
 from engage.surrogates.hilbert.basis import DTYPE, HALF_LOG_2PI, BasisConfig
 from engage.surrogates.hilbert.engine import BasisSurrogate
+from engage.surrogates.hilbert.sizing import BasisSpec
 from engage.surrogates.hyperparameters import PAPER_HYPERPARAMETERS, GPHyperparameters
 
 __all__ = [
@@ -168,7 +169,7 @@ class BernoulliHilbertGP(BasisSurrogate):
     def __init__(
         self,
         hyperparameters: GPHyperparameters = BERNOULLI_PAPER,
-        basis: BasisConfig | None = None,
+        basis: BasisConfig | BasisSpec | None = None,
     ) -> None:
         super().__init__(hyperparameters, basis)
 

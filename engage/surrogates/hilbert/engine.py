@@ -53,6 +53,7 @@ class WeightGridCache:
     def update(self, idx: Tensor, w: Tensor, kappa: Tensor, m_time: int) -> None:
         """Apply ``Sigma -= kappa w w'`` of models ``idx`` to their cached variances."""
         wd_grid = w[:, m_time:] @ self.phi_d.T
+        assert self.v is not None  # set when the cache is made (BasisSurrogate._grid)
         self.v.index_add_(0, idx, wd_grid * wd_grid * (-kappa).unsqueeze(-1))
 
 
@@ -281,8 +282,8 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
             cov, rows = self.cov_.numpy(), idx.numpy()
             w = torch.empty(n, m, dtype=DTYPE)
             w_np = w.numpy()
-            v = covariance_products(cov, rows, phi.contiguous().numpy(), w_np)
-            kappa, step = moments(torch.from_numpy(v))
+            v_np = covariance_products(cov, rows, phi.contiguous().numpy(), w_np)
+            kappa, step = moments(torch.from_numpy(v_np))
             kappa, step = kappa.contiguous(), step.contiguous()
             rank_one_update(cov, self.mean_.numpy(), rows, w_np, w_np, kappa.numpy(), step.numpy())
             return w, kappa
@@ -362,6 +363,7 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     def _grid_moments(self, t: NDArray, d: NDArray) -> tuple[Tensor, Tensor]:
         """Mean and variance tensors ``B x P x G`` on checked inputs (see :meth:`_predict_grid`)."""
         grid = self._grid(d)
+        assert grid.v is not None  # set when the cache is made
         b, p, m_t = self.n_replicates, self.n_positions, self.basis_.m_time
         phi_t = self._time_features(t)
         if (
@@ -495,7 +497,8 @@ class BasisSurrogate(CheckedSurrogate, WeightSpaceSampler):
     def _trial_log(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """Every trial so far as ``(model index, time, distance, y)`` arrays, in order."""
         if len(self._log) > 1:
-            self._log = [tuple(np.concatenate([p[i] for p in self._log]) for i in range(4))]
+            flat, t, d, y = (np.concatenate([p[i] for p in self._log]) for i in range(4))
+            self._log = [(flat, t, d, y)]
         return self._log[0]
 
     def _training_data(

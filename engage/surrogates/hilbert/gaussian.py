@@ -190,7 +190,8 @@ class HilbertGP(BasisSurrogate):
         return self._log[0] if len(self._log) == 1 else self._consolidate()
 
     def _consolidate(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        merged = tuple(np.concatenate([p[i] for p in self._log]) for i in range(4))
+        flat, t, d, y = (np.concatenate([p[i] for p in self._log]) for i in range(4))
+        merged = (flat, t, d, y)
         self._log = [merged]
         self._n_flushed = 1
         return merged

@@ -12,6 +12,7 @@ computations use (columns :data:`~engage.surrogates.hyperparameters.HYPERPARAMET
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import Tensor
@@ -102,7 +103,8 @@ def hyperparameter_tensor(
         return torch.tensor(row(hyperparameters), dtype=DTYPE)
     if hyperparameters and isinstance(hyperparameters[0], GPHyperparameters):
         return torch.tensor([row(h) for h in hyperparameters], dtype=DTYPE)
-    return torch.tensor([[row(h) for h in r] for r in hyperparameters], dtype=DTYPE)
+    nested = cast(list[list[GPHyperparameters]], hyperparameters)  # neither case above
+    return torch.tensor([[row(h) for h in r] for r in nested], dtype=DTYPE)
 
 
 def tensor_to_hyperparameters(hp: Tensor) -> GPHyperparameters:
