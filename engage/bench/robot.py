@@ -9,8 +9,12 @@ share an interpreter), and play ``latency_days`` more days through
 event log. Also timed: the server's start (recovery from the newest snapshot plus replay), from
 spawning the process to its first ``/healthz`` answer.
 
-The first request of each day is timed apart ("first of a day"): it runs the strategy's
-end-of-day work (a refit, for the ``fitted`` preset) and writes the day's snapshot.
+The first request of each day is timed apart. Over the first ``latency_days`` the robot does
+not close its days ("first of a day"): the first request runs the previous day's end-of-day
+work (a refit, for the ``fitted`` preset) and writes the day's snapshot. Over as many days
+more, each day ends with ``POST /close-day``, as the server's closing watcher sends it at a
+site's closing time ("close-day", timed apart): the next morning's first request ("first after
+close-day") then has nothing left to do.
 
 Targets (issue 12): p99 <= 20 ms on the fast engine, <= 50 ms on the exact engine.
 """
@@ -40,6 +44,15 @@ __all__ = ["DEFAULT_ROBOT_LABELS", "TARGET_P99_MS", "main", "robot_latency"]
 
 #: Strategies timed by default: the paper's policy on the fast and on the exact engine.
 DEFAULT_ROBOT_LABELS = ("paper-mixed", "paper-mixed:engine=exact")
+#: The requests timed, in the table's order.
+KINDS = (
+    "position",
+    "approach",
+    "outcome",
+    "first of a day",
+    "close-day",
+    "first after close-day",
+)
 #: p99 targets in milliseconds, by engine.
 TARGET_P99_MS = {"fast": 20.0, "exact": 50.0}
 
@@ -86,30 +99,46 @@ class _TimedClient:
 
     def __init__(self, client: RobotClient) -> None:
         self.client = client
-        self.times: dict[str, list[float]] = {"position": [], "approach": [], "outcome": []}
-        self.day_start: list[float] = []  # the first request of each day: the day's end work
+        self.times: dict[str, list[float]] = {
+            "position": [],
+            "approach": [],
+            "outcome": [],
+            "first of a day": [],  # runs the day before's end-of-day work
+            "close-day": [],
+            "first after close-day": [],
+        }
         self._day: int | None = None
+        self._closed = False
 
-    def _timed(self, kind: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
-        day = args[0] if kind != "outcome" else self._day
+    def _timed(self, kind: str, **kwargs: Any) -> dict[str, Any]:
+        day = kwargs.get("day", self._day)
         start = time.perf_counter()
-        answer = getattr(self.client, kind)(*args, **kwargs)
+        answer = getattr(self.client, kind)(**kwargs)
         elapsed = time.perf_counter() - start
-        if day != self._day:
+        if kind == "close_day":
+            self.times["close-day"].append(elapsed)
+            self._closed = True
+        elif day != self._day:
             self._day = day
-            self.day_start.append(elapsed)
+            self.times["first after close-day" if self._closed else "first of a day"].append(
+                elapsed
+            )
+            self._closed = False
         else:
             self.times[kind].append(elapsed)
         return answer
 
-    def position(self, *args: Any, **kwargs: Any) -> dict[str, Any]:
-        return self._timed("position", *args, **kwargs)
+    def position(self, **kwargs: Any) -> dict[str, Any]:
+        return self._timed("position", **kwargs)
 
-    def approach(self, *args: Any, **kwargs: Any) -> dict[str, Any]:
-        return self._timed("approach", *args, **kwargs)
+    def approach(self, **kwargs: Any) -> dict[str, Any]:
+        return self._timed("approach", **kwargs)
 
-    def outcome(self, *args: Any, **kwargs: Any) -> dict[str, Any]:
-        return self._timed("outcome", *args, **kwargs)
+    def outcome(self, decision_id: str, success: bool) -> dict[str, Any]:
+        return self._timed("outcome", decision_id=decision_id, success=success)
+
+    def close_day(self, **kwargs: Any) -> dict[str, Any]:
+        return self._timed("close_day", **kwargs)
 
 
 def robot_latency(
@@ -123,8 +152,8 @@ def robot_latency(
     """Time the service for one strategy (see the module docstring).
 
     Returns:
-        ``{"label", "trials", "build_s", "start_s", "position"/"approach"/"outcome": {"n",
-        "p50_ms", "p99_ms", "max_ms"}}``.
+        ``{"label", "trials", "build_s", "start_s", KIND: {"n", "p50_ms", "p99_ms",
+        "max_ms"}}`` for each of :data:`KINDS`.
     """
     scenario = load_scenario("paper")
     folder = folder or Path(tempfile.mkdtemp(prefix="engage-bench-robot-")) / "robot"
@@ -141,6 +170,9 @@ def robot_latency(
         with RobotClient(f"http://127.0.0.1:{port}") as client:
             timed = _TimedClient(client)
             people.run(timed, range(days + 1, days + latency_days + 1))
+            people.close_days = True  # now as a site's closing time does: close-day each evening
+            first = days + latency_days + 1
+            people.run(timed, range(first, first + latency_days + 1))
     finally:
         process.terminate()
         process.wait(timeout=30)
@@ -150,7 +182,7 @@ def robot_latency(
         "build_s": build_s,
         "start_s": start_s,
     }
-    for kind, times in [*timed.times.items(), ("first of a day", timed.day_start)]:
+    for kind, times in timed.times.items():
         ms = np.asarray(times) * 1e3
         result[kind] = {
             "n": ms.size,
@@ -170,7 +202,7 @@ def main(
         r = robot_latency(label, days=days, latency_days=latency_days)
         engine = "exact" if "engine=exact" in label else "fast"
         target = TARGET_P99_MS[engine]
-        for kind in ("position", "approach", "outcome", "first of a day"):
+        for kind in KINDS:
             k = r[kind]
             rows.append(
                 [
@@ -182,7 +214,7 @@ def main(
                     f"{k['p99_ms']:.1f}",
                     f"{k['max_ms']:.1f}",
                     ""
-                    if kind == "first of a day"
+                    if kind in ("first of a day", "close-day")
                     else f"<= {target:g}" + ("" if k["p99_ms"] <= target else "  MISSED"),
                 ]
             )

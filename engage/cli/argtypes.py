@@ -18,12 +18,22 @@ import argparse
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from engage.system.errors import ConfigError
 from engage.system.validation import PORT, Integer, Real
 
 if TYPE_CHECKING:
-    from engage.world.scenario import Scenario
+    from engage.world.scenario import Scenario, Site
 
-__all__ = ["PORT_TYPE", "hours", "int_at_least", "integer", "number", "outcome", "scenario_option"]
+__all__ = [
+    "PORT_TYPE",
+    "hours",
+    "int_at_least",
+    "integer",
+    "number",
+    "outcome",
+    "place_option",
+    "scenario_option",
+]
 
 _ANY_INTEGER, _ANY_NUMBER = Integer(), Real()
 
@@ -124,10 +134,27 @@ def scenario_option(text: str, option: str = "--scenario") -> Scenario:
         >>> scenario_option("paper").n_positions
         3
     """
-    from engage.system.errors import ConfigError
     from engage.world.scenario_file import load_scenario
 
     try:
         return load_scenario(text)
+    except ConfigError as err:
+        raise ConfigError(f"{option}: {err}") from None
+
+
+def place_option(text: str, option: str = "--scenario") -> Site | Scenario:
+    """The site or world a command-line option names (``engage robot init``, ``engage scenario``).
+
+    Raises:
+        ConfigError: ``"--scenario: <what load_place says>"``.
+
+    Example:
+        >>> place_option("paper").has_truth
+        True
+    """
+    from engage.world.scenario_file import load_place
+
+    try:
+        return load_place(text)
     except ConfigError as err:
         raise ConfigError(f"{option}: {err}") from None

@@ -35,13 +35,14 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
-from engage.cli.argtypes import PORT_TYPE, int_at_least, number, scenario_option
+from engage.cli.argtypes import PORT_TYPE, int_at_least, number, place_option, scenario_option
 from engage.paper import Z_95
 from engage.system.errors import ConfigError, EngageError
 from engage.system.jsonio import dumps
 from engage.system.validation import Real
+from engage.world.scenario import Scenario
 
 __all__ = ["main"]
 
@@ -243,13 +244,24 @@ def strategy_from_args(label: str, args: argparse.Namespace):
 def _cmd_scenario(args: argparse.Namespace) -> int:
     from engage.world.baselines import arrivals_per_day_expected, optimal_expected, random_expected
 
-    world = scenario_option(args.scenario)
-    info = {
-        "name": world.name,
-        "description": world.description,
-        "positions": [p.name for p in world.positions],
-        "time_bounds_h": list(world.time_bounds_h),
-        "distance_bounds_m": list(world.distance_bounds_m),
+    place = place_option(args.scenario)
+    info: dict[str, Any] = {
+        "name": place.name,
+        "description": place.description,
+        "positions": list(place.position_names),
+        "time_bounds_h": list(place.time_bounds_h),
+        "distance_bounds_m": list(place.distance_bounds_m),
+        "timezone": place.timezone,
+        "truth": place.has_truth,
+    }
+    if not isinstance(place, Scenario):
+        info["note"] = (
+            "a site: no ground truth (no surfaces, no arrivals), so no exact baselines; a robot "
+            "can start from it (engage robot init) and learn them"
+        )
+        return _print_info(info, args.json)
+    world = place
+    info |= {
         "max_probability": world.max_probability,
         "random_expected": random_expected(world),
         "optimal_expected": optimal_expected(world),
@@ -259,7 +271,12 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
             world.arrivals.max_rate_per_hour,
         ],
     }
-    if args.json:
+    return _print_info(info, args.json)
+
+
+def _print_info(info: dict[str, Any], as_json: bool) -> int:
+    """``info`` as one JSON object, or one ``key: value`` line per field."""
+    if as_json:
         print(dumps(info))
     else:
         for key, value in info.items():

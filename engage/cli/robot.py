@@ -4,13 +4,20 @@ Each command opens a state folder (:class:`~engage.robot.learner.Learner`), does
 closes it:
 
 - ``engage robot init DIR --strategy LABEL [--scenario S] [--seed N] [--snapshot-every K]``
-- ``engage robot position DIR --day D --time H [--request-id ID]``
-- ``engage robot approach DIR --day D --time H [--position P] [--request-id ID]``
+- ``engage robot position DIR (--at STAMP | --day D --time H) [--request-id ID]``
+- ``engage robot approach DIR (--at STAMP | --day D --time H) [--position P] [--request-id ID]``
 - ``engage robot outcome DIR --decision ID --success 0|1``
 - ``engage robot abandon DIR --decision ID``
+- ``engage robot arrival DIR (--at STAMP | --day D --time H) [--position P]``
+- ``engage robot close-day DIR (--at STAMP | --day D)``
 - ``engage robot status DIR``
 - ``engage robot export DIR --out LOG.parquet|LOG.csv``
 - ``engage robot verify DIR``
+- ``engage robot world DIR --out learned.toml [--draws K] [--seed N]``
+
+A timed request gives ``--at``, an ISO 8601 time stamp read in the site's time zone
+(``2027-03-28T10:15:00+01:00``, or without an offset: local time), or ``--day`` and ``--time``
+(a simulation's units); a robot speaks one of the two.
 
 ``--json`` prints exactly the learner's answer (``init``: the new folder's status; ``status``:
 :meth:`~engage.robot.learner.Learner.status`; ``verify``: the report of
@@ -18,13 +25,14 @@ closes it:
 without it each command prints a short line or an aligned table. ``--success`` takes ``0`` or
 ``1`` (``false``/``true`` are accepted as well, as in a trial log's ``success`` column).
 
-The writing commands (``init``, ``position``, ``approach``, ``outcome``, ``abandon``) take the
-folder's lock as ``engage robot <command>``: while ``engage serve`` holds a folder they fail with
-the lock's message. ``status``, ``export`` and ``verify`` open it read-only and may run beside
-it. Every error is one line ``engage: error: ...`` naming the option, the value and what is valid,
-with exit status 2, and nothing written: a refused request leaves the state folder as it was.
-Warnings of the learner (a torn final event set aside, a snapshot that could not be written) are
-printed as ``engage: warning: ...`` lines on standard error.
+The writing commands (``init``, ``position``, ``approach``, ``outcome``, ``abandon``,
+``arrival``, ``close-day``) take the folder's lock as ``engage robot <command>``: while ``engage
+serve`` holds a folder they fail with the lock's message. ``status``, ``export``, ``verify`` and
+``world`` open it read-only and may run beside it. Every error is one line ``engage: error:
+...`` naming the option, the value and what is valid, with exit status 2, and nothing
+written: a refused request leaves the state folder as it was. Warnings of the learner (a torn
+final event set aside, a snapshot that could not be written) are printed as ``engage: warning:
+...`` lines on standard error.
 
 Example:
     $ engage robot init robot --strategy paper-mixed --seed 1
@@ -53,6 +61,7 @@ __all__ = ["add_robot_parser", "run_robot"]
 
 #: The CLI option of each request field, for error messages.
 _OPTIONS = {
+    "at": "--at",
     "day": "--day",
     "time_h": "--time",
     "position": "--position",
@@ -83,15 +92,27 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     commands = robot.add_subparsers(dest="robot_command", required=True, metavar="COMMAND")
     day: dict[str, Any] = {
         "type": int_at_least(1),
-        "required": True,
+        "default": None,
         "metavar": "D",
-        "help": "day, from 1",
+        "help": "day, from 1 (or --at)",
     }
     time: dict[str, Any] = {
         "type": hours,
-        "required": True,
+        "default": None,
         "metavar": "H",
-        "help": "time of day in hours",
+        "help": "time of day in hours (with --day)",
+    }
+    at: dict[str, Any] = {
+        "default": None,
+        "metavar": "STAMP",
+        "help": "ISO 8601 time stamp, e.g. 2027-03-28T10:15:00+01:00 (without an offset: the "
+        "site's local time); instead of --day and --time",
+    }
+    where: dict[str, Any] = {
+        "type": int_at_least(1),
+        "default": None,
+        "metavar": "P",
+        "help": "where the robot stands, from 1 (default: the last position decision of the day)",
     }
     request_id: dict[str, Any] = {
         "default": None,
@@ -121,22 +142,27 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
         help="events between snapshots (default 500)",
     )
 
-    p = command("position", "where to wait now (a position decision)")
-    p.add_argument("--day", **day)
-    p.add_argument("--time", **time)
+    def timed(name: str, help_text: str) -> argparse.ArgumentParser:
+        p = command(name, help_text)
+        p.add_argument("--at", **at)
+        p.add_argument("--day", **day)
+        p.add_argument("--time", **time)
+        return p
+
+    p = timed("position", "where to wait now (a position decision)")
     p.add_argument("--request-id", **request_id)
 
-    p = command("approach", "a person is here: how close to approach (a distance decision)")
-    p.add_argument("--day", **day)
-    p.add_argument("--time", **time)
-    p.add_argument(
-        "--position",
-        type=int_at_least(1),
-        default=None,
-        metavar="P",
-        help="where the robot stands, from 1 (default: the last position decision of the day)",
-    )
+    p = timed("approach", "a person is here: how close to approach (a distance decision)")
+    p.add_argument("--position", **where)
     p.add_argument("--request-id", **request_id)
+
+    p = timed("arrival", "a person seen but not approached (counted for the arrival rate)")
+    p.add_argument("--position", **where)
+    p.add_argument("--request-id", **request_id)
+
+    p = command("close-day", "the site has closed: run the day's end-of-day work now")
+    p.add_argument("--at", **(at | {"help": "a time stamp of the day to close"}))
+    p.add_argument("--day", **(day | {"help": "the day to close, from 1 (or --at)"}))
 
     p = command("outcome", "report an approach's outcome; the learner learns from it")
     p.add_argument("--decision", required=True, metavar="ID", help="approach id, app-NNNNNN")
@@ -153,6 +179,22 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="LOG", help="trial log file, .parquet or .csv")
 
     command("verify", "check the whole folder by replaying its event log (read-only)")
+
+    p = command("world", "write what the robot learned as a scenario file to simulate (read-only)")
+    p.add_argument("--out", required=True, metavar="TOML", help="the learned world's file")
+    p.add_argument(
+        "--draws",
+        type=int_at_least(0),
+        default=0,
+        metavar="K",
+        help="also write K worlds drawn from the posterior, beside --out (default 0)",
+    )
+    p.add_argument(
+        "--seed", type=int_at_least(0), default=0, metavar="N", help="the draws' seed (default 0)"
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace files that exist (default: refuse)"
+    )
     return robot
 
 
@@ -170,18 +212,15 @@ def run_robot(args: argparse.Namespace) -> int:
 
 # -- the commands ---------------------------------------------------------------------------
 def _cmd_init(args: argparse.Namespace) -> int:
+    from engage.cli.argtypes import place_option
     from engage.robot.learner import DEFAULT_SNAPSHOT_EVERY, Learner
     from engage.strategies.registry import parse_label
-    from engage.world.scenario_file import read_scenario_text, scenario_from_text
 
     try:
         parse_label(args.strategy)
     except ConfigError as err:
         raise ConfigError(f"--strategy: {err}") from None
-    try:
-        scenario_from_text(*read_scenario_text(args.scenario))
-    except ConfigError as err:
-        raise ConfigError(f"--scenario: {err}") from None
+    place_option(args.scenario)
     every = DEFAULT_SNAPSHOT_EVERY if args.snapshot_every is None else args.snapshot_every
     with Learner.create(args.folder, args.strategy, args.scenario, args.seed, every) as robot:
         status = robot.status()
@@ -195,24 +234,48 @@ def _cmd_init(args: argparse.Namespace) -> int:
     return 0
 
 
+def _when(args: argparse.Namespace, needs_time: bool = True) -> dict[str, Any]:
+    """The request's time from ``--at``, or ``--day`` and ``--time``; one of the two forms.
+
+    Raises:
+        ConfigError: Both forms, or neither, or ``--day`` without ``--time``.
+    """
+    day, at = args.day, args.at
+    time = getattr(args, "time", None)
+    if at is not None:
+        if day is not None or time is not None:
+            raise ConfigError(
+                f"--at {at!r}: give either --at or --day{' and --time' * needs_time}, not both"
+            )
+        return {"at": at}
+    if day is None:
+        form = "--day D --time H" if needs_time else "--day D"
+        raise ConfigError(f"--at: missing; give --at STAMP (ISO 8601) or {form}")
+    if needs_time and time is None:
+        raise ConfigError(f"--time: missing; --day {day} needs --time H (hours), or give --at")
+    return {"day": day, "time_h": time} if needs_time else {"day": day}
+
+
 def _cmd_position(args: argparse.Namespace) -> int:
+    when = _when(args)
     with _writing(args) as robot:
-        answer = _request(robot.position, args.day, args.time, request_id=args.request_id)
+        answer = _request(robot.position, **when, request_id=args.request_id)
         names = _position_names(robot)
     if args.json:
         return _print_json(answer)
     print(
         f"position {answer['position']}, {names[answer['position'] - 1]} "
         f"(probability {_number(answer['probability'])}, branch {answer['branch']}) "
-        f"-- decision {answer['decision_id']}{_repeat(answer)}"
+        f"-- decision {answer['decision_id']}{_stamp(answer)}{_repeat(answer)}"
     )
     return 0
 
 
 def _cmd_approach(args: argparse.Namespace) -> int:
+    when = _when(args)
     with _writing(args) as robot:
         answer = _request(
-            robot.approach, args.day, args.time, args.position, request_id=args.request_id
+            robot.approach, **when, position=args.position, request_id=args.request_id
         )
         names = _position_names(robot)
     if args.json:
@@ -223,8 +286,48 @@ def _cmd_approach(args: argparse.Namespace) -> int:
         where += ", the operator's choice"
     print(
         f"approach to {answer['distance_m']:.2f} m at {where} ({choice}, branch "
-        f"{answer['branch']}) -- decision {answer['decision_id']}{_repeat(answer)}"
+        f"{answer['branch']}) -- decision {answer['decision_id']}{_stamp(answer)}"
+        f"{_repeat(answer)}"
     )
+    return 0
+
+
+def _cmd_arrival(args: argparse.Namespace) -> int:
+    when = _when(args)
+    with _writing(args) as robot:
+        answer = _request(robot.arrival, **when, position=args.position, request_id=args.request_id)
+        names = _position_names(robot)
+    if args.json:
+        return _print_json(answer)
+    where = (
+        f"at position {answer['position']}, {names[answer['position'] - 1]}"
+        if answer["position"]
+        else "(position not known yet: no position decision today)"
+    )
+    print(
+        f"arrival {answer['arrival']} {where}, day {answer['day']} at {_clock(answer['time_h'])}"
+        f"{_stamp(answer)}{_repeat(answer)}"
+    )
+    return 0
+
+
+def _cmd_close_day(args: argparse.Namespace) -> int:
+    when = _when(args, needs_time=False)
+    with _writing(args) as robot:
+        answer = _request(robot.close_day, **when)
+    if args.json:
+        return _print_json(answer)
+    if answer["repeat"]:
+        print(f"day {answer['day']}: was already closed; nothing changed")
+    else:
+        ended = answer["days_ended"]
+        work = (
+            f"the end-of-day work of day{'s' * (len(ended) > 1)} "
+            f"{', '.join(str(d) for d in ended)} ran"
+            if ended
+            else "no end-of-day work was due"
+        )
+        print(f"day {answer['day']}: closed ({work}; snapshot written)")
     return 0
 
 
@@ -263,8 +366,9 @@ def _cmd_status(args: argparse.Namespace) -> int:
     with Learner.open(args.folder, read_only=True) as robot:
         status = robot.status()
         world = robot.core.scenario
+        traffic = robot.traffic()
     if args.json:
-        return _print_json(status)
+        return _print_json(status | {"arrivals": traffic.to_json()})
     rate = status["success_rate"]
     shown_rate = "n/a" if rate is None else f"{rate:.3f}"
     days = (
@@ -285,6 +389,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
         ("model version", status["model_version"]),
         ("events", f"{status['events']} (newest snapshot after event {status['snapshot_seq']})"),
     ]
+    rows += _arrival_rows(traffic)
     torn = status["recovery"].get("torn_bytes")
     if torn:
         rows.append(("torn final record", f"{torn} bytes, set aside by the next request"))
@@ -321,6 +426,54 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_world(args: argparse.Namespace) -> int:
+    from engage.robot.learned_world import learned_world, learned_worlds
+    from engage.robot.learner import Learner
+    from engage.world.scenario_file import save_scenario
+
+    out = Path(args.out)
+    if out.suffix != ".toml":
+        raise ConfigError(f"--out {args.out!r}: must be a .toml file (a scenario file)")
+    targets = [out] + [draw_path(out, i + 1, args.draws) for i in range(args.draws)]
+    folder = Path(args.folder)
+    for target in targets:
+        if folder.is_dir() and target.parent.resolve().is_relative_to(folder.resolve()):
+            raise ConfigError(f"--out {args.out!r}: inside the state folder; write it elsewhere")
+        if target.exists() and not args.force:
+            raise ConfigError(f"--out: {target} exists; give another path, or --force")
+        if not target.parent.is_dir():
+            raise ConfigError(f"--out {args.out!r}: the folder {target.parent} does not exist")
+    with Learner.open(folder, read_only=True) as robot:
+        traffic = robot.traffic()
+        worlds = [learned_world(robot, traffic=traffic)]
+        if args.draws:
+            worlds += learned_worlds(robot, args.draws, seed=args.seed, traffic=traffic)
+    for world, target in zip(worlds, targets, strict=True):
+        save_scenario(world, target)
+    report = {
+        "out": [str(t) for t in targets],
+        "draws": args.draws,
+        "seed": args.seed,
+        "trials": robot.status()["trials"],
+        "arrivals": traffic.n_arrivals,
+        "days": traffic.n_days,
+    }
+    if args.json:
+        return _print_json(report)
+    drawn = f" and {_count(args.draws, 'posterior draw')} beside it" if args.draws else ""
+    print(
+        f"wrote the learned world to {out}{drawn} ({_count(report['trials'], 'trial')}, "
+        f"{_count(traffic.n_arrivals, 'arrival')} over {_count(traffic.n_days, 'day')}); "
+        f"simulate it with: engage study --scenario {out} ..."
+    )
+    return 0
+
+
+def draw_path(out: Path, i: int, k: int) -> Path:
+    """The file of draw ``i`` of ``k`` beside ``out``: ``learned-draw-01.toml``."""
+    return out.with_name(f"{out.stem}-draw-{i:0{len(str(k))}d}.toml")
+
+
 def _cmd_verify(args: argparse.Namespace) -> int:
     from engage.robot.verify import verify
 
@@ -343,9 +496,12 @@ _HANDLERS: dict[str, Callable[[argparse.Namespace], int]] = {
     "approach": _cmd_approach,
     "outcome": _cmd_outcome,
     "abandon": _cmd_abandon,
+    "arrival": _cmd_arrival,
+    "close-day": _cmd_close_day,
     "status": _cmd_status,
     "export": _cmd_export,
     "verify": _cmd_verify,
+    "world": _cmd_world,
 }
 
 
@@ -392,16 +548,65 @@ def _print_json(value: dict[str, Any]) -> int:
 
 
 def _position_names(robot: Any) -> list[str]:
-    return [p.name for p in robot.core.scenario.positions]
+    return list(robot.core.scenario.position_names)
 
 
 def _world(world: Any) -> str:
     t_lo, t_hi = world.time_bounds_h
     d_lo, d_hi = world.distance_bounds_m
+    kind = "" if world.has_truth else f"a site in {world.timezone}, "
     return (
-        f"{world.name} ({_count(world.n_positions, 'position')}, day {t_lo:g}-{t_hi:g} h, "
+        f"{world.name} ({kind}{_count(world.n_positions, 'position')}, day {t_lo:g}-{t_hi:g} h, "
         f"distances {d_lo:g}-{d_hi:g} m)"
     )
+
+
+def _arrival_rows(traffic: Any) -> list[tuple[str, Any]]:
+    """``engage robot status``'s lines on the arrivals and the rate learned from them."""
+    from engage.robot.traffic import MIN_ARRIVALS
+
+    rows: list[tuple[str, Any]] = [
+        (
+            "arrivals",
+            f"{traffic.n_arrivals} ({traffic.n_approached} approached) over "
+            f"{traffic.exposure_hours:.1f} h watched on {_count(traffic.n_days, 'day')}",
+        )
+    ]
+    if traffic.overall is not None and traffic.n_arrivals < MIN_ARRIVALS:
+        rows.append(
+            (
+                "arrival rate",
+                f"not known yet ({_count(traffic.n_arrivals, 'arrival')}; "
+                f"{MIN_ARRIVALS} or more tell it)",
+            )
+        )
+    elif traffic.overall is not None:
+        total = traffic.overall.total_per_day
+        rows.append(
+            (
+                "arrival rate",
+                f"{total.mean:.1f} a day (95% {total.low:.1f}-{total.high:.1f}); "
+                f"{traffic.overall.rate_per_hour(traffic.overall.centres_h).max():.1f} an hour "
+                "at the busiest",
+            )
+        )
+    for name, check in (
+        ("positions", traffic.position_check),
+        ("weekday/weekend", traffic.day_type_check),
+    ):
+        if check is not None and check.agrees is not None:
+            verdict = "one rate" if check.agrees else "different rates"
+            rows.append((f"{name} agree?", f"{verdict} (p = {check.p_value:.3f})"))
+    return rows
+
+
+def _clock(hours: float) -> str:
+    minutes = round(hours * 60)
+    return f"{minutes // 60:02d}:{minutes % 60:02d}"
+
+
+def _stamp(answer: dict[str, Any]) -> str:
+    return f" (at {answer['at']})" if answer.get("at") else ""
 
 
 def _number(value: float | None) -> str:

@@ -43,7 +43,7 @@ from engage.strategies import STRATEGIES, LearningStrategy, Strategy, strategy_f
 from engage.surrogates import PRESETS
 from engage.system.errors import ConfigError
 from engage.system.validation import Integer, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place, Scenario
 from engage.world.scenario_file import load_scenario
 
 __all__ = ["LEARNING_STRATEGIES", "Explorer", "ExplorerRun"]
@@ -95,7 +95,7 @@ class _DailySnapshots(Strategy):
         shared = {id(self.inner.scenario_): self.inner.scenario_}
         self.snapshots.append(copy.deepcopy(self.inner, shared))
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
+    def start(self, scenario: Place, n_replicates: int) -> None:
         self.inner.start(scenario, n_replicates)
         self.snapshots = []
         self._snapshot()

@@ -37,7 +37,7 @@ from engage.strategies.registry import parse_label, strategy_from_label
 from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
 from engage.system.validation import Integer, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place, Scenario
 
 __all__ = ["FIT_DAYS", "FrozenStrategy", "FrozenTarget", "batch_columns", "fit_target"]
 
@@ -134,7 +134,7 @@ class FrozenStrategy(Strategy):
     def __init__(self, inner: Strategy):
         self.inner = inner
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
+    def start(self, scenario: Place, n_replicates: int) -> None:
         """Keep the fitted state; only check that the batch matches it."""
         expected = getattr(self.inner, "n_replicates_", n_replicates)
         if n_replicates != expected:

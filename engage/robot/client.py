@@ -2,8 +2,12 @@
 
 :class:`RobotClient` has the methods of the robot protocol that
 :class:`~engage.robot.people.SimulatedPeople` drives (``position``, ``approach``, ``outcome``),
-plus ``abandon``, ``status``, ``healthz`` and ``surface``; each returns the server's JSON answer
-as a dict, the answer a :class:`~engage.robot.learner.Learner` would give.
+plus ``abandon``, ``arrival``, ``close_day``, ``arrivals``, ``status``, ``healthz`` and
+``surface``; each returns the server's JSON answer as a dict, the answer a
+:class:`~engage.robot.learner.Learner` would give. Timed requests take ``day`` and ``time_h``, or
+``at`` (an ISO 8601 time stamp, for a robot on a real site's clock). A ``token`` is sent as
+``Authorization: Bearer <token>`` (a service beyond loopback requires one; a 401 raises
+:class:`~engage.system.errors.RequestError` with status 401 at once, never retried).
 
 Errors. A 4xx answer raises :class:`~engage.system.errors.RequestError` with the server's message,
 field and status (422, 404, 409) -- the error a learner would raise. A server that cannot be
@@ -64,6 +68,7 @@ class RobotClient:
         retry_for_s: Seconds to keep retrying an unreachable or unavailable server
             (0: try once).
         longest_pause_s: The longest pause between two tries (they start at 50 ms and double).
+        token: The service's token (``engage serve --token-file``), sent with every request.
 
     Use it as a context manager, or :meth:`close` it.
     """
@@ -74,30 +79,39 @@ class RobotClient:
         timeout: float = 5.0,
         retry_for_s: float = 30.0,
         longest_pause_s: float = _LONGEST_PAUSE_S,
+        token: str | None = None,
     ) -> None:
         self.base_url = base_url.rstrip("/")
         self.timeout = timeout
         self.retry_for_s = retry_for_s
         self.longest_pause_s = longest_pause_s
-        self._http = httpx.Client(base_url=self.base_url, timeout=timeout)
+        headers = {"Authorization": f"Bearer {token}"} if token else None
+        self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers=headers)
 
     # -- the robot protocol ----------------------------------------------------------------
-    def position(self, day: int, time_h: float, request_id: str | None = None) -> dict[str, Any]:
+    def position(
+        self,
+        day: int | None = None,
+        time_h: float | None = None,
+        request_id: str | None = None,
+        at: str | None = None,
+    ) -> dict[str, Any]:
         """Where to wait now (``POST /position``); see :meth:`Learner.position`.
 
         Raises:
             RequestError: The server refused the request (the message names the field).
             ServiceUnavailableError: No server answered within ``retry_for_s``.
         """
-        body = {"day": day, "time_h": time_h, "request_id": request_id or _new_id()}
+        body = _timed(at, day, time_h) | {"request_id": request_id or _new_id()}
         return self._call("POST", "/position", body)
 
     def approach(
         self,
-        day: int,
-        time_h: float,
+        day: int | None = None,
+        time_h: float | None = None,
         position: int | None = None,
         request_id: str | None = None,
+        at: str | None = None,
     ) -> dict[str, Any]:
         """How close to approach (``POST /approach``); see :meth:`Learner.approach`.
 
@@ -105,11 +119,31 @@ class RobotClient:
             RequestError: The server refused the request.
             ServiceUnavailableError: No server answered within ``retry_for_s``.
         """
-        body: dict[str, Any] = {"day": day, "time_h": time_h}
+        body = _timed(at, day, time_h)
         if position is not None:
             body["position"] = position
         body["request_id"] = request_id or _new_id()
         return self._call("POST", "/approach", body)
+
+    def arrival(
+        self,
+        day: int | None = None,
+        time_h: float | None = None,
+        at: str | None = None,
+        position: int | None = None,
+        request_id: str | None = None,
+    ) -> dict[str, Any]:
+        """A person seen but not approached (``POST /arrival``); see :meth:`Learner.arrival`."""
+        body = _timed(at, day, time_h)
+        if position is not None:
+            body["position"] = position
+        body["request_id"] = request_id or _new_id()
+        return self._call("POST", "/arrival", body)
+
+    def close_day(self, day: int | None = None, at: str | None = None) -> dict[str, Any]:
+        """The site has closed (``POST /close-day``): the day's refits run now; again: a no-op."""
+        body: dict[str, Any] = {"at": at} if at is not None else {"day": day}
+        return self._call("POST", "/close-day", body)
 
     def outcome(self, decision_id: str, success: bool) -> dict[str, Any]:
         """Report an approach's outcome (``POST /outcome``); the same again is a no-op.
@@ -133,6 +167,10 @@ class RobotClient:
     def status(self) -> dict[str, Any]:
         """The learner's status (``GET /status``)."""
         return self._call("GET", "/status")
+
+    def arrivals(self) -> dict[str, Any]:
+        """The arrival rate the robot learned (``GET /arrivals``)."""
+        return self._call("GET", "/arrivals")
 
     def healthz(self) -> dict[str, Any]:
         """``{"ok": true, "events": N}`` (``GET /healthz``)."""
@@ -191,6 +229,13 @@ class RobotClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _timed(at: str | None, day: int | None, time_h: float | None) -> dict[str, Any]:
+    """A request's time: ``at``, or ``day`` and ``time_h`` (the server refuses a mixture)."""
+    if at is not None:
+        return {"at": at}
+    return {"day": day, "time_h": time_h}
 
 
 def _new_id() -> str:

@@ -50,12 +50,14 @@ from engage.robot.codec import SnapshotError, decode, encode
 from engage.robot.core import RobotCore
 from engage.robot.events import EventLog, canonical_json
 from engage.robot.state import (
+    SCHEMA_VERSION,
     FolderLock,
     latest_snapshot,
     read_manifest,
     write_manifest,
     write_snapshot,
 )
+from engage.robot.traffic import Observed, Traffic, learn_traffic
 from engage.runs.provenance import engage_version
 from engage.runs.simulation import LOG_COLUMNS
 from engage.strategies.base import Strategy
@@ -65,7 +67,7 @@ from engage.system.errors import ConfigError, EngageError, RequestError, StateEr
 from engage.system.files import atomic_write, sha256
 from engage.system.threads import single_threaded
 from engage.system.validation import Integer, check
-from engage.world.scenario_file import read_scenario_text, scenario_from_text
+from engage.world.scenario_file import place_from_text, read_scenario_text
 
 __all__ = ["DEFAULT_SNAPSHOT_EVERY", "Learner"]
 
@@ -133,8 +135,8 @@ class Learner:
         snapshot_every = check("snapshot_every", snapshot_every, Integer(1))
         label = parse_label(strategy).format()
         text, name = read_scenario_text(scenario)
-        world = scenario_from_text(text, name)
-        RobotCore(label, world, seed)  # the strategy starts on this world, or raises
+        world = place_from_text(text, name)
+        RobotCore(label, world, seed)  # the strategy starts on this place, or raises
         if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
             what = "a file" if not folder.is_dir() else "a folder that is not empty"
             raise ConfigError(f"{folder}: is {what}; give a new folder for the robot's state")
@@ -187,7 +189,7 @@ class Learner:
         cls, folder: Path, manifest: dict[str, Any], lock: FolderLock | None, read_only: bool
     ) -> Learner:
         text = (folder / manifest["scenario_file"]).read_text()
-        scenario = scenario_from_text(text, str(folder / manifest["scenario_file"]))
+        scenario = place_from_text(text, str(folder / manifest["scenario_file"]))
         if not read_only:  # a snapshot being written when the process died: never renamed
             for stale in (folder / "snapshots").glob(".tmp-*"):
                 shutil.rmtree(stale, ignore_errors=True)
@@ -196,6 +198,12 @@ class Learner:
         events = contents.events
         snapshot = latest_snapshot(folder, manifest["state_id"])
         recovery: dict[str, Any] = {"events": len(events), "snapshot_seq": 0, "replayed": 0}
+        if snapshot is not None and snapshot.schema_version < SCHEMA_VERSION:
+            recovery["snapshot_skipped"] = (
+                f"{snapshot.path.name}: of schema {snapshot.schema_version} (an older engage); "
+                "rebuilt by replaying the event log from the start"
+            )
+            snapshot = None
         if snapshot is not None:
             if snapshot.seq > len(events):
                 raise StateError(
@@ -231,13 +239,32 @@ class Learner:
                     stacklevel=3,
                 )
         last_crc32 = events[-1]["crc32"] if events else None
-        return cls(folder, manifest, core, last_crc32, lock, recovery)
+        learner = cls(folder, manifest, core, last_crc32, lock, recovery)
+        if not read_only and manifest.get("schema_version", SCHEMA_VERSION) < SCHEMA_VERSION:
+            learner._upgrade()
+        return learner
+
+    def _upgrade(self) -> None:
+        """Mark a folder of an older schema as this one's, with a snapshot in this schema.
+
+        Its events are unchanged (they replay as they are); the snapshot spares the next open
+        the replay from the start. The manifest is rewritten atomically, its other fields as
+        they were.
+        """
+        old = self.manifest["schema_version"]
+        body = {k: v for k, v in self.manifest.items() if k not in ("format", "schema_version")}
+        if self.core.seq:
+            self.snapshot()
+        write_manifest(self.folder, body)
+        self.manifest = read_manifest(self.folder)
+        self.recovery["upgraded_from_schema"] = old
 
     @staticmethod
     def _replay(core: RobotCore, event: dict[str, Any], folder: Path) -> None:
         where = f"{folder / 'events.jsonl'}: event {event['seq']} ({event.get('kind')})"
+        logged = event["answer"] if "at" in event["request"] else None
         try:
-            answer = core.apply(event["kind"], event["request"])
+            answer = core.apply(event["kind"], event["request"], logged)
         except (EngageError, KeyError, TypeError) as err:
             raise StateError(f"{where} cannot be replayed: {err}") from None
         if canonical_json(answer) != canonical_json(event["answer"]):
@@ -248,41 +275,55 @@ class Learner:
             )
 
     # -- requests ------------------------------------------------------------------------
-    def position(self, day: int, time_h: float, request_id: str | None = None) -> dict[str, Any]:
+    def position(
+        self,
+        day: int | None = None,
+        time_h: float | None = None,
+        request_id: str | None = None,
+        at: str | None = None,
+    ) -> dict[str, Any]:
         """Where to wait now (Alg. 1, line 4).
+
+        A request is timed by ``day`` and ``time_h`` (a simulation's units) or by ``at``, a
+        clock time stamp read in the site's time zone (:mod:`engage.robot.local_time`); a robot
+        speaks one of the two.
 
         Args:
             day: The robot's day, from 1; never smaller than the last request's.
             time_h: Time of day in hours, inside the scenario's day.
             request_id: Optional idempotency key: the same key again returns this answer.
+            at: An ISO 8601 time stamp (``2027-03-28T09:30:00+01:00``; without an offset:
+                the site's local time) instead of ``day`` and ``time_h``.
 
         Returns:
             ``{"decision_id", "day", "time_h", "position" (from 1), "probability", "branch",
-            "repeat"}``; ``probability`` is ``None`` where the policy has no closed form
-            (Thompson sampling).
+            "repeat"}`` (and the local ``at`` for a request by ``at``); ``probability`` is
+            ``None`` where the policy has no closed form (Thompson sampling).
 
         Raises:
             RequestError: An invalid field or a day that goes backwards; nothing is changed.
         """
-        fields = _without_none(day=day, time_h=time_h, request_id=request_id)
+        fields = _without_none(at=at, day=day, time_h=time_h, request_id=request_id)
         return self.request("position", fields)
 
     def approach(
         self,
-        day: int,
-        time_h: float,
+        day: int | None = None,
+        time_h: float | None = None,
         position: int | None = None,
         request_id: str | None = None,
+        at: str | None = None,
     ) -> dict[str, Any]:
         """How close to approach the person who is here (Alg. 1, line 6).
 
         Args:
-            day: The robot's day.
+            day: The robot's day (or ``at``, as for :meth:`position`).
             time_h: Time of day in hours.
             position: Where the robot stands (from 1) if not where it was last told to wait --
                 an operator override, logged with ``position_branch = "override"``. Without it
                 the last position decision of the day is used (one is made now if there is none).
             request_id: Optional idempotency key.
+            at: A clock time stamp instead of ``day`` and ``time_h``.
 
         Returns:
             ``{"decision_id", "day", "time_h", "position", "distance_m", "density",
@@ -292,7 +333,7 @@ class Learner:
         """
         return self.request(
             "approach",
-            _without_none(day=day, time_h=time_h, position=position, request_id=request_id),
+            _without_none(at=at, day=day, time_h=time_h, position=position, request_id=request_id),
         )
 
     def outcome(self, decision_id: str, success: bool) -> dict[str, Any]:
@@ -306,6 +347,44 @@ class Learner:
     def abandon(self, decision_id: str) -> dict[str, Any]:
         """The person left before an outcome: logged, not learned; again is a no-op."""
         return self.request("abandon", {"decision_id": decision_id})
+
+    def arrival(
+        self,
+        day: int | None = None,
+        time_h: float | None = None,
+        at: str | None = None,
+        position: int | None = None,
+        request_id: str | None = None,
+    ) -> dict[str, Any]:
+        """A person seen but not approached (the robot was busy): an arrival, not a trial.
+
+        Every approach is an arrival too; :meth:`traffic` estimates the rate from both.
+
+        Args:
+            day: The robot's day (or ``at``).
+            time_h: Time of day in hours.
+            at: A clock time stamp instead of ``day`` and ``time_h``.
+            position: Where the robot waits (default: where it was last told to).
+            request_id: Optional idempotency key.
+
+        Returns:
+            ``{"arrival" (its number), "day", "time_h", "position", "repeat"}``.
+        """
+        fields = _without_none(
+            at=at, day=day, time_h=time_h, position=position, request_id=request_id
+        )
+        return self.request("arrival", fields)
+
+    def close_day(self, day: int | None = None, at: str | None = None) -> dict[str, Any]:
+        """The site has closed: run the day's end-of-day work (refits) and snapshot now.
+
+        Requests of that day are refused afterwards; closing a closed day again is a no-op.
+        """
+        return self.request("close_day", _without_none(day=day, at=at))
+
+    def traffic(self) -> Traffic:
+        """The arrival rate learned from the robot's people (:mod:`engage.robot.traffic`)."""
+        return learn_traffic(Observed.from_core(self.core))
 
     def request(self, kind: str, request: dict[str, Any]) -> dict[str, Any]:
         """Apply one request, log it durably, then answer it.

@@ -3,16 +3,28 @@
 A robot (or its operator) talks to one :class:`~engage.robot.learner.Learner` over HTTP:
 
 ============================  =========================================================
-``POST /position``            ``{day, time_h, request_id?}`` -- where to wait now
-``POST /approach``            ``{day, time_h, position?, request_id?}`` -- how close to go
+``POST /position``            ``{at | day, time_h; request_id?}`` -- where to wait now
+``POST /approach``            ``{at | day, time_h; position?, request_id?}`` -- how close
 ``POST /outcome``             ``{decision_id, success}`` -- they engaged, or not
 ``POST /abandon``             ``{decision_id}`` -- they left before it was decided
+``POST /arrival``             ``{at | day, time_h; position?}`` -- a person not approached
+``POST /close-day``           ``{day | at}`` -- the site has closed: run the day's refits now
 ``GET /status``               trials, pending decisions, day, model version
 ``GET /healthz``              ``{"ok": true, "events": N}`` (cheap: the page polls it)
 ``GET /surface?time_h=``      what the robot has learned (:mod:`engage.robot.views`)
+``GET /arrivals``             the arrival rate learned from its people (:mod:`.traffic`)
 ``GET /``                     the operator page (:mod:`engage.robot.page`)
 ``GET /openapi.json``         the OpenAPI schema of all of the above
 ============================  =========================================================
+
+A request is timed by ``at`` -- an ISO 8601 time stamp, read in the site's time zone
+(:mod:`engage.robot.local_time`) -- or by ``day`` and ``time_h`` (a simulation's units); a robot
+speaks one of the two. Answers to requests by ``at`` echo the local ``at``, with the ``day`` and
+``time_h`` it mapped to. A clock robot's day is closed by the server at closing time
+(:mod:`engage.robot.closing`).
+
+Credentials (:mod:`engage.robot.access`): beyond loopback the service needs a token, sent as
+``Authorization: Bearer <token>``; a wrong or missing one is 401.
 
 Positions are numbered from 1. ``/position`` answers ``{decision_id, position, probability,
 branch, ...}`` and ``/approach`` ``{decision_id, position, distance_m, density, branch, ...}``
@@ -68,11 +80,13 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import socket
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import AsyncIterator, Callable, Sequence
+from datetime import datetime
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -82,321 +96,94 @@ import uvicorn
 from fastapi import Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
-from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException
 
 from engage.robot import page, views
+from engage.robot.access import OPEN_PATHS, AccessKeys, check_exposure, load_keys
+from engage.robot.closing import ClosingWatcher
 from engage.robot.core import DAY, MAX_REQUEST_ID
 from engage.robot.learner import Learner
+from engage.robot.schemas import (
+    BODIES,
+    ERRORS,
+    AbandonAnswer,
+    AbandonRequest,
+    ApproachAnswer,
+    ApproachRequest,
+    ArrivalAnswer,
+    ArrivalRequest,
+    ArrivalsAnswer,
+    CloseDayAnswer,
+    CloseDayRequest,
+    HealthAnswer,
+    OutcomeAnswer,
+    OutcomeRequest,
+    PositionAnswer,
+    PositionRequest,
+    StatusAnswer,
+    SurfaceAnswer,
+)
+from engage.robot.traffic import Observed, learn_traffic
 from engage.runs.provenance import engage_version
 from engage.system.errors import ConfigError, RequestError, StateError
 from engage.system.threads import single_threaded
 from engage.system.validation import PORT, Integer, check
 
-__all__ = [
-    "AbandonAnswer",
-    "AbandonRequest",
-    "ApproachAnswer",
-    "ApproachRequest",
-    "ErrorAnswer",
-    "HealthAnswer",
-    "OutcomeAnswer",
-    "OutcomeRequest",
-    "PositionAnswer",
-    "PositionRequest",
-    "StatusAnswer",
-    "SurfaceAnswer",
-    "create_app",
-    "serve",
-]
+__all__ = ["create_app", "serve"]
 
-_REQUEST_ID = Field(
-    None,
-    min_length=1,
-    max_length=MAX_REQUEST_ID,
-    description="Idempotency key: the same key again returns the first answer.",
-    examples=["d1-k7-approach"],
-)
-
-
-# -- request models ----------------------------------------------------------------------------
-class _Request(BaseModel):
-    """A request body: strict JSON types (no coercion), no unknown fields."""
-
-    model_config = ConfigDict(extra="forbid", strict=True)
-
-
-class PositionRequest(_Request):
-    """``POST /position``: where should the robot wait now (Alg. 1, line 4)?"""
-
-    day: int = Field(ge=1, description="The robot's day, from 1; never goes backwards.")
-    time_h: float = Field(
-        allow_inf_nan=False, description="Time of day in hours, inside the scenario's day."
-    )
-    request_id: str | None = _REQUEST_ID
-
-
-class ApproachRequest(_Request):
-    """``POST /approach``: a person is here -- how close should the robot approach (line 6)?"""
-
-    day: int = Field(ge=1, description="The robot's day, from 1; never goes backwards.")
-    time_h: float = Field(
-        allow_inf_nan=False, description="Time of day in hours, inside the scenario's day."
-    )
-    position: int | None = Field(
-        None,
-        ge=1,
-        description="Where the robot stands (from 1), if not where it was last told to wait: "
-        "an operator override, logged with position_branch 'override'.",
-    )
-    request_id: str | None = _REQUEST_ID
-
-
-class OutcomeRequest(_Request):
-    """``POST /outcome``: the approach's outcome (line 8); the same answer again is a no-op."""
-
-    decision_id: str = Field(description="An approach's decision id.", examples=["app-000002"])
-    success: bool = Field(description="true: the person engaged.")
-    request_id: str | None = Field(
-        None, description="Accepted and ignored: an outcome is idempotent by its decision_id."
-    )
-
-
-class AbandonRequest(_Request):
-    """``POST /abandon``: the person left before an outcome (logged, not learned)."""
-
-    decision_id: str = Field(description="An approach's decision id.", examples=["app-000002"])
-    request_id: str | None = Field(
-        None, description="Accepted and ignored: an abandonment is idempotent by its decision_id."
-    )
-
-
-# -- response models ---------------------------------------------------------------------------
-class PositionAnswer(BaseModel):
-    """Where to wait: a position decision."""
-
-    decision_id: str = Field(description="This decision's id, e.g. 'pos-000017'.")
-    day: int
-    time_h: float
-    position: int = Field(description="The position to wait at, from 1.")
-    probability: float | None = Field(
-        description="The probability with which the policy chose it (null: no closed form, "
-        "Thompson sampling)."
-    )
-    branch: str = Field(description="The policy branch that chose it (explore, exploit, ...).")
-    repeat: bool = Field(description="true: the answer to an earlier request with this id.")
-
-
-class ApproachAnswer(BaseModel):
-    """How close to approach: an approach decision (its id is what /outcome reports on)."""
-
-    decision_id: str = Field(description="This decision's id, e.g. 'app-000018'.")
-    day: int
-    time_h: float
-    position: int = Field(description="Where the robot approaches from, from 1.")
-    distance_m: float = Field(description="The approach distance in metres.")
-    density: float | None = Field(
-        description="Probability density of the distance under the policy (null: deterministic "
-        "or no closed form)."
-    )
-    deterministic: bool = Field(description="true: the distance was chosen deterministically.")
-    branch: str = Field(description="The policy branch that chose the distance.")
-    position_probability: float | None = Field(
-        description="Probability of the position decision (1 for an operator override)."
-    )
-    position_branch: str = Field(description="Branch of the position decision, or 'override'.")
-    position_decision_id: str | None = Field(
-        description="The position decision this approach followed (null for an override)."
-    )
-    repeat: bool
-
-
-class OutcomeAnswer(BaseModel):
-    """An outcome, learned (or already known)."""
-
-    decision_id: str
-    success: bool
-    learned: bool = Field(description="true: the model learned from it now.")
-    repeat: bool = Field(description="true: the same outcome was reported before.")
-
-
-class AbandonAnswer(BaseModel):
-    """An abandonment, logged."""
-
-    decision_id: str
-    abandoned: bool
-    repeat: bool
-
-
-class HealthAnswer(BaseModel):
-    """The service is up; ``events`` changes whenever the learner does."""
-
-    ok: bool
-    events: int = Field(description="Events in the learner's log.")
-
-
-class StatusAnswer(BaseModel):
-    """The learner's status (:meth:`~engage.robot.learner.Learner.status`)."""
-
-    model_config = ConfigDict(extra="allow")
-
-    folder: str
-    state_id: str
-    strategy: str = Field(description="The strategy label.")
-    scenario: str
-    seed: int
-    day: int | None = Field(description="The current day (null before any request).")
-    first_day: int | None
-    days: int
-    events: int
-    position_decisions: int
-    approaches: int
-    trials: int = Field(description="Approaches with an outcome (learned).")
-    successes: int
-    success_rate: float | None
-    abandoned: int
-    pending: list[str] = Field(description="Approaches still waiting for an outcome.")
-    model_version: int
-    snapshot_seq: int
-    recovery: dict[str, Any]
-
-
-class PositionSurface(BaseModel):
-    """One position's success surface at one time (:func:`engage.robot.views.surface`)."""
-
-    position: int
-    name: str
-    trials: int
-    distance_m: list[float] | None
-    mean: list[float | None] | None
-    std: list[float | None] | None
-    low: list[float | None] | None = Field(description="mean - z std (the 95% band).")
-    high: list[float | None] | None = Field(description="mean + z std.")
-    best_distance_m: float | None
-    best_mean: float | None
-
-
-class Surface(BaseModel):
-    """The success surfaces of every position at one time of day."""
-
-    time_h: float
-    day: int | None
-    strategy: str
-    model: bool = Field(description="false: a baseline with no model (see reason).")
-    reason: str | None
-    scale: str | None = Field(description="'probability', or 'probit' (a Bernoulli surrogate).")
-    z: float
-    positions: list[PositionSurface]
-
-
-class LastDecision(BaseModel):
-    """The current day's last position decision."""
-
-    decision_id: str
-    day: int
-    time_h: float
-    position: int
-    probability: float | None
-    branch: str
-
-
-class Policy(BaseModel):
-    """What the posterior mean prefers through the day (:func:`~.views.policy_through_day`)."""
-
-    time_h: list[float]
-    model: bool
-    reason: str | None
-    position: list[int] | None
-    distance_m: list[float | None] | None
-    mean: list[float | None] | None
-    now_h: float
-    last_decision: LastDecision | None
-
-
-class Counts(BaseModel):
-    """Counts of one position (or all) today."""
-
-    approaches: int
-    successes: int
-    failures: int
-    abandoned: int
-    pending: int
-    success_rate: float | None
-
-
-class PositionCounts(Counts):
-    """Today's counts at one position."""
-
-    position: int
-    name: str
-
-
-class Today(BaseModel):
-    """The current day's counts per position (:func:`engage.robot.views.today`)."""
-
-    day: int | None
-    positions: list[PositionCounts]
-    totals: Counts
-
-
-class SurfaceAnswer(BaseModel):
-    """Everything the operator page shows, in one answer."""
-
-    status: StatusAnswer
-    surface: Surface
-    policy: Policy
-    today: Today
-
-
-class ErrorAnswer(BaseModel):
-    """Every error: nothing was changed."""
-
-    error: str = Field(description="One line naming the field, the value and what is valid.")
-    field: str | None = Field(description="The request field at fault (null: none in particular).")
-
-
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    status: {"model": ErrorAnswer, "description": text}
-    for status, text in (
-        (404, "Unknown decision id."),
-        (409, "Conflicts with an earlier request."),
-        (422, "Invalid request (field, value, what is valid)."),
-        (503, "The state folder cannot be written; the request was not applied."),
-    )
-}
+#: Answers to timed requests leave out ``at`` where the request gave day and time_h.
+TIMED: dict[str, Any] = {"response_model_exclude_unset": True}
 
 _ENDPOINTS = (
-    "endpoints: POST /position, POST /approach, POST /outcome, POST /abandon, GET /status, "
-    "GET /healthz, GET /surface, GET /, GET /openapi.json"
+    "endpoints: POST /position, POST /approach, POST /outcome, POST /abandon, POST /arrival, "
+    "POST /close-day, GET /status, GET /healthz, GET /surface, GET /arrivals, GET /, "
+    "GET /openapi.json"
 )
-
-_BODIES: dict[str, type[_Request]] = {
-    "/position": PositionRequest,
-    "/approach": ApproachRequest,
-    "/outcome": OutcomeRequest,
-    "/abandon": AbandonRequest,
-}
 
 
 # -- the app -----------------------------------------------------------------------------------
-def create_app(learner: Learner) -> fastapi.FastAPI:
+def create_app(
+    learner: Learner,
+    keys: AccessKeys | None = None,
+    clock: Callable[[], datetime] | None = None,
+    closing_poll_s: float | None = 30.0,
+) -> fastapi.FastAPI:
     """A FastAPI app serving ``learner`` (which the caller opened, and closes).
 
     Args:
         learner: A writing learner (:meth:`Learner.open` or :meth:`Learner.create`).
+        keys: The tokens requests must carry (default: none, as on loopback).
+        clock: The wall clock of the closing watcher (default: the system's, in UTC).
+        closing_poll_s: Seconds between the closing watcher's looks at the clock (``None``: no
+            watcher; the days of a clock robot are then closed by ``POST /close-day``).
 
     Returns:
         The app: the endpoints of this module's docstring, every call to the learner under one
-        lock.
+        lock. The closing watcher runs while the app does (its lifespan).
     """
+    lock = threading.Lock()
+    keys = keys or AccessKeys()
+    watcher = ClosingWatcher(learner, lock, clock, closing_poll_s) if closing_poll_s else None
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: fastapi.FastAPI) -> AsyncIterator[None]:
+        if watcher is not None:
+            watcher.start()
+        try:
+            yield
+        finally:
+            if watcher is not None:
+                watcher.stop()
+
     app = fastapi.FastAPI(
         title="engage robot",
         version=engage_version(),
         summary="Where to wait and how close to approach: a robot's online learner.",
         docs_url=None,
         redoc_url=None,
+        lifespan=lifespan,
     )
-    lock = threading.Lock()
+    app.state.watcher = watcher
     cache: dict[str, Any] = {}
     valid = _valid_values(learner)
 
@@ -404,29 +191,67 @@ def create_app(learner: Learner) -> fastapi.FastAPI:
         with lock:
             return call()
 
-    @app.post("/position", response_model=PositionAnswer, responses=_ERRORS)
-    def position(body: PositionRequest) -> dict[str, Any]:
-        """Where to wait now (Alg. 1, line 4)."""
-        return locked(lambda: learner.position(body.day, body.time_h, request_id=body.request_id))
+    def fields(body: Any) -> dict[str, Any]:
+        return body.model_dump(exclude_none=True)
 
-    @app.post("/approach", response_model=ApproachAnswer, responses=_ERRORS)
-    def approach(body: ApproachRequest) -> dict[str, Any]:
-        """How close to approach the person who is here (Alg. 1, line 6)."""
-        return locked(
-            lambda: learner.approach(
-                body.day, body.time_h, position=body.position, request_id=body.request_id
-            )
+    @app.middleware("http")
+    async def credentials(request: Request, call_next: Callable[[Request], Any]) -> Any:
+        if request.url.path in OPEN_PATHS or keys.allows(
+            request.method, request.headers.get("authorization") or _query_token(request)
+        ):
+            return await call_next(request)
+        what = "a writing request" if request.method not in ("GET", "HEAD") else "reading"
+        return _error(
+            401,
+            f"{request.method} {request.url.path}: {what} needs a token: send "
+            "Authorization: Bearer <token>"
+            + (" (the read token reads only)" if keys.read and what != "reading" else ""),
+            None,
+            headers={"WWW-Authenticate": "Bearer"},
         )
 
-    @app.post("/outcome", response_model=OutcomeAnswer, responses=_ERRORS)
+    @app.post("/position", response_model=PositionAnswer, responses=ERRORS, **TIMED)
+    def position(body: PositionRequest) -> dict[str, Any]:
+        """Where to wait now (Alg. 1, line 4)."""
+        return locked(lambda: learner.request("position", fields(body)))
+
+    @app.post("/approach", response_model=ApproachAnswer, responses=ERRORS, **TIMED)
+    def approach(body: ApproachRequest) -> dict[str, Any]:
+        """How close to approach the person who is here (Alg. 1, line 6)."""
+        return locked(lambda: learner.request("approach", fields(body)))
+
+    @app.post("/outcome", response_model=OutcomeAnswer, responses=ERRORS)
     def outcome(body: OutcomeRequest) -> dict[str, Any]:
         """Learn from an approach's outcome (Alg. 1, line 8)."""
         return locked(lambda: learner.outcome(body.decision_id, body.success))
 
-    @app.post("/abandon", response_model=AbandonAnswer, responses=_ERRORS)
+    @app.post("/abandon", response_model=AbandonAnswer, responses=ERRORS)
     def abandon(body: AbandonRequest) -> dict[str, Any]:
         """The person left before an outcome: logged, not learned."""
         return locked(lambda: learner.abandon(body.decision_id))
+
+    @app.post("/arrival", response_model=ArrivalAnswer, responses=ERRORS, **TIMED)
+    def arrival(body: ArrivalRequest) -> dict[str, Any]:
+        """A person seen but not approached: counted as an arrival, not learned from."""
+        return locked(lambda: learner.request("arrival", fields(body)))
+
+    @app.post("/close-day", response_model=CloseDayAnswer, responses=ERRORS, **TIMED)
+    def close_day(body: CloseDayRequest) -> dict[str, Any]:
+        """The site has closed: run the day's end-of-day work (refits) and snapshot now."""
+        return locked(lambda: learner.request("close_day", fields(body)))
+
+    @app.get("/arrivals", response_model=ArrivalsAnswer)
+    def arrivals() -> dict[str, Any]:
+        """The arrival rate by time of day learned from the robot's own people."""
+
+        def observe() -> tuple[int, Observed]:
+            return learner.core.seq, Observed.from_core(learner.core)
+
+        seq, observed = locked(observe)  # a copy: the estimate runs outside the lock
+        if cache.get("arrivals_key") != seq:
+            cache["arrivals"] = learn_traffic(observed).to_json()
+            cache["arrivals_key"] = seq
+        return cache["arrivals"]
 
     @app.get("/status", response_model=StatusAnswer)
     def status() -> dict[str, Any]:
@@ -438,7 +263,7 @@ def create_app(learner: Learner) -> fastapi.FastAPI:
         """Up, and how many events the learner has (changes whenever it does)."""
         return {"ok": True, "events": learner.core.seq}
 
-    @app.get("/surface", response_model=SurfaceAnswer, responses={422: _ERRORS[422]})
+    @app.get("/surface", response_model=SurfaceAnswer, responses={422: ERRORS[422]})
     def surface(
         time_h: float | None = Query(
             None, description="Time of day in hours (default: the last request's time)."
@@ -494,6 +319,15 @@ def create_app(learner: Learner) -> fastapi.FastAPI:
     return app
 
 
+def _query_token(request: Request) -> str | None:
+    """The ``?token=`` of the operator page's address, as a bearer header.
+
+    A browser sends no header when a person opens the page from its address.
+    """
+    token = request.query_params.get("token")
+    return f"Bearer {token}" if token else None
+
+
 def _error(
     status: int, message: str, field: str | None, headers: dict[str, str] | None = None
 ) -> JSONResponse:
@@ -527,7 +361,7 @@ def _validation_message(
 ) -> tuple[str, str | None]:
     """One line (and the field) for the first of FastAPI's validation errors."""
     kind = path.strip("/") or "request"
-    model = _BODIES.get(path)
+    model = BODIES.get(path)
     names = list(model.model_fields) if model is not None else []
     required = [n for n in names if model is not None and model.model_fields[n].is_required()]
     first = errors[0]
@@ -591,7 +425,13 @@ def _listen(host: str, port: int) -> socket.socket:
     return sock
 
 
-def serve(folder: str | Path, host: str = "127.0.0.1", port: int = 8000) -> None:
+def serve(
+    folder: str | Path,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    token_file: str | Path | None = None,
+    read_token_file: str | Path | None = None,
+) -> None:
     """Serve the learner of ``folder`` over HTTP until SIGTERM or SIGINT (``engage serve``).
 
     The folder is locked for as long as the service runs (holder ``engage serve on
@@ -602,13 +442,20 @@ def serve(folder: str | Path, host: str = "127.0.0.1", port: int = 8000) -> None
         folder: A robot state folder (``engage robot init``).
         host: The address to listen on (default: this machine only).
         port: The port (0: any free port; the one chosen is printed).
+        token_file: A file whose first line is the token every request needs (default:
+            ``$ENGAGE_TOKEN``; none on loopback).
+        read_token_file: A file holding a token that may only read (default:
+            ``$ENGAGE_READ_TOKEN``).
 
     Raises:
         StateError: The folder is missing, damaged, or in use by another process (a second
             server); nothing is changed.
-        ConfigError: The address cannot be listened on (a port in use).
+        ConfigError: The address cannot be listened on (a port in use), or a non-loopback
+            address without a token (:func:`engage.robot.access.check_exposure`).
     """
     folder = Path(folder)
+    keys = load_keys(token_file, read_token_file)
+    check_exposure(host, keys)  # before the folder is opened or a port taken
     sock = _listen(host, port)
     try:
         bound = sock.getsockname()[1]
@@ -618,7 +465,7 @@ def serve(folder: str | Path, host: str = "127.0.0.1", port: int = 8000) -> None
         raise
     try:
         config = uvicorn.Config(
-            create_app(learner),
+            create_app(learner, keys),
             host=host,
             port=bound,
             log_level="warning",
@@ -627,9 +474,10 @@ def serve(folder: str | Path, host: str = "127.0.0.1", port: int = 8000) -> None
         )
         server = _Server(config)
         info = learner.status()
+        guarded = "a token required" if keys.required else "no token (loopback)"
         print(
             f"engage serve: {folder} ({info['strategy']}, {info['events']} events) on "
-            f"http://{host}:{bound}/ -- SIGINT or SIGTERM stops it",
+            f"http://{host}:{bound}/ ({guarded}) -- SIGINT or SIGTERM stops it",
             file=sys.stderr,
             flush=True,
         )

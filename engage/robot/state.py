@@ -51,8 +51,14 @@ __all__ = [
 FORMAT = "engage-robot-state"
 #: ``format`` of a snapshot's ``meta.json``.
 SNAPSHOT_FORMAT = "engage-robot-snapshot"
-#: The layout version this engage writes and reads.
-SCHEMA_VERSION = 1
+#: The layout version this engage writes (it reads this one and every older one).
+#:
+#: 2: requests by clock time (``at``), ``arrival`` and ``close_day`` events, a core that keeps
+#: the arrivals it saw. A folder of schema 1 opens as it is: its events replay unchanged, its
+#: snapshots (of the classes of that engage) are not decoded but rebuilt by replaying the log
+#: from the start, and the first writing open marks the folder schema 2 (so an older engage,
+#: which cannot read the new events, refuses it).
+SCHEMA_VERSION = 2
 #: Snapshots kept; older ones are removed after a new one is written.
 KEEP_SNAPSHOTS = 3
 
@@ -142,6 +148,7 @@ class Snapshot:
         tree: The codec tree (:func:`engage.robot.codec.encode`).
         arrays: The codec's array table.
         path: Its folder.
+        schema_version: The layout version that wrote it.
     """
 
     seq: int
@@ -149,6 +156,7 @@ class Snapshot:
     tree: dict[str, Any]
     arrays: dict[str, np.ndarray]
     path: Path
+    schema_version: int = SCHEMA_VERSION
 
 
 def write_snapshot(
@@ -232,7 +240,14 @@ def read_snapshot(path: Path, state_id: str) -> Snapshot:
             arrays = {k: npzfile[k] for k in npzfile.files}
     except (ValueError, OSError) as err:
         raise StateError(f"{npz}: not a readable array file ({err})") from None
-    return Snapshot(int(meta["seq"]), meta.get("last_crc32"), meta["tree"], arrays, path)
+    return Snapshot(
+        int(meta["seq"]),
+        meta.get("last_crc32"),
+        meta["tree"],
+        arrays,
+        path,
+        int(meta["schema_version"]),
+    )
 
 
 def latest_snapshot(folder: Path, state_id: str) -> Snapshot | None:

@@ -28,9 +28,9 @@ from engage.robot.codec import encode
 from engage.robot.core import RobotCore
 from engage.robot.events import EventLog, canonical_json
 from engage.robot.learner import Learner
-from engage.robot.state import read_manifest, read_snapshot, snapshot_folders
+from engage.robot.state import SCHEMA_VERSION, read_manifest, read_snapshot, snapshot_folders
 from engage.system.errors import StateError
-from engage.world.scenario_file import scenario_from_text
+from engage.world.scenario_file import place_from_text
 
 __all__ = ["verify"]
 
@@ -39,8 +39,9 @@ def verify(folder: str | Path) -> dict[str, Any]:
     """Verify a state folder end to end (read-only).
 
     Returns:
-        ``{"folder", "state_id", "strategy", "events", "snapshots_checked", "torn_bytes",
-        "trials"}``.
+        ``{"folder", "state_id", "strategy", "events", "snapshots_checked",
+        "snapshots_of_older_schema", "torn_bytes", "trials"}``: snapshots written by an engage of
+        an older schema are counted, not compared (their classes are that engage's).
 
     Raises:
         StateError: The first problem found, naming the file and what is wrong.
@@ -53,17 +54,20 @@ def verify(folder: str | Path) -> dict[str, Any]:
         found = read_snapshot(path, manifest["state_id"])
         snapshots[found.seq] = found
     text = (folder / manifest["scenario_file"]).read_text()
-    scenario = scenario_from_text(text, str(folder / manifest["scenario_file"]))
+    scenario = place_from_text(text, str(folder / manifest["scenario_file"]))
     core = RobotCore(manifest["strategy"], scenario, manifest["seed"])
     if max(snapshots, default=0) > len(contents.events):
         raise StateError(
             f"{folder / 'events.jsonl'}: holds {len(contents.events)} events but a snapshot "
             f"includes {max(snapshots)}: the event log was truncated"
         )
+    older = 0
     for event in contents.events:
         Learner._replay(core, event, folder)
         snapshot = snapshots.get(event["seq"])
-        if snapshot is not None:
+        if snapshot is not None and snapshot.schema_version < SCHEMA_VERSION:
+            older += 1  # the classes of an older engage: not comparable, never decoded
+        elif snapshot is not None:
             _same_state(core, snapshot.tree, snapshot.arrays, snapshot.path)
             if snapshot.last_crc32 != event["crc32"]:
                 raise StateError(f"{snapshot.path}: does not belong to this event log")
@@ -72,7 +76,8 @@ def verify(folder: str | Path) -> dict[str, Any]:
         "state_id": manifest["state_id"],
         "strategy": manifest["strategy"],
         "events": len(contents.events),
-        "snapshots_checked": len(snapshots),
+        "snapshots_checked": len(snapshots) - older,
+        "snapshots_of_older_schema": older,
         "torn_bytes": contents.torn_bytes,
         "trials": core.n_learned,
     }

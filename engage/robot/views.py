@@ -116,8 +116,8 @@ def surface(learner: Learner, time_h: float | None = None) -> dict[str, Any]:
         distances = strategy.grid_.distances
         mean, std, low, high, scale = _posterior(strategy, np.array([t]))
         result.update(model=True, reason=None, scale=scale)
-    for k, position in enumerate(core.scenario.positions):
-        entry: dict[str, Any] = {"position": k + 1, "name": position.name, "trials": trials[k]}
+    for k, name in enumerate(core.scenario.position_names):
+        entry: dict[str, Any] = {"position": k + 1, "name": name, "trials": trials[k]}
         if result["model"]:
             best = int(np.argmax(mean[0, k]))
             entry.update(
@@ -205,8 +205,8 @@ def today(learner: Learner) -> dict[str, Any]:
     """
     core = learner.core
     rows: list[dict[str, Any]] = [
-        {"position": k + 1, "name": p.name, **dict.fromkeys(COUNT_COLUMNS, 0)}
-        for k, p in enumerate(core.scenario.positions)
+        {"position": k + 1, "name": name, **dict.fromkeys(COUNT_COLUMNS, 0)}
+        for k, name in enumerate(core.scenario.position_names)
     ]
     column = {
         "success": "successes",

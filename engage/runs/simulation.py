@@ -210,6 +210,7 @@ def simulate(
         One row per approach, columns :data:`LOG_COLUMNS`; ``position`` is 1-based as in the
         paper, ``day`` is 1-based, ``trial`` counts a replicate's approaches from 0.
     """
+    scenario = scenario.require_truth("a simulation")  # a site (no truth) is refused here
     ids = list(range(config.n_replicates)) if replicates is None else [int(r) for r in replicates]
     if not ids:
         raise ConfigError("replicates is empty: give at least one replicate number")

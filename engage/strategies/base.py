@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from engage.strategies.laws import DistanceLaw
 from engage.system.errors import InputDataError
 from engage.system.validation import Integer, check, show
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = ["Decision", "Strategy", "POSITION_COLUMNS", "DISTANCE_COLUMNS"]
 
@@ -86,7 +86,7 @@ class Strategy(ABC):
     name: str  # a class attribute; a wrapper strategy may set its own (explorer snapshots)
     description: ClassVar[str]
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
+    def start(self, scenario: Place, n_replicates: int) -> None:
         """Reset all learned state for ``n_replicates`` fresh robots in ``scenario``.
 
         Raises:

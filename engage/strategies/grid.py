@@ -31,7 +31,7 @@ from engage.strategies.base import Strategy
 from engage.surrogates import LearnerConfig, Surrogate
 from engage.system.errors import ConfigError
 from engage.system.validation import Integer, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = [
     "DEFAULT_GRID_POINTS",
@@ -198,7 +198,7 @@ class LearningStrategy(Strategy):
         assert self.learner_ is not None  # without a surrogate, _learner gives a config
         return self.learner_.make_surrogate()
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
+    def start(self, scenario: Place, n_replicates: int) -> None:
         """Reset: a fresh surrogate (the GP prior) for ``n_replicates x |P|`` models."""
         super().start(scenario, n_replicates)
         bounds = cast(tuple[float, float], tuple(scenario.distance_bounds_m))

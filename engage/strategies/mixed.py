@@ -34,7 +34,7 @@ from engage.surrogates.base import Surrogate
 from engage.surrogates.presets import LearnerConfig
 from engage.system.errors import ConfigError
 from engage.system.validation import PROBABILITY, Real, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = [
     "BRANCHES",
@@ -416,7 +416,7 @@ class DecayingMixedStrategy(PaperMixedStrategy):
         for name in ("n_half", "power"):
             check(name, getattr(self, name), Real(0, closed="neither"))
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
+    def start(self, scenario: Place, n_replicates: int) -> None:
         """Validate the schedule (raising :class:`ConfigError`), then reset."""
         self._check_schedule()
         super().start(scenario, n_replicates)

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from engage.strategies.base import Decision, Strategy
 from engage.strategies.laws import DistanceLaw, one_hot
+from engage.world.scenario import Place
 
 __all__ = ["OracleStrategy"]
 
@@ -34,23 +35,32 @@ class OracleStrategy(Strategy):
         "Baseline: the ground-truth best position and distance at each time (Fig. 4, blue)."
     )
 
+    def start(self, scenario: Place, n_replicates: int) -> None:
+        """Reset for ``n_replicates`` robots; the oracle needs the world's truth.
+
+        Raises:
+            ConfigError: ``scenario`` is a site (no ground truth), or ``n_replicates`` is bad.
+        """
+        super().start(scenario, n_replicates)
+        self.world_ = scenario.require_truth("the oracle")
+
     def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
         """Probability 1 at the true best position."""
-        return one_hot(self.scenario_.optimal_position(time_h), self.scenario_.n_positions)
+        return one_hot(self.world_.optimal_position(time_h), self.world_.n_positions)
 
     def distance_law(self, position: NDArray[np.int64], time_h: NDArray[np.float64]) -> DistanceLaw:
         """A point mass at the true best distance."""
-        best = self.scenario_.best_distance(position, time_h)
-        return DistanceLaw.point(best, self.scenario_.distance_bounds_m)
+        best = self.world_.best_distance(position, time_h)
+        return DistanceLaw.point(best, self.world_.distance_bounds_m)
 
     def choose_position(self, time_h: NDArray[np.float64], u: NDArray[np.float64]) -> Decision:
         """The position whose best achievable probability at ``t`` is highest."""
         self.check_inputs(time_h, u)
-        return Decision.constant(self.scenario_.optimal_position(time_h), 1.0, "optimal")
+        return Decision.constant(self.world_.optimal_position(time_h), 1.0, "optimal")
 
     def choose_distance(
         self, position: NDArray[np.int64], time_h: NDArray[np.float64], u: NDArray[np.float64]
     ) -> Decision:
         """The distance that maximises the true probability at this position and time."""
         self.check_inputs(time_h, u, position)
-        return Decision.constant(self.scenario_.best_distance(position, time_h), np.inf, "optimal")
+        return Decision.constant(self.world_.best_distance(position, time_h), np.inf, "optimal")

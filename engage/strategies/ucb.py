@@ -35,7 +35,7 @@ from engage.surrogates.base import Surrogate
 from engage.surrogates.botorch_model import SurrogateModel
 from engage.surrogates.presets import LearnerConfig
 from engage.system.validation import AnyOf, OneOf, Real, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = ["PAPER_BETA", "UCBStrategy", "srinivas_beta"]
 
@@ -138,7 +138,7 @@ class UCBStrategy(LearningStrategy):
         if self.beta == "srinivas":
             check("delta", self.delta, Real(0, 1, closed="neither"))
 
-    def start(self, scenario: Scenario, n_replicates: int) -> None:
+    def start(self, scenario: Place, n_replicates: int) -> None:
         """Validate ``beta`` and ``delta`` (raising :class:`ConfigError`); reset the surrogate."""
         self._check()
         super().start(scenario, n_replicates)

@@ -62,6 +62,7 @@ def quadrature(low: float, high: float, panels: int, breaks=()) -> tuple[NDArray
 
 
 def _time_rule(scenario: Scenario, panels: int) -> tuple[NDArray, NDArray]:
+    scenario = scenario.require_truth("the exact baselines")  # a site has no truth to integrate
     t, w = quadrature(*scenario.time_bounds_h, panels, breaks=scenario.arrivals.knots_h)
     lam = scenario.arrivals.rate_per_hour(t)
     return t, w * lam / np.sum(w * lam)

@@ -21,10 +21,12 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from dataclasses import dataclass
 from typing import Protocol, cast
+from zoneinfo import ZoneInfo
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,6 +36,8 @@ from engage.system.validation import show
 
 __all__ = [
     "ArrivalProfile",
+    "Place",
+    "Site",
     "Bump",
     "BumpModel",
     "GridModel",
@@ -54,6 +58,10 @@ class SuccessModel(Protocol):
 
     def best_distance(self, time_h: ArrayLike, bounds_m: tuple[float, float]) -> FloatArray:
         """The distance in ``bounds_m`` that maximises the probability at each time."""
+        ...
+
+    def on_grid(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """``p`` on the outer grid ``time_h x distance_m`` (``nt x nd``)."""
         ...
 
     @property
@@ -114,6 +122,11 @@ class BumpModel:
         ]
         return np.maximum.reduce(values) if len(values) > 1 else values[0]
 
+    def on_grid(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """``p`` on the outer grid ``time_h x distance_m`` (``nt x nd``)."""
+        t = np.asarray(time_h, float)[:, None]
+        return self.probability(t, np.asarray(distance_m, float)[None, :])
+
     def best_distance(self, time_h: ArrayLike, bounds_m: tuple[float, float]) -> FloatArray:
         """Argmax over d in ``bounds_m``: the clipped centre of the bump that wins at time t.
 
@@ -154,11 +167,19 @@ class GridModel:
     probability_table: tuple[tuple[float, ...], ...]
 
     def _table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        return (
+        return self._arrays
+
+    @functools.cached_property
+    def _arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The grid as arrays, built once (a learned world's are evaluated thousands of times)."""
+        arrays = (
             np.asarray(self.time_h, dtype=float),
             np.asarray(self.distance_m, dtype=float),
             np.asarray(self.probability_table, dtype=float),
         )
+        for a in arrays:
+            a.flags.writeable = False
+        return arrays
 
     def probability(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
         """Bilinear interpolation of the table at broadcast (t, d)."""
@@ -177,6 +198,22 @@ class GridModel:
             + wt * wd * table[i + 1, j + 1]
         )
 
+    def on_grid(self, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
+        """The interpolant on the outer grid ``time_h x distance_m``: ``A_t P A_d^T``.
+
+        Bilinear interpolation is separable: with ``A_t`` (``nt x`` grid times) and ``A_d``
+        (``nd x`` grid distances) the linear interpolation weights along each axis, the values on
+        an outer grid are the matrix product -- the values of :meth:`probability` at every
+        pair, in ``O(nt nd)`` work per grid row instead of gathering four corners per point.
+
+        Example:
+            >>> g = GridModel((0.0, 1.0), (0.0, 2.0), ((0.0, 0.2), (0.4, 0.6)))
+            >>> g.on_grid([0.5], [1.0]).round(6).tolist(), float(g.probability(0.5, 1.0))
+            ([[0.3]], 0.3)
+        """
+        tg, dg, table = self._table()
+        return _interpolation(tg, time_h) @ table @ _interpolation(dg, distance_m).T
+
     def best_distance(self, time_h: ArrayLike, bounds_m: tuple[float, float]) -> FloatArray:
         """Argmax over d: at fixed t the interpolant is piecewise linear in d, so a knot wins."""
         _, dg, _ = self._table()
@@ -190,6 +227,18 @@ class GridModel:
     def max_probability(self) -> float:
         """The largest table entry (bilinear interpolation never exceeds it)."""
         return float(np.max(self._table()[2]))
+
+
+def _interpolation(knots: FloatArray, x: ArrayLike) -> FloatArray:
+    """``len(x) x len(knots)``: the linear interpolation weights of ``x`` (clipped to the knots)."""
+    x = np.clip(np.asarray(x, float).ravel(), knots[0], knots[-1])
+    i = np.clip(np.searchsorted(knots, x, side="right") - 1, 0, len(knots) - 2)
+    w = (x - knots[i]) / (knots[i + 1] - knots[i])
+    out = np.zeros((x.size, knots.size))
+    rows = np.arange(x.size)
+    out[rows, i] = 1 - w
+    out[rows, i + 1] += w
+    return out
 
 
 @dataclass(frozen=True)
@@ -249,30 +298,35 @@ class ArrivalProfile:
         return float(np.trapezoid(self.rate_per_hour(xs), xs))
 
 
-@dataclass(frozen=True)
-class Scenario:
-    """A complete simulated world (paper Sec. III-C).
+class Place:
+    """What every place a robot waits in has: a name, a day, a distance range and its positions.
 
-    Args:
-        name: Short identifier (``"paper"`` for the built-in scenario).
-        description: One line for humans.
-        time_bounds_h: The time-of-day domain ``T`` (hours).
-        distance_bounds_m: The approach-distance domain ``D`` (metres).
-        positions: The waiting positions ``P``, in order (logged as 1..P).
-        arrivals: The arrival-rate profile ``lambda(t)``.
+    The common ground of a :class:`Site` (a real place: positions, opening hours, distances and
+    a time zone, no ground truth) and a :class:`Scenario` (a simulated world, with the truth).
+    Strategies and a robot's learner need only this; simulating needs a :class:`Scenario`
+    (:meth:`require_truth`).
     """
 
     name: str
     description: str
     time_bounds_h: tuple[float, float]
     distance_bounds_m: tuple[float, float]
-    positions: tuple[Position, ...]
-    arrivals: ArrivalProfile
+    timezone: str
+
+    @property
+    def position_names(self) -> tuple[str, ...]:
+        """The positions' names, in order (logged as 1..P)."""
+        raise NotImplementedError
+
+    @property
+    def has_truth(self) -> bool:
+        """Whether the place knows its ground truth (a :class:`Scenario`)."""
+        return False
 
     @property
     def n_positions(self) -> int:
         """``|P|``, the number of waiting positions."""
-        return len(self.positions)
+        return len(self.position_names)
 
     @property
     def day_length_h(self) -> float:
@@ -285,9 +339,32 @@ class Scenario:
         return self.distance_bounds_m[1] - self.distance_bounds_m[0]
 
     @property
-    def max_probability(self) -> float:
-        """The largest ground-truth success probability over all positions."""
-        return max(p.model.max_probability for p in self.positions)
+    def zone(self) -> ZoneInfo:
+        """The place's time zone (IANA, e.g. ``Europe/London``): its clock hours are local."""
+        return ZoneInfo(self.timezone)
+
+    def require_truth(self, what: str) -> Scenario:
+        """This place as a :class:`Scenario`, or a one-line :class:`ConfigError` saying why not.
+
+        Args:
+            what: What needs the truth (``"engage simulate"``), for the message.
+
+        Raises:
+            ConfigError: The place is a site: it has no ground truth.
+
+        Example:
+            >>> site = Site("my-mall", "", (10.0, 22.0), (0.5, 4.0), ("entrance", "food court"))
+            >>> site.require_truth("engage simulate")
+            Traceback (most recent call last):
+            ...
+            engage.system.errors.ConfigError: my-mall is a site, not a world: engage simulate ...
+        """
+        if isinstance(self, Scenario):
+            return self
+        raise ConfigError(
+            f"{self.name} is a site, not a world: {what} needs its ground truth (each "
+            "position's bumps or grid, and [arrivals]), which a site file does not have"
+        )
 
     @property
     def time_rule(self) -> str:
@@ -334,6 +411,92 @@ class Scenario:
             )
         return float(time_h)
 
+
+@dataclass(frozen=True)
+class Site(Place):
+    """A real place a robot waits in: what its team knows before the robot starts.
+
+    Its waiting positions (by name), its opening hours as local clock hours (the time domain
+    ``T``, within [0, 24]), the approach distances (``D``) and the IANA time zone its clock
+    hours are read in. No ground truth: the robot is there to learn it.
+
+    Args:
+        name: Short identifier.
+        description: One line for humans.
+        time_bounds_h: Opening hours, local clock hours (e.g. ``(10.0, 22.0)``).
+        distance_bounds_m: The approach-distance domain (metres).
+        positions: The waiting positions' names, in order (logged as 1..P).
+        timezone: The IANA time zone of the clock hours (default ``"UTC"``).
+
+    Example:
+        >>> site = Site("my-mall", "", (10.0, 22.0), (0.5, 4.0), ("entrance", "food court"))
+        >>> site.n_positions, site.has_truth, site.zone.key
+        (2, False, 'UTC')
+    """
+
+    name: str
+    description: str
+    time_bounds_h: tuple[float, float]
+    distance_bounds_m: tuple[float, float]
+    positions: tuple[str, ...]
+    timezone: str = "UTC"
+
+    @property
+    def position_names(self) -> tuple[str, ...]:
+        """The positions' names, in order."""
+        return self.positions
+
+
+@dataclass(frozen=True)
+class Scenario(Place):
+    """A complete simulated world (paper Sec. III-C).
+
+    Args:
+        name: Short identifier (``"paper"`` for the built-in scenario).
+        description: One line for humans.
+        time_bounds_h: The time-of-day domain ``T`` (hours).
+        distance_bounds_m: The approach-distance domain ``D`` (metres).
+        positions: The waiting positions ``P``, in order (logged as 1..P).
+        arrivals: The arrival-rate profile ``lambda(t)``.
+        timezone: The IANA time zone in which a robot's clock reads this world's hours (default
+            ``"UTC"``).
+    """
+
+    name: str
+    description: str
+    time_bounds_h: tuple[float, float]
+    distance_bounds_m: tuple[float, float]
+    positions: tuple[Position, ...]
+    arrivals: ArrivalProfile
+    timezone: str = "UTC"
+
+    @property
+    def position_names(self) -> tuple[str, ...]:
+        """The positions' names, in order."""
+        return tuple(p.name for p in self.positions)
+
+    @property
+    def has_truth(self) -> bool:
+        """A scenario knows its ground truth."""
+        return True
+
+    @property
+    def site(self) -> Site:
+        """The world as a robot's team would know it: its :class:`Site`, without the truth."""
+        return Site(
+            self.name,
+            self.description,
+            self.time_bounds_h,
+            self.distance_bounds_m,
+            self.position_names,
+            self.timezone,
+        )
+
+    @property
+    def max_probability(self) -> float:
+        """The largest ground-truth success probability over all positions."""
+        return max(p.model.max_probability for p in self.positions)
+
     def probability(
         self, position_index: ArrayLike, time_h: ArrayLike, distance_m: ArrayLike
     ) -> FloatArray:
@@ -359,9 +522,7 @@ class Scenario:
 
     def surface(self, position_index: int, time_h: ArrayLike, distance_m: ArrayLike) -> FloatArray:
         """``p`` of one position on the outer grid ``time_h x distance_m`` (``nt x nd``)."""
-        t = np.asarray(time_h, float)[:, None]
-        d = np.asarray(distance_m, float)[None, :]
-        return self.positions[position_index].model.probability(t, d)
+        return self.positions[position_index].model.on_grid(time_h, distance_m)
 
     def best_distance(self, position_index: ArrayLike, time_h: ArrayLike) -> FloatArray:
         """The distance that maximises ``p`` at each (position, time) (0-based positions)."""

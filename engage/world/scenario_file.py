@@ -29,25 +29,40 @@ from collections.abc import Set as AbstractSet
 from importlib import resources
 from pathlib import Path
 from typing import Any
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError, available_timezones
 
 import tomllib
 
 from engage.system.errors import ConfigError
 from engage.system.files import atomic_write
 from engage.system.validation import show
-from engage.world.scenario import ArrivalProfile, Bump, BumpModel, GridModel, Position, Scenario
+from engage.world.scenario import (
+    ArrivalProfile,
+    Bump,
+    BumpModel,
+    GridModel,
+    Position,
+    Scenario,
+    Site,
+)
 
 __all__ = [
     "builtin_scenarios",
+    "is_site",
+    "load_place",
     "load_scenario",
+    "parse_place",
     "parse_scenario",
+    "place_from_text",
     "read_scenario_text",
     "save_scenario",
     "scenario_from_text",
     "scenario_to_toml",
 ]
 
-_TOP_KEYS = {"name", "description", "domain", "arrivals", "positions"}
+_TOP_KEYS = {"name", "description", "timezone", "domain", "arrivals", "positions"}
+#: A site's clock: its opening hours lie within one local day.
+_CLOCK_DAY = (0.0, 24.0)
 _DOMAIN_KEYS = {"time_h", "distance_m"}
 _ARRIVAL_KEYS = {"rate_unit_s", "knots_h", "rates"}
 _POSITION_KEYS = {"name", "bumps", "grid"}
@@ -75,6 +90,19 @@ def load_scenario(source: str | Path = "paper") -> Scenario:
     """
     text, label = read_scenario_text(source)
     return scenario_from_text(text, label)
+
+
+def load_place(source: str | Path = "paper") -> Site | Scenario:
+    """Load a built-in scenario, a scenario file or a site file (a file without the truth).
+
+    What a robot starts from (``engage robot init``): a :class:`~engage.world.scenario.Site`
+    when the file gives no truth, else the world.
+
+    Raises:
+        ConfigError: The file is missing, empty, not TOML, or fails validation.
+    """
+    text, label = read_scenario_text(source)
+    return place_from_text(text, label)
 
 
 def read_scenario_text(source: str | Path = "paper") -> tuple[str, str]:
@@ -149,17 +177,30 @@ def scenario_from_text(text: str, label: str = "scenario") -> Scenario:
     Raises:
         ConfigError: The text is empty, not TOML, or fails validation.
     """
+    return parse_scenario(_parsed(text, label), label=label)
+
+
+def place_from_text(text: str, label: str = "scenario") -> Site | Scenario:
+    """Parse and validate a site's or a scenario's TOML text (:func:`parse_place`).
+
+    Raises:
+        ConfigError: The text is empty, not TOML, or fails validation.
+    """
+    return parse_place(_parsed(text, label), label=label)
+
+
+def _parsed(text: str, label: str) -> dict[str, Any]:
+    """The TOML mapping of ``text``, or a one-line :class:`ConfigError` naming ``label``."""
     if not text.strip():
         raise ConfigError(f"{label}: the file is empty; see the README's 'Scenario files'")
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{label}: not valid TOML ({err})") from None
     except RecursionError:
         raise ConfigError(f"{label}: not valid TOML (arrays or tables nested too deeply)") from None
     except ValueError as err:  # an integer literal of more than 4300 digits
         raise ConfigError(_long_integer_message(text, label, err)) from None
-    return parse_scenario(data, label=label)
 
 
 def _long_integer_message(text: str, label: str, err: ValueError) -> str:
@@ -184,6 +225,60 @@ def _long_integer_message(text: str, label: str, err: ValueError) -> str:
     return f"{label}: line {line}: {field}{shown}: {_TOO_LARGE}"
 
 
+def is_site(data: Mapping[str, Any]) -> bool:
+    """Whether a parsed scenario file describes a site: no ``[arrivals]``, no position's truth.
+
+    A site names its positions, its opening hours and its distances, but gives neither the
+    arrival rate nor any position's ``bumps`` or ``grid``. A file that gives some of the truth
+    and not the rest is neither: it is read as a world, and the missing field is named.
+    """
+    positions = data.get("positions")
+    if "arrivals" in data or not isinstance(positions, list):
+        return False
+    return not any(isinstance(p, Mapping) and ("bumps" in p or "grid" in p) for p in positions)
+
+
+def parse_place(data: Mapping[str, Any], label: str = "scenario") -> Site | Scenario:
+    """A :class:`~engage.world.scenario.Site` (a file without the truth) or a world.
+
+    The same validator reads both (:func:`is_site`): every field of a site is checked as a
+    world's is, its opening hours must lie within a clock day ``[0, 24]``, and ``timezone``
+    (optional, default ``"UTC"``) must be an IANA time zone.
+
+    Raises:
+        ConfigError: On the first invalid, missing or unknown field.
+
+    Example:
+        >>> site = parse_place({"name": "my-mall", "timezone": "Europe/London",
+        ...     "domain": {"time_h": [10.0, 22.0], "distance_m": [0.5, 4.0]},
+        ...     "positions": [{"name": "entrance"}, {"name": "food court"}]})
+        >>> site.positions, site.zone.key
+        (('entrance', 'food court'), 'Europe/London')
+    """
+    if not is_site(data):
+        return parse_scenario(data, label)
+    v = _Validator(label)
+    v.keys(data, _TOP_KEYS - {"arrivals"}, "", required={"domain", "positions"})
+    name, description, timezone, time_bounds, distance_bounds = _header(v, data)
+    low, high = _CLOCK_DAY
+    if not (low <= time_bounds[0] and time_bounds[1] <= high):
+        v.fail(
+            "domain.time_h",
+            list(time_bounds),
+            "a site's opening hours, local clock hours within [0, 24] (e.g. [10.0, 22.0])",
+        )
+    raw_positions = data["positions"]
+    if not isinstance(raw_positions, list) or not raw_positions:
+        v.fail("positions", raw_positions, "at least one [[positions]] table")
+    names = []
+    for i, raw in enumerate(raw_positions):
+        where = f"positions[{i}]"
+        table = v.table(raw, where)
+        v.keys(table, {"name"}, where)
+        names.append(v.string(table.get("name", where), f"{where}.name"))
+    return Site(name, description, time_bounds, distance_bounds, tuple(names), timezone)
+
+
 def parse_scenario(data: Mapping[str, Any], label: str = "scenario") -> Scenario:
     """Validate a parsed TOML mapping and build a :class:`~engage.world.scenario.Scenario`.
 
@@ -192,17 +287,18 @@ def parse_scenario(data: Mapping[str, Any], label: str = "scenario") -> Scenario
         label: How to name the source in error messages.
 
     Raises:
-        ConfigError: On the first invalid, missing or unknown field.
+        ConfigError: On the first invalid, missing or unknown field; a site (a file without the
+            truth, :func:`is_site`) is refused in one line naming what it lacks.
     """
     v = _Validator(label)
+    if is_site(data):
+        raise ConfigError(
+            f"{label}: a site, not a world: it has no [arrivals] and no position has bumps or a "
+            "grid (the ground truth a simulation needs); a robot can start from it (engage "
+            "robot init), a simulation or study cannot"
+        )
     v.keys(data, _TOP_KEYS, "", required={"domain", "arrivals", "positions"})
-    name = v.string(data.get("name", "custom"), "name")
-    description = v.string(data.get("description", ""), "description")
-
-    domain = v.table(data["domain"], "domain")
-    v.keys(domain, _DOMAIN_KEYS, "domain", required=_DOMAIN_KEYS)
-    time_bounds = v.bounds(domain["time_h"], "domain.time_h")
-    distance_bounds = v.bounds(domain["distance_m"], "domain.distance_m")
+    name, description, timezone, time_bounds, distance_bounds = _header(v, data)
 
     arr = v.table(data["arrivals"], "arrivals")
     v.keys(arr, _ARRIVAL_KEYS, "arrivals", required={"knots_h", "rates"})
@@ -231,7 +327,22 @@ def parse_scenario(data: Mapping[str, Any], label: str = "scenario") -> Scenario
         distance_bounds_m=distance_bounds,
         positions=positions,
         arrivals=ArrivalProfile(knots_h=knots, rates=rates, rate_unit_s=unit),
+        timezone=timezone,
     )
+
+
+def _header(
+    v: _Validator, data: Mapping[str, Any]
+) -> tuple[str, str, str, tuple[float, float], tuple[float, float]]:
+    """The fields a site and a world share: name, description, time zone and domain."""
+    name = v.string(data.get("name", "custom"), "name")
+    description = v.string(data.get("description", ""), "description")
+    timezone = v.timezone(data.get("timezone", "UTC"), "timezone")
+    domain = v.table(data["domain"], "domain")
+    v.keys(domain, _DOMAIN_KEYS, "domain", required=_DOMAIN_KEYS)
+    time_bounds = v.bounds(domain["time_h"], "domain.time_h")
+    distance_bounds = v.bounds(domain["distance_m"], "domain.distance_m")
+    return name, description, timezone, time_bounds, distance_bounds
 
 
 def _parse_position(
@@ -322,6 +433,17 @@ class _Validator:
             self.fail(field, value, "a string")
         return value
 
+    def timezone(self, value: Any, field: str) -> str:
+        """An IANA time zone's name (``Europe/London``, ``UTC``), checked against the database."""
+        name = self.string(value, field)
+        try:
+            ZoneInfo(name)
+        except (ZoneInfoNotFoundError, ValueError):
+            close = difflib.get_close_matches(name, sorted(available_timezones()), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            self.fail(field, value, f"an IANA time zone such as 'Europe/London' or 'UTC'{hint}")
+        return name
+
     def number(
         self, value: Any, field: str, positive: bool = False, valid: str | None = None
     ) -> float:
@@ -370,7 +492,7 @@ class _Validator:
 # -- writing ------------------------------------------------------------------------------------
 
 
-def scenario_to_toml(scenario: Scenario) -> str:
+def scenario_to_toml(scenario: Scenario | Site) -> str:
     """The TOML text of ``scenario``, in the format :func:`scenario_from_text` reads.
 
     Reading the text back gives the same scenario: every float is written as its ``repr``, the
@@ -409,14 +531,24 @@ def scenario_to_toml(scenario: Scenario) -> str:
         >>> scenario_from_text(text) == paper
         True
     """
-    arrivals = scenario.arrivals
     lines = [
         f"name = {_toml_string(scenario.name, 'name')}",
         f"description = {_toml_string(scenario.description, 'description')}",
+    ]
+    if scenario.timezone != "UTC":  # the default: written only when it says something
+        lines.append(f"timezone = {_toml_string(scenario.timezone, 'timezone')}")
+    lines += [
         "",
         "[domain]",
         f"time_h = {_toml_floats(scenario.time_bounds_h)}",
         f"distance_m = {_toml_floats(scenario.distance_bounds_m)}",
+    ]
+    if isinstance(scenario, Site):
+        for i, name in enumerate(scenario.positions):
+            lines += ["", "[[positions]]", f"name = {_toml_string(name, f'positions[{i}]')}"]
+        return "\n".join(lines) + "\n"
+    arrivals = scenario.arrivals
+    lines += [
         "",
         "[arrivals]",
         f"rate_unit_s = {_toml_float(arrivals.rate_unit_s)}",
@@ -453,7 +585,7 @@ def scenario_to_toml(scenario: Scenario) -> str:
     return "\n".join(lines) + "\n"
 
 
-def save_scenario(scenario: Scenario, path: str | Path) -> Path:
+def save_scenario(scenario: Scenario | Site, path: str | Path) -> Path:
     """Write ``scenario`` to ``path`` as TOML, unless the file already holds exactly that text.
 
     The write is atomic (:func:`engage.system.files.atomic_write`) and the folder is created;

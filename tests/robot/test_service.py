@@ -35,10 +35,20 @@ def test_openapi_describes_every_endpoint_and_model(served):
         "/status",
         "/healthz",
         "/surface",
+        "/arrival",
+        "/arrivals",
+        "/close-day",
     }
     models = schema["components"]["schemas"]
-    for kind in ("Position", "Approach", "Outcome", "Abandon"):
-        path = schema["paths"][f"/{kind.lower()}"]["post"]
+    for kind, where in [
+        ("Position", "position"),
+        ("Approach", "approach"),
+        ("Outcome", "outcome"),
+        ("Abandon", "abandon"),
+        ("Arrival", "arrival"),
+        ("CloseDay", "close-day"),
+    ]:
+        path = schema["paths"][f"/{where}"]["post"]
         body = path["requestBody"]["content"]["application/json"]["schema"]["$ref"]
         assert body.endswith(f"/{kind}Request")
         answer = path["responses"]["200"]["content"]["application/json"]["schema"]["$ref"]
@@ -53,7 +63,9 @@ def test_openapi_describes_every_endpoint_and_model(served):
     assert {"decision_id", "position", "distance_m", "density", "branch"} <= set(
         models["ApproachAnswer"]["properties"]
     )
-    assert models["PositionRequest"]["required"] == ["day", "time_h"]
+    # timed by at, or by day and time_h: neither form is required by the schema alone
+    assert {"at", "day", "time_h"} <= set(models["PositionRequest"]["properties"])
+    assert "ArrivalsAnswer" in models
     assert "request_id" in models["ApproachRequest"]["properties"]
     assert {"SurfaceAnswer", "StatusAnswer", "HealthAnswer"} <= set(models)
 
@@ -123,7 +135,7 @@ BAD = [
         {"day": 2, "time_h": 9.0, "speed": 3},
         422,
         "speed",
-        ["unknown field 'speed' = 3", "valid: day, time_h, request_id"],
+        ["unknown field 'speed' = 3", "valid: at, day, time_h, request_id"],
     ),
     ("position", b'{"day": 2, "time_h": ', 422, None, ["not valid JSON"]),
     ("position", b"[2, 9.0]", 422, None, ["must be a JSON object", "[2, 9.0]"]),
