@@ -111,7 +111,7 @@ class _TimedClient:
         self._closed = False
 
     def _timed(self, kind: str, **kwargs: Any) -> dict[str, Any]:
-        day = kwargs.get("day", self._day)
+        day = kwargs["day"] if kwargs.get("day") is not None else self._day
         start = time.perf_counter()
         answer = getattr(self.client, kind)(**kwargs)
         elapsed = time.perf_counter() - start
@@ -128,17 +128,32 @@ class _TimedClient:
             self.times[kind].append(elapsed)
         return answer
 
-    def position(self, **kwargs: Any) -> dict[str, Any]:
-        return self._timed("position", **kwargs)
+    def position(
+        self,
+        day: int | None = None,
+        time_h: float | None = None,
+        request_id: str | None = None,
+        at: str | None = None,
+    ) -> dict[str, Any]:
+        return self._timed("position", day=day, time_h=time_h, request_id=request_id, at=at)
 
-    def approach(self, **kwargs: Any) -> dict[str, Any]:
-        return self._timed("approach", **kwargs)
+    def approach(
+        self,
+        day: int | None = None,
+        time_h: float | None = None,
+        position: int | None = None,
+        request_id: str | None = None,
+        at: str | None = None,
+    ) -> dict[str, Any]:
+        return self._timed(
+            "approach", day=day, time_h=time_h, position=position, request_id=request_id, at=at
+        )
 
     def outcome(self, decision_id: str, success: bool) -> dict[str, Any]:
         return self._timed("outcome", decision_id=decision_id, success=success)
 
-    def close_day(self, **kwargs: Any) -> dict[str, Any]:
-        return self._timed("close_day", **kwargs)
+    def close_day(self, day: int | None = None, at: str | None = None) -> dict[str, Any]:
+        return self._timed("close_day", day=day, at=at)
 
 
 def robot_latency(

@@ -11,8 +11,9 @@ Sub-commands:
   robot's learner in a state folder (:mod:`engage.cli.robot`).
 - ``engage ope --log LOG --target LABEL [--fit-days D] [--json]`` -- off-policy evaluation: how a
   strategy frozen after day ``D`` would have done on the log's later days (:mod:`engage.ope`).
-- ``engage serve DIR [--host 127.0.0.1] [--port 8000]`` -- a robot's learner over HTTP, with its
-  operator page at ``/`` (:mod:`engage.robot.service`).
+- ``engage serve DIR [--host 127.0.0.1] [--port 8000] [--token-file F] [--read-token-file F]``
+  -- a robot's learner over HTTP, with its operator page at ``/`` (:mod:`engage.robot.service`;
+  beyond loopback a token is required, :mod:`engage.robot.access`).
 
 A strategy (``--strategy`` of ``simulate`` and ``study``, ``--study`` of ``bench``) is a label of
 :mod:`engage.strategies.registry`: a registry name with optional ``key=value`` options,
@@ -210,6 +211,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address (default 127.0.0.1)")
     p.add_argument(
         "--port", type=PORT_TYPE, default=8000, help="port (default 8000; 0: any free port)"
+    )
+    p.add_argument(
+        "--token-file",
+        default=None,
+        metavar="FILE",
+        help="a file whose first line is the token every request needs (Authorization: Bearer); "
+        "default $ENGAGE_TOKEN; required with a --host beyond loopback",
+    )
+    p.add_argument(
+        "--read-token-file",
+        default=None,
+        metavar="FILE",
+        help="a file whose first line is a token that may only read (GET); default "
+        "$ENGAGE_READ_TOKEN; needs --token-file too",
     )
     return parser
 
@@ -538,7 +553,13 @@ def _cmd_ope(args: argparse.Namespace) -> int:
 def _cmd_serve(args: argparse.Namespace) -> int:
     from engage.robot.service import serve
 
-    serve(args.folder, host=args.host, port=args.port)
+    serve(
+        args.folder,
+        host=args.host,
+        port=args.port,
+        token_file=args.token_file,
+        read_token_file=args.read_token_file,
+    )
     return 0
 
 

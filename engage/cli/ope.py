@@ -54,7 +54,11 @@ def add_ope_parser(sub: argparse._SubParsersAction, label_help: str) -> None:
     p.add_argument(
         "--estimators", default="ips,snips,dr", help="comma-separated: ips, snips, dr (default all)"
     )
-    p.add_argument("--scenario", default="paper", help="the log's world: built-in name or TOML")
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        help="the log's site or world (a robot's site file will do): built-in name or TOML",
+    )
     p.add_argument(
         "--replicate", type=int_at_least(0), default=None, help="which log of a multi-robot file"
     )
@@ -75,7 +79,7 @@ def add_ope_parser(sub: argparse._SubParsersAction, label_help: str) -> None:
 
 def run_ope(args: argparse.Namespace) -> int:
     """Run ``engage ope``; returns the exit status."""
-    from engage.cli.argtypes import scenario_option
+    from engage.cli.argtypes import place_option
     from engage.ope.evaluate import evaluate, parse_estimators
     from engage.ope.logdata import ope_log
     from engage.runs.logs import read_log
@@ -83,7 +87,7 @@ def run_ope(args: argparse.Namespace) -> int:
 
     names = parse_estimators(args.estimators)
     parse_label(args.target)  # a bad label is refused before the log is read
-    world = scenario_option(args.scenario)
+    world = place_option(args.scenario)  # a site will do: OPE needs the domain, not the truth
     log = read_log(args.log, world.n_positions, world.time_bounds_h, world.distance_bounds_m)
     data = ope_log(log, world, str(args.log))
     replicates = data.replicates.tolist()

@@ -161,8 +161,10 @@ def add_robot_parser(sub: Any, label_help: str) -> argparse.ArgumentParser:
     p.add_argument("--request-id", **request_id)
 
     p = command("close-day", "the site has closed: run the day's end-of-day work now")
-    p.add_argument("--at", **(at | {"help": "a time stamp of the day to close"}))
-    p.add_argument("--day", **(day | {"help": "the day to close, from 1 (or --at)"}))
+    close_at: dict[str, Any] = {**at, "help": "a time stamp of the day to close"}
+    close_day: dict[str, Any] = {**day, "help": "the day to close, from 1 (or --at)"}
+    p.add_argument("--at", **close_at)
+    p.add_argument("--day", **close_day)
 
     p = command("outcome", "report an approach's outcome; the learner learns from it")
     p.add_argument("--decision", required=True, metavar="ID", help="approach id, app-NNNNNN")

@@ -35,14 +35,14 @@ from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
 from engage.ope.targets import fit_target
 from engage.system.errors import ConfigError
 from engage.system.randomness import as_generator
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = ["compare_targets"]
 
 
 def compare_targets(
     log: pd.DataFrame | OPELog,
-    scenario: Scenario,
+    scenario: Place,
     targets: Sequence[str],
     fit_days: int,
     *,

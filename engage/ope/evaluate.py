@@ -65,7 +65,7 @@ from engage.strategies.laws import DistanceLaw
 from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
 from engage.system.validation import AnyOf, OneOf, Real, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = [
     "MIN_ESS",
@@ -392,7 +392,7 @@ def _check_smoothing(bandwidth: float | str, kernel: str) -> None:
 
 def evaluate(
     log: pd.DataFrame | OPELog,
-    scenario: Scenario,
+    scenario: Place,
     target: str,
     fit_days: int | None = None,
     *,

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from engage.runs.logs import validate_log
 from engage.strategies.laws import MASS_BRANCHES
 from engage.system.errors import LogFormatError
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = ["OPE_COLUMNS", "OPELog", "ope_log"]
 
@@ -97,7 +97,7 @@ def _rows_text(bad: NDArray[np.bool_], index: pd.Index) -> str:
     return f"{rows.size} row(s) ({shown}{more})"
 
 
-def ope_log(log: pd.DataFrame, scenario: Scenario, label: str = "log") -> OPELog:
+def ope_log(log: pd.DataFrame, scenario: Place, label: str = "log") -> OPELog:
     """Check ``log`` for off-policy evaluation in ``scenario`` and return its arrays.
 
     Args:

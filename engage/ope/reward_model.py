@@ -36,7 +36,7 @@ from engage.ope.targets import batch_columns
 from engage.surrogates import LearnerConfig
 from engage.system.threads import single_threaded
 from engage.system.validation import Integer, check
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place
 
 __all__ = ["DEFAULT_FOLDS", "CrossFitRewardModel"]
 
@@ -63,7 +63,7 @@ class CrossFitRewardModel:
     def __init__(
         self,
         data: OPELog,
-        scenario: Scenario,
+        scenario: Place,
         fit_days: int,
         n_folds: int = DEFAULT_FOLDS,
         replicates: NDArray[np.int64] | None = None,

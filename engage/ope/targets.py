@@ -37,7 +37,7 @@ from engage.strategies.registry import parse_label, strategy_from_label
 from engage.system.errors import ConfigError
 from engage.system.threads import single_threaded
 from engage.system.validation import Integer, check
-from engage.world.scenario import Place, Scenario
+from engage.world.scenario import Place
 
 __all__ = ["FIT_DAYS", "FrozenStrategy", "FrozenTarget", "batch_columns", "fit_target"]
 
@@ -90,7 +90,7 @@ class FrozenTarget:
     strategy: Strategy
     replicates: NDArray[np.int64]
     fit_days: int
-    scenario: Scenario
+    scenario: Place
 
     @property
     def deterministic(self) -> bool:
@@ -170,7 +170,7 @@ class FrozenStrategy(Strategy):
 
 def fit_target(
     label: str,
-    scenario: Scenario,
+    scenario: Place,
     data: OPELog,
     fit_days: int,
     replicates: NDArray[np.int64] | None = None,

@@ -37,7 +37,7 @@ from engage.ope.smoothing import boundary_mass, kernel
 from engage.ope.targets import FrozenTarget
 from engage.system.threads import single_threaded
 from engage.world.baselines import quadrature
-from engage.world.scenario import Scenario
+from engage.world.scenario import Place, Scenario
 
 __all__ = ["distance_rule", "smoothed_value", "time_rule", "true_value"]
 
@@ -56,7 +56,7 @@ def time_rule(scenario: Scenario, panels: int = TIME_PANELS) -> tuple[NDArray, N
     return t, w * lam / np.sum(w * lam)
 
 
-def distance_rule(scenario: Scenario, panels: int = DISTANCE_PANELS) -> tuple[NDArray, NDArray]:
+def distance_rule(scenario: Place, panels: int = DISTANCE_PANELS) -> tuple[NDArray, NDArray]:
     """Gauss-Legendre nodes over ``D`` and weights summing to ``|D|``."""
     return quadrature(*scenario.distance_bounds_m, panels)
 
@@ -92,7 +92,7 @@ def _value_at(
     node_weights: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``sum_k pi(k | t) int pi(d | k, t) p(k, t, d) dd`` for each log at one time ``t``."""
-    scenario = target.scenario
+    scenario = target.scenario.require_truth("the exact value of a frozen target")
     n = len(target.replicates)
     tt = np.full(n, t)
     position_law = target.position_law(tt)
@@ -113,7 +113,7 @@ def _value_at(
 def _value(
     target: FrozenTarget, bandwidth: float | None, kernel_name: str, time_panels: int
 ) -> NDArray[np.float64]:
-    scenario = target.scenario
+    scenario = target.scenario.require_truth("the exact value of a frozen target")
     n = len(target.replicates)
     times, time_weights = time_rule(scenario, time_panels)
     nodes, node_weights = distance_rule(scenario)

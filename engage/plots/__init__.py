@@ -14,6 +14,8 @@ replicates. The statistics behind them live elsewhere (:mod:`engage.analysis.sum
 - :mod:`engage.plots.fidelity` -- exact GP against the constant-cost engine (notebook 06);
 - :mod:`engage.plots.fixed_vs_fitted` -- fitted hyperparameters and paired regret (notebook 05);
 - :mod:`engage.plots.robot` -- a robot's week through ``engage serve`` (notebook 07);
+- :mod:`engage.plots.real_place` -- what a robot learned in a rehearsed real place beside the
+  truth (notebook 10);
 - :mod:`engage.plots.ope` -- off-policy estimates, their calibration and bandwidth (notebook 08);
 - :mod:`engage.plots.ranking` -- the strategies ranked across generated worlds
   (:mod:`engage.analysis.ranking`): ranks as a heat map, regret per world;
@@ -51,6 +53,12 @@ from engage.plots.ope import (
     plot_sharpening,
 )
 from engage.plots.ranking import plot_rank_heatmap, plot_regret_across_worlds
+from engage.plots.real_place import (
+    plot_frozen_estimates,
+    plot_learned_arrivals,
+    plot_learned_baselines,
+    plot_learned_surfaces,
+)
 from engage.plots.robot import plot_robot_week
 from engage.plots.runs import (
     plot_approaches_per_day,
@@ -108,6 +116,10 @@ __all__ = [
     "plot_bandwidth_bias",
     "plot_calibration",
     "plot_estimates",
+    "plot_frozen_estimates",
+    "plot_learned_arrivals",
+    "plot_learned_baselines",
+    "plot_learned_surfaces",
     "plot_robot_week",
     "plot_sharpening",
     "plot_study_comparison",

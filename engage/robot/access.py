@@ -12,7 +12,8 @@ liveness check; it says nothing but the number of events. Tokens are compared in
 ``WWW-Authenticate: Bearer``.
 
 Tokens come from files (``--token-file``, ``--read-token-file``: the first line, stripped) or the
-environment (``ENGAGE_TOKEN``, ``ENGAGE_READ_TOKEN``). A token is at least 16 characters.
+environment (``ENGAGE_TOKEN``, ``ENGAGE_READ_TOKEN``). A token is at least 16 characters, all
+printable ASCII (it travels in an HTTP header).
 
 What a token does not protect: the traffic itself. Over plain HTTP the token and every answer
 cross the network in clear; put TLS in front (a reverse proxy, docs/service.md). Nor does it limit
@@ -81,8 +82,11 @@ class AccessKeys:
         if given is None:
             return False
         tokens = [self.write] if method not in ("GET", "HEAD") else [self.write, self.read]
-        # compare with every candidate, whatever the first gives: the time says nothing
-        matches = [hmac.compare_digest(given, t) for t in tokens if t is not None]
+        # compare with every candidate, whatever the first gives: the time says nothing; as
+        # bytes, since compare_digest refuses str holding non-ASCII characters (a header or a
+        # ?token= of any text must be a 401, never a 500)
+        presented = given.encode("utf-8", "surrogatepass")
+        matches = [hmac.compare_digest(presented, t.encode()) for t in tokens if t is not None]
         return any(matches)
 
 
@@ -116,6 +120,12 @@ def _token(path: str | Path | None, variable: str, option: str) -> str | None:
         where = f"${variable}"
         if not token:
             return None
+    if not (token.isascii() and token.isprintable()):
+        raise ConfigError(
+            f"{where}: the token holds a character that is not printable ASCII; a bearer token "
+            "is sent in an HTTP header (e.g. python -c 'import secrets; "
+            "print(secrets.token_urlsafe())')"
+        )
     if len(token) < MIN_TOKEN_LENGTH:
         raise ConfigError(
             f"{where}: the token has {len(token)} characters; give one of at least "
@@ -130,8 +140,8 @@ def load_keys(
     """The tokens of ``--token-file`` / ``--read-token-file``, else of the environment.
 
     Raises:
-        ConfigError: A file cannot be read, a token is too short, or a read token is given
-            without a write token.
+        ConfigError: A file cannot be read, a token is too short or not printable ASCII, or a
+            read token is given without a write token.
     """
     write = _token(token_file, TOKEN_VARIABLE, "--token-file")
     read = _token(read_token_file, READ_TOKEN_VARIABLE, "--read-token-file")

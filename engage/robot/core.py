@@ -93,6 +93,7 @@ class RobotCore:
         self.n_learned = 0
         self.n_successes = 0
         self.model_version = 0
+        self._logged: dict[str, Any] | None = None  # a replayed answer, during its request only
         self.clock: bool | None = None  # True: requests by ``at``; False: by day and time_h
         self.first_date: str | None = None  # the local date of day 1 (requests by ``at``)
         self.ended_through: int | None = None  # the last day whose end-of-day work ran
@@ -106,12 +107,14 @@ class RobotCore:
         """Attributes, with the random generator as its (JSON-able) bit-generator state."""
         state = dict(vars(self))
         state["rng"] = self.rng.bit_generator.state
+        state.pop("_logged", None)  # a replay's look at the log, not the learner's state
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Restore the attributes and the random generator."""
         rng_state = state.pop("rng")
         self.__dict__.update(state)
+        self._logged = None
         bit_generator = getattr(np.random, rng_state["bit_generator"])()
         bit_generator.state = rng_state
         self.rng = np.random.Generator(bit_generator)
@@ -149,8 +152,11 @@ class RobotCore:
         if kind not in handlers:
             raise RequestError(f"unknown request {kind!r}; valid: {', '.join(handlers)}")
         self._logged = logged
-        with one_torch_thread():  # results depend on the thread count: replays must match
-            answer = handlers[kind](request)
+        try:
+            with one_torch_thread():  # results depend on the thread count: replays must match
+                answer = handlers[kind](request)
+        finally:
+            self._logged = None  # never part of the state: a live learner has none
         if not answer["repeat"]:
             self.seq += 1
         return answer
@@ -438,10 +444,11 @@ class RobotCore:
                 field="day",
             )
         if when.day in self.closed:
+            field, value = ("at", request["at"]) if when.moment is not None else ("day", when.day)
             raise RequestError(
-                f"day = {when.day}: was closed (close_day); the next request must be on a later "
-                "day",
-                field="day",
+                f"{field} = {show(value)}: day {when.day} was closed (close_day); the next "
+                "request must be on a later day",
+                field=field,
                 status=409,
             )
         return when

@@ -125,8 +125,8 @@ def _world(
     return Scenario(
         name=name,
         description=description,
-        time_bounds_h=tuple(place.time_bounds_h),
-        distance_bounds_m=tuple(place.distance_bounds_m),
+        time_bounds_h=place.time_bounds_h,
+        distance_bounds_m=place.distance_bounds_m,
         positions=positions,
         arrivals=arrivals,
         timezone=place.timezone,

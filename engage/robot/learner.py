@@ -106,6 +106,7 @@ class Learner:
         self._lock = lock
         self._log = EventLog(folder / "events.jsonl")
         self._snapshot_seq = recovery.get("snapshot_seq", 0)
+        self._snapshot_tried = self._snapshot_seq  # the event of the last try (failed or not)
 
     # -- creating and opening ------------------------------------------------------------
     @classmethod
@@ -411,17 +412,20 @@ class Learner:
             self._reload()
             raise
         refitted = len(self.core.end_days) > days_ended
-        if refitted or self.core.seq - self._snapshot_seq >= int(self.manifest["snapshot_every"]):
+        if refitted or self.core.seq - self._snapshot_tried >= int(self.manifest["snapshot_every"]):
             self.snapshot()
         return answer
 
     def snapshot(self) -> None:
         """Snapshot the learner as it stands; a failure to write one is a warning, not an error.
 
-        Written in the request that triggers it (every ``snapshot_every`` events, and the first
-        request of each day): writing it in a background thread was measured slower, since
-        encoding holds the interpreter lock the next requests need (docs/performance.md).
+        Written in the request that triggers it (every ``snapshot_every`` events, and after each
+        day's end-of-day work): writing it in a background thread was measured slower, since
+        encoding holds the interpreter lock the next requests need (docs/performance.md). After
+        a failure (a full disk) the next try is ``snapshot_every`` events later (or at the next
+        day's end), not at every request: each try encodes the whole learner, and warns.
         """
+        self._snapshot_tried = self.core.seq
         tree, arrays = encode(self.core, {"scenario": self.core.scenario})
         try:
             write_snapshot(

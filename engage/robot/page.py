@@ -9,11 +9,16 @@ from anywhere else -- that asks its own server for data and draws it as inline S
 * the policy through the day: which position and distance the posterior mean prefers at each
   time of day (coloured by position), the best mean on a second axis, the current time, and the
   last position decision with its branch;
-* today's counts per position: approaches, successes, failures, abandoned, pending.
+* today's counts per position: approaches, successes, failures, abandoned, pending;
+* the arrivals: the arrival rate by time of day learned from the robot's people
+  (``GET arrivals``, :mod:`engage.robot.traffic`) with its 95% band, the people a day, and
+  whether the positions (and weekdays and weekends) agree with one rate.
 
-It polls ``GET healthz`` every 2 s and fetches ``GET surface`` (and redraws) whenever the number
-of events changed, so it follows the robot as outcomes arrive. Its URLs are relative, so it also
-works behind a reverse proxy that serves it under a path. :data:`CONTENT_SECURITY_POLICY` (sent
+It polls ``GET healthz`` every 2 s and fetches ``GET surface`` and ``GET arrivals`` (and
+redraws) whenever the number of events changed, so it follows the robot as outcomes arrive.
+Opened as ``/?token=...`` (a service that needs a token), it sends the token with each of its
+requests. Its URLs are relative, so it also works behind a reverse proxy that serves it under
+a path. :data:`CONTENT_SECURITY_POLICY` (sent
 with the page) lets the browser load nothing but this document and fetch only from its server.
 
 The position colours are those of the figures (:data:`engage.plots.style.POSITION_COLOURS`),
@@ -268,6 +273,45 @@ function renderToday(today) {
     html("td", { "data-total": "success_rate" }, pct(today.totals.success_rate, 0)));
 }
 
+function renderArrivals(a) {
+  const holder = document.getElementById("arrivals-chart");
+  const note = document.getElementById("arrivals-note");
+  const o = a.overall;
+  const checks = [["positions", a.position_check], ["weekdays and weekends", a.day_type_check]]
+    .filter(([, c]) => c && c.agrees !== null)
+    .map(([name, c]) => `${name}: ${c.agrees ? "one rate" : "different rates"} ` +
+      `(p = ${fmt(c.p_value, 3)})`);
+  note.textContent = `${a.n_arrivals} people seen (${a.n_approached} approached) over ` +
+    `${fmt(a.exposure_hours, 1)} h on ${a.n_days} day(s)` +
+    (o && a.n_arrivals >= 20 ? `; ${fmt(o.total_per_day.value, 1)} a day (95% ` +
+      `${fmt(o.total_per_day.ci_low, 1)}\u2013${fmt(o.total_per_day.ci_high, 1)})` : "") +
+    (checks.length ? `. ${checks.join("; ")}.` : ".") +
+    (a.notes.length ? ` ${a.notes.join("; ")}.` : "");
+  if (!o) {
+    holder.replaceChildren(html("p", { class: "empty" }, "No hours watched yet."));
+    return;
+  }
+  const t = o.centres_h, w = 1100, h = 230;
+  const top = Math.max(1, ...o.band_high.filter((v) => v !== null && v < 1e3),
+    ...o.rate_per_hour);
+  const [t0, t1] = o.time_bounds_h;
+  const box = scales(w, h, 44, 16, 12, 36, t0, t1, 0, top);
+  const label = "Arrivals: the arrival rate per hour by time of day learned from the robot's " +
+    "people (line), with its 95% band (shaded).";
+  const svg = el("svg", { viewBox: `0 0 ${w} ${h}`, role: "img", "aria-label": label,
+    id: "arrivals-svg" });
+  svg.append(el("title", {}, label));
+  frame(svg, box, ticks(t0, t1, 9), ticks(0, top, 5), "time of day (h)", "people per hour");
+  const clip = (v) => Math.min(v === null ? top : v, top);
+  const upper = t.map((x, i) => `${box.sx(x)},${box.sy(clip(o.band_high[i]))}`);
+  const lower = t.map((x, i) => `${box.sx(x)},${box.sy(clip(o.band_low[i]))}`).reverse();
+  svg.append(el("polygon", { points: [...upper, ...lower].join(" "), fill: "#2b4c7e",
+    "fill-opacity": 0.18, stroke: "none", class: "band" }));
+  svg.append(el("polyline", { points: t.map((x, i) => `${box.sx(x)},${box.sy(o.rate_per_hour[i])}`)
+    .join(" "), fill: "none", stroke: "#2b4c7e", "stroke-width": 2, id: "arrivals-rate" }));
+  holder.replaceChildren(svg);
+}
+
 function renderStatus(status) {
   const facts = { strategy: status.strategy, scenario: status.scenario,
     day: status.day === null ? "\\u2013" : status.day, trials: status.trials,
@@ -296,16 +340,21 @@ function connection(ok, text) {
   c.textContent = text;
 }
 
+const token = new URLSearchParams(location.search).get("token");
+const query = token ? `?token=${encodeURIComponent(token)}` : "";
+
 async function poll() {
   if (busy) return;
   busy = true;
   try {
     const health = await (await fetch("healthz", { cache: "no-store" })).json();
     if (health.events !== shownEvents) {
-      const answer = await fetch("surface", { cache: "no-store" });
+      const answer = await fetch("surface" + query, { cache: "no-store" });
       const data = await answer.json();
       if (!answer.ok) throw new Error(data.error || answer.statusText);
       render(data);
+      const arrivals = await fetch("arrivals" + query, { cache: "no-store" });
+      if (arrivals.ok) renderArrivals(await arrivals.json());
     }
     connection(true, `updated ${new Date().toLocaleTimeString()}`);
   } catch (err) {
@@ -349,6 +398,11 @@ _BODY = """
       </table>
     </section>
   </div>
+  <section id="arrivals" aria-labelledby="arrivals-title">
+    <h2 id="arrivals-title">Arrivals</h2>
+    <div id="arrivals-chart"></div>
+    <p class="note" id="arrivals-note"></p>
+  </section>
 </main>
 """
 

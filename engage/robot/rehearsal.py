@@ -21,7 +21,7 @@ is compared with what is true:
 Example:
     >>> from engage.world.scenario_file import load_scenario
     >>> month = rehearse(load_scenario("mall-london"), "paper-mixed", seed=1, days=2, draws=2)
-    >>> month.learned.name, len(month.draws), month.log["day"].max()
+    >>> month.learned.name, len(month.draws), int(month.log["day"].max())
     ('mall-london-learned', 2, 2)
     >>> 0.0 <= arrival_band_coverage(month.traffic, month.world) <= 1.0
     True
@@ -59,6 +59,8 @@ __all__ = [
     "baseline_table",
     "frozen_table",
     "rehearse",
+    "rehearse_many",
+    "robot_checks",
     "strategy_table",
 ]
 
@@ -245,3 +247,57 @@ def frozen_table(
             }
         )
     return pd.DataFrame(rows)
+
+
+def robot_checks(month: Rehearsal) -> dict[str, object]:
+    """One rehearsed robot's checks as one row: arrival coverage, baselines and their bands."""
+    baselines = baseline_table(month).set_index("baseline")
+    row: dict[str, object] = {
+        "seed": month.seed,
+        "trials": len(month.log),
+        "arrivals": month.traffic.n_arrivals,
+        "arrival_coverage": arrival_band_coverage(month.traffic, month.world),
+        "positions_agree": (
+            month.traffic.position_check.agrees if month.traffic.position_check else None
+        ),
+    }
+    for name in ("random", "optimal"):
+        b = baselines.loc[name]
+        row |= {
+            f"{name}_truth": b["truth"],
+            f"{name}_learned": b["learned"],
+            f"{name}_draws_low": b["draws_low"],
+            f"{name}_draws_high": b["draws_high"],
+            f"{name}_covered": bool(b["covered"]),
+        }
+    return row
+
+
+def _checks_of_one(
+    world: Scenario, strategy: str, seed: int, days: int, draws: int
+) -> dict[str, object]:
+    with tempfile.TemporaryDirectory() as folder:
+        month = rehearse(world, strategy, seed, days, draws=draws, folder=Path(folder) / "r")
+        return robot_checks(month)
+
+
+def rehearse_many(
+    world: Scenario,
+    strategy: str = "paper-mixed",
+    seeds: Sequence[int] = range(20),
+    days: int = 30,
+    draws: int = 20,
+    workers: int = 2,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """:func:`robot_checks` of one rehearsed robot per seed (in ``workers`` processes).
+
+    Returns:
+        One row per robot (see :func:`robot_checks`), in seed order.
+    """
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    jobs = (delayed(_checks_of_one)(world, strategy, int(s), days, draws) for s in seeds)
+    rows = Parallel(n_jobs=workers, return_as="generator")(jobs)
+    return pd.DataFrame(list(tqdm(rows, total=len(seeds), disable=not progress, desc="robots")))

@@ -201,14 +201,26 @@ class CloseDayAnswer(BaseModel):
 class ArrivalsAnswer(BaseModel):
     """The arrival rate learned from the robot's own people (:mod:`engage.robot.traffic`)."""
 
-    model_config = ConfigDict(extra="allow")
-
-    days: int
-    arrivals: int
-    overall: dict[str, Any] | None
-    by_position: dict[str, Any] | None
-    by_day_type: dict[str, Any] | None
-    one_rate: dict[str, Any] | None
+    n_arrivals: int = Field(description="People seen, approached or not.")
+    n_approached: int
+    n_days: int = Field(description="Days with hours watched.")
+    exposure_hours: float = Field(description="Hours watched in all.")
+    overall: dict[str, Any] | None = Field(
+        description="The rate over all watched hours: bin centres, rate_per_hour (posterior "
+        "median), band_low/band_high (95%), total_per_day {mean, low, high}, counts, exposure; "
+        "null before any hour was watched."
+    )
+    by_position: dict[str, Any] = Field(description="Per position (from 1): its own estimate.")
+    position_check: dict[str, Any] | None = Field(
+        description="Whether the positions agree with one rate: p_value, agrees, "
+        "ratio_to_common (null: fewer than two positions watched)."
+    )
+    unplaced: int
+    unwatched: int
+    by_day_type: dict[str, Any] = Field(description="weekday and weekend (clock time only).")
+    day_type_check: dict[str, Any] | None
+    notes: list[str] = Field(description="Why a part is missing.")
+    as_of_event: int = Field(description="The event the estimate was made after.")
 
 
 class OutcomeAnswer(BaseModel):

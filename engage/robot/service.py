@@ -12,7 +12,8 @@ A robot (or its operator) talks to one :class:`~engage.robot.learner.Learner` ov
 ``GET /status``               trials, pending decisions, day, model version
 ``GET /healthz``              ``{"ok": true, "events": N}`` (cheap: the page polls it)
 ``GET /surface?time_h=``      what the robot has learned (:mod:`engage.robot.views`)
-``GET /arrivals``             the arrival rate learned from its people (:mod:`.traffic`)
+``GET /arrivals``             the arrival rate learned from its people (:mod:`.traffic`;
+                              estimated again every 25 arrivals and each day)
 ``GET /``                     the operator page (:mod:`engage.robot.page`)
 ``GET /openapi.json``         the OpenAPI schema of all of the above
 ============================  =========================================================
@@ -81,6 +82,7 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import logging
 import signal
 import socket
 import sys
@@ -130,6 +132,10 @@ from engage.system.threads import single_threaded
 from engage.system.validation import PORT, Integer, check
 
 __all__ = ["create_app", "serve"]
+
+#: ``GET /arrivals`` is estimated again after this many more arrivals (or a new or closed day):
+#: the fit takes a few hundred milliseconds of the interpreter that requests also need.
+ARRIVALS_EVERY = 25
 
 #: Answers to timed requests leave out ``at`` where the request gave day and time_h.
 TIMED: dict[str, Any] = {"response_model_exclude_unset": True}
@@ -197,7 +203,9 @@ def create_app(
     @app.middleware("http")
     async def credentials(request: Request, call_next: Callable[[Request], Any]) -> Any:
         if request.url.path in OPEN_PATHS or keys.allows(
-            request.method, request.headers.get("authorization") or _query_token(request)
+            request.method,
+            request.headers.get("authorization")
+            or (_query_token(request) if request.method in ("GET", "HEAD") else None),
         ):
             return await call_next(request)
         what = "a writing request" if request.method not in ("GET", "HEAD") else "reading"
@@ -248,9 +256,10 @@ def create_app(
             return learner.core.seq, Observed.from_core(learner.core)
 
         seq, observed = locked(observe)  # a copy: the estimate runs outside the lock
-        if cache.get("arrivals_key") != seq:
-            cache["arrivals"] = learn_traffic(observed).to_json()
-            cache["arrivals_key"] = seq
+        key = (observed.day, len(observed.arrivals) // ARRIVALS_EVERY, observed.closed)
+        if cache.get("arrivals_key") != key:
+            cache["arrivals"] = learn_traffic(observed).to_json() | {"as_of_event": seq}
+            cache["arrivals_key"] = key
         return cache["arrivals"]
 
     @app.get("/status", response_model=StatusAnswer)
@@ -320,9 +329,10 @@ def create_app(
 
 
 def _query_token(request: Request) -> str | None:
-    """The ``?token=`` of the operator page's address, as a bearer header.
+    """The ``?token=`` of the operator page's address, as a bearer header (reading only).
 
-    A browser sends no header when a person opens the page from its address.
+    A browser sends no header when a person opens the page from its address. A writing request
+    must send the header: a token in a URL ends up in histories and access logs.
     """
     token = request.query_params.get("token")
     return f"Bearer {token}" if token else None
@@ -338,6 +348,7 @@ def _valid_values(learner: Learner) -> dict[str, str]:
     """What each field accepts, in words, for the messages of invalid requests."""
     scenario = learner.core.scenario
     return {
+        "at": "an ISO 8601 time stamp such as '2027-03-28T10:15:00+01:00'",
         "day": DAY.describe(),
         "time_h": scenario.time_rule,
         "position": (
@@ -406,6 +417,14 @@ class _Server(uvicorn.Server):
         self.stopped_by = signal.Signals(sig).name
         if self.should_exit and sig == signal.SIGINT:
             self.force_exit = True  # a second Ctrl-C: do not wait for open connections
+            # uvicorn then cancels the waiting request and its lifespan task and logs each
+            # cancellation with a traceback: the operator asked for it, so they are not errors
+            logging.getLogger("uvicorn.error").setLevel(logging.CRITICAL)
+            print(
+                "engage serve: a second SIGINT: stopping without waiting for open requests",
+                file=sys.stderr,
+                flush=True,
+            )
         self.should_exit = True
 
 

@@ -40,7 +40,7 @@ from __future__ import annotations
 import datetime as dt
 from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -237,9 +237,9 @@ def learn_traffic(
     exposure = sum(b - a for hours in spans.values() for a, b in hours)
     day, time_h = arrivals[:, 0].astype(int), arrivals[:, 1]
     position, approached = arrivals[:, 2].astype(int), arrivals[:, 3]
-    common = {"bin_minutes": bin_minutes, "level": level, "seed": seed}
+    common: dict[str, Any] = {"bin_minutes": bin_minutes, "level": level, "seed": seed}
     notes: list[str] = []
-    base = {
+    base: dict[str, Any] = {
         "n_arrivals": int(arrivals.shape[0]),
         "n_approached": int(approached.sum()),
         "n_days": len(spans),
@@ -271,11 +271,16 @@ def learn_traffic(
     placed &= np.isin(position, list(watched))
     if watched:
         found = estimate_by_group(
-            time_h[placed], day[placed], position[placed].tolist(), watched, bounds, **common
+            time_h[placed],
+            day[placed],
+            position[placed].tolist(),
+            cast(Mapping[Hashable, Any], watched),
+            bounds,
+            **common,
         )
         by_position = {int(k): v for k, v in found.items()}  # type: ignore[call-overload]
     if len(by_position) >= 2:
-        position_check = agrees_with_one_rate(dict(by_position), seed=seed)
+        position_check = agrees_with_one_rate(cast(Mapping[Hashable, Any], by_position), seed=seed)
     else:
         notes.append("positions: one rate each needs hours watched at two positions or more")
 
@@ -295,7 +300,7 @@ def learn_traffic(
             )
         else:
             labels = [observed.day_type(int(d)) for d in day]
-            exposures: dict[Hashable, Any] = dict(types)
+            exposures = cast(Mapping[Hashable, Any], types)
             found = estimate_by_group(
                 time_h[seen],
                 day[seen],

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 
 from engage.system.errors import ConfigError, LogFormatError
-from engage.system.files import atomic_write
+from engage.system.files import atomic_write, check_writable
 from engage.system.validation import show
 
 __all__ = [
@@ -89,6 +89,8 @@ def check_log_destination(out: str | Path, option: str = "--out") -> Path:
     Raises:
         ConfigError: An empty name, a folder, an ending not in :data:`LOG_SUFFIXES`, or a
             parent folder that does not exist -- naming ``option`` and the value.
+        StorageError: A read-only folder or file (no write permission bit: refused even for
+            root, as :func:`engage.system.files.check_writable` does).
     """
     text = str(out)
     if not text.strip():
@@ -103,6 +105,8 @@ def check_log_destination(out: str | Path, option: str = "--out") -> Path:
         raise ConfigError(f"{option} {text!r}: the file name must end in {endings}") from None
     if not path.parent.is_dir():
         raise ConfigError(f"{option} {text!r}: folder {str(path.parent)!r} does not exist")
+    check_writable(path.parent)  # a protected folder or file is refused even for root
+    check_writable(path, "file")
     return path
 
 

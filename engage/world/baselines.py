@@ -93,4 +93,5 @@ def optimal_expected(scenario: Scenario, time_panels: int = 2400) -> float:
 
 def arrivals_per_day_expected(scenario: Scenario) -> float:
     """``int lambda(t) dt`` over the day: the expected number of approaches a day (Fig. 9)."""
+    scenario = scenario.require_truth("the exact baselines")  # a site has no arrival rate
     return scenario.arrivals.expected_arrivals(*scenario.time_bounds_h)

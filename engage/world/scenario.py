@@ -208,7 +208,7 @@ class GridModel:
 
         Example:
             >>> g = GridModel((0.0, 1.0), (0.0, 2.0), ((0.0, 0.2), (0.4, 0.6)))
-            >>> g.on_grid([0.5], [1.0]).round(6).tolist(), float(g.probability(0.5, 1.0))
+            >>> g.on_grid([0.5], [1.0]).round(6).tolist(), round(float(g.probability(0.5, 1.0)), 6)
             ([[0.3]], 0.3)
         """
         tg, dg, table = self._table()

@@ -334,7 +334,7 @@ def test_a_request_id_repeats_the_first_answer(paper_robot, capsys):
         ),
         (["position", "--day", 0, "--time", 3], "argument --day: '0': must be an integer >= 1"),
         (["position", "--day", "two", "--time", 3], "argument --day: 'two' is not an integer"),
-        (["position", "--time", 3], "--at: missing; give --at STAMP (ISO 8601) or --day D --time H"),
+        (["position", "--time", 3], "--at: missing; give --at STAMP (ISO 8601) or --day D"),
         (
             ["approach", "--day", 2, "--time", 3, "--position", 9],
             "--position: position = 9: must be an integer in 1..3 (positions are numbered from 1)",

@@ -70,6 +70,12 @@ def test_the_page_shows_what_the_robot_learned_and_follows_outcomes(server, tmp_
     pending = page.locator("td[data-total='pending']")
     assert (total.inner_text(), pending.inner_text()) == ("1", "2")
     assert page.locator("dd[data-fact='strategy']").inner_text() == "paper-mixed"
+    page.wait_for_selector("#arrivals-svg")
+    arrivals = page.locator("#arrivals-svg")
+    assert "arrival rate per hour" in arrivals.get_attribute("aria-label")
+    assert arrivals.locator("polygon.band").count() == 1
+    assert arrivals.locator("#arrivals-rate").count() == 1
+    assert "people seen" in page.locator("#arrivals-note").inner_text()
     width = page.evaluate("() => document.documentElement.scrollWidth")
     assert width <= 1280  # readable at 1280 x 800: nothing runs off to the side
 
@@ -85,3 +91,4 @@ def test_the_page_shows_what_the_robot_learned_and_follows_outcomes(server, tmp_
     ours = urlsplit(server.url).netloc
     assert requests and all(urlsplit(url).netloc == ours for url in requests), requests
     assert any(url.endswith("/surface") for url in requests)
+    assert any(url.endswith("/arrivals") for url in requests)
