@@ -202,9 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_robot_parser(sub, label_help)
 
-    from engage.cli.ope import add_ope_parser
+    from engage.cli.ope import add_ope_calibrate_parser, add_ope_parser
 
     add_ope_parser(sub, label_help)
+    add_ope_calibrate_parser(sub)
 
     p = sub.add_parser("serve", help="serve a robot's learner over HTTP (and its operator page)")
     p.add_argument("folder", help="a robot state folder (engage robot init)")
@@ -550,6 +551,12 @@ def _cmd_ope(args: argparse.Namespace) -> int:
     return run_ope(args)
 
 
+def _cmd_ope_calibrate(args: argparse.Namespace) -> int:
+    from engage.cli.ope import run_ope_calibrate
+
+    return run_ope_calibrate(args)
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from engage.robot.service import serve
 
@@ -566,6 +573,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 _COMMANDS = {
     "bench": _cmd_bench,
     "ope": _cmd_ope,
+    "ope-calibrate": _cmd_ope_calibrate,
     "robot": _cmd_robot,
     "scenario": _cmd_scenario,
     "strategies": _cmd_strategies,

@@ -50,6 +50,9 @@ from engage.system.validation import Integer, OneOf, check
 
 __all__ = [
     "ESTIMATORS",
+    "MODEL_ESTIMATORS",
+    "cdr_from_sums",
+    "resampled_estimates",
     "INTERVALS",
     "BootstrapWarning",
     "DaySums",
@@ -61,8 +64,11 @@ __all__ = [
 #: The kinds of interval: Hesterberg's expanded percentile (default) or the plain percentile.
 INTERVALS: tuple[str, ...] = ("expanded", "percentile")
 
-#: The estimators the day bootstrap knows, by name.
-ESTIMATORS: tuple[str, ...] = ("ips", "snips", "dr")
+#: The estimators the day bootstrap knows, by name: IPS, self-normalised IPS, doubly robust, and
+#: doubly robust with a fitted control-variate coefficient (:func:`cdr_from_sums`).
+ESTIMATORS: tuple[str, ...] = ("ips", "snips", "dr", "cdr")
+#: The estimators that need the reward model.
+MODEL_ESTIMATORS: tuple[str, ...] = ("dr", "cdr")
 
 
 class BootstrapWarning(UserWarning):
@@ -194,6 +200,73 @@ def _ratios(numerators: ArrayLike, denominators: ArrayLike) -> NDArray[np.float6
     return out
 
 
+def cdr_from_sums(
+    counts: NDArray[np.float64], sums: DaySums
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Doubly robust with a fitted coefficient: ``IPS - beta (mean of w q_logged - q_target)``.
+
+    DR is ``(1/n) sum [w r - (w q_logged - q_target)]``: IPS minus a *control variate*, a term
+    whose expectation is 0 for any reward model fitted without the trial (cross-fitting), since
+    ``E[w q(k, d) | t] = q_target(t)``. Any coefficient keeps that expectation; ``beta = 1`` is DR
+    and ``beta = 0`` is IPS. The one with the least variance is ``beta* = Cov(a, b) / Var(b)`` for
+    ``a = w r`` and ``b = w q_logged - q_target``; estimated from the days (cluster covariances of
+    the ratio estimator, ``sum_g (A_g - a n_g)(B_g - b n_g)`` over ``sum_g (B_g - b n_g)^2``)
+    and clipped to [0, 1], it shrinks DR towards IPS where the reward model does not help: the
+    estimator never does worse than the better of the two but for the noise of ``beta``, which
+    each resample re-estimates (so the interval includes it). This is the control-variate view of
+    DR (e.g. Kallus & Uehara 2019; Su et al. 2020's shrinkage acts on the weights instead).
+
+    Args:
+        counts: ``B x G`` day counts (one row per resample; a row of ones for the estimate).
+        sums: The per-day sums, with ``sum_dr``.
+
+    Returns:
+        The estimates (``B``) and their coefficients ``beta`` (``B``).
+
+    Example:
+        >>> s = DaySums(np.arange(3), np.array([2, 2, 2]), np.array([2.0, 2, 2]),
+        ...             np.array([1.0, 2.0, 0.0]), np.array([1.0, 1.0, 1.0]))
+        >>> value, beta = cdr_from_sums(np.ones((1, 3)), s)
+        >>> round(float(value[0]), 3), round(float(beta[0]), 3)  # the control variate is A - 1
+        (0.5, 1.0)
+    """
+    if sums.sum_dr is None:
+        raise ConfigError("estimators: 'cdr' needs the reward model (q_logged and q_target)")
+    n = sums.n.astype(np.float64)
+    a = sums.sum_wr
+    b = sums.sum_wr - sums.sum_dr
+    total = counts @ n
+    a_bar = _ratios(counts @ a, total)
+    b_bar = _ratios(counts @ b, total)
+    s_ab = counts @ (a * b) - b_bar * (counts @ (a * n)) - a_bar * (counts @ (n * b))
+    s_ab += a_bar * b_bar * (counts @ (n * n))
+    s_bb = counts @ (b * b) - 2 * b_bar * (counts @ (b * n)) + b_bar**2 * (counts @ (n * n))
+    beta = np.clip(_ratios(s_ab, s_bb), 0.0, 1.0)
+    beta = np.where(np.isfinite(beta), beta, 0.0)
+    return a_bar - beta * b_bar, beta
+
+
+def resampled_estimates(sums: DaySums, counts: NDArray, name: str) -> NDArray[np.float64]:
+    """One estimator on each resample of days: ``counts`` is ``B x G`` (a row per resample).
+
+    Example:
+        >>> s = day_sums([1, 2], [1.0, 0.0], [1.0, 1.0])
+        >>> resampled_estimates(s, np.array([[2, 0], [1, 1]]), "ips").tolist()
+        [1.0, 0.5]
+    """
+    counts = np.asarray(counts, dtype=np.float64)
+    if name == "cdr":
+        return cdr_from_sums(counts, sums)[0]
+    if name in MODEL_ESTIMATORS and sums.sum_dr is None:
+        raise ConfigError(f"estimators: {name!r} needs the reward model (q_logged and q_target)")
+    numerator, denominator = {
+        "ips": (sums.sum_wr, sums.n),
+        "snips": (sums.sum_wr, sums.sum_w),
+        "dr": (sums.sum_dr, sums.n),
+    }[name]
+    return _ratios(counts @ numerator, counts @ denominator)
+
+
 def day_bootstrap_from_sums(
     sums: DaySums,
     *,
@@ -250,11 +323,12 @@ def day_bootstrap_from_sums(
         (0.5, True)
     """
     names = _estimator_names(estimators)
-    if "dr" in names and sums.sum_dr is None:
-        raise ConfigError(
-            "estimators: 'dr' needs the reward model; give q_logged and q_target, or ask for "
-            "estimators=('ips', 'snips')"
-        )
+    for name in MODEL_ESTIMATORS:
+        if name in names and sums.sum_dr is None:
+            raise ConfigError(
+                f"estimators: {name!r} needs the reward model; give q_logged and q_target, or "
+                "ask for estimators=('ips', 'snips')"
+            )
     n_boot = check("n_boot", n_boot, Integer(1))
     level = check("level", level, LEVEL)
     check("interval", interval, OneOf(*INTERVALS))
@@ -265,8 +339,12 @@ def day_bootstrap_from_sums(
     if sums.sum_dr is not None:
         parts["dr"] = (sums.sum_dr, sums.n)
     values = {
-        name: float(_ratios(np.sum(parts[name][0]), np.sum(parts[name][1]))) for name in names
+        name: float(_ratios(np.sum(parts[name][0]), np.sum(parts[name][1])))
+        for name in names
+        if name in parts
     }
+    if "cdr" in names:
+        values["cdr"] = float(cdr_from_sums(np.ones((1, sums.n_days)), sums)[0][0])
     nan = math.nan
     k = sums.n_days
     if k < 2:
@@ -282,8 +360,7 @@ def day_bootstrap_from_sums(
     tail = expanded_tail(level, k) if interval == "expanded" else None
     out = {}
     for name in names:
-        numerator, denominator = parts[name]
-        replicates = _ratios(counts @ numerator, counts @ denominator)
+        replicates = resampled_estimates(sums, counts, name)
         low, high = percentile_interval(replicates, level, tail)
         if math.isnan(low):
             undefined = int(np.count_nonzero(~np.isfinite(replicates)))
@@ -344,7 +421,7 @@ def day_bootstrap(
         >>> weight = [2.0, 0.5, 1.0, 1.0, 0.0, 2.0, 1.5, 1.0]
         >>> out = day_bootstrap(day, reward, weight, [0.5] * 8, [0.5] * 8, n_boot=500)
         >>> list(out), out["ips"].mean  # 7.5 / 8
-        (['ips', 'snips', 'dr'], 0.9375)
+        (['ips', 'snips', 'dr', 'cdr'], 0.9375)
         >>> out["ips"].contains(out["ips"].mean)
         True
     """

@@ -286,9 +286,9 @@ def pareto_k(weight: ArrayLike) -> float:
     ``M = min(n / 5, 3 sqrt(n))`` weights over the next one, as Pareto-smoothed importance
     sampling does (Vehtari et al. 2024). ``k < 0.5``: the weights have a finite variance;
     ``0.5 <= k < 0.7``: PSIS still trusts the estimate; ``k >= 0.7`` (:data:`PARETO_K_LIMIT`):
-    too heavy a tail. (On engage's simulated logs it did not separate the estimates whose
-    intervals held the truth from those whose did not -- the mean weight did -- so
-    :func:`engage.ope.evaluate.evaluate` reports it without warning on it.)
+    too heavy a tail. :func:`engage.ope.evaluate.evaluate` warns above 0.7; on engage's
+    simulated logs the effective sample size's share of the trials separated covering intervals
+    from failing ones better (docs/ope.md).
 
     Args:
         weight: ``n`` importance weights ``w_i >= 0``.

@@ -54,7 +54,8 @@ from engage.ope.bandwidth import (
     select_bandwidth,
     truncated_moments,
 )
-from engage.ope.bootstrap import ESTIMATORS, DaySums, day_bootstrap, day_sums
+from engage.ope.betting import betting_interval
+from engage.ope.bootstrap import ESTIMATORS, MODEL_ESTIMATORS, DaySums, day_bootstrap, day_sums
 from engage.ope.estimators import effective_sample_size, pareto_k
 from engage.ope.logdata import OPELog, ope_log
 from engage.ope.reward_model import DEFAULT_FOLDS, CrossFitRewardModel
@@ -68,17 +69,36 @@ from engage.system.validation import AnyOf, OneOf, Real, check
 from engage.world.scenario import Place
 
 __all__ = [
+    "INTERVAL_METHODS",
+    "MAX_PARETO_K",
     "MIN_ESS",
+    "MIN_ESS_SHARE",
     "Evaluation",
     "TrialTerms",
     "evaluate",
     "evaluate_target",
     "parse_estimators",
     "trial_terms",
+    "warning_kind",
+    "weight_warnings",
 ]
 
 #: Below this effective sample size an estimate is flagged: it rests on a handful of trials.
 MIN_ESS = 30.0
+#: Below this effective sample size as a share of the evaluation trials an estimate is flagged:
+#: the weights are so uneven that the day bootstrap's normal approximation fails. Set by the
+#: calibration over 12 worlds x 8 (logging, target) pairs x 50 logs (docs/ope.md): the least
+#: share at which the bootstrap's coverage over the unwarned runs is at least 0.9 in every cell
+#: (0.05, the share first tried, left cells at 0.5-0.7).
+MIN_ESS_SHARE = 0.25
+#: Above this Pareto shape of the weights' tail an estimate is flagged (Vehtari et al.: beyond
+#: 0.7 importance sampling is unreliable). In the calibration it adds little beside the ESS share
+#: (0.02% more runs warned); it is kept as PSIS's convention, for logs unlike the family's.
+MAX_PARETO_K = 0.7
+#: How intervals are formed: ``"bootstrap"`` (the day bootstrap, :mod:`engage.ope.bootstrap`),
+#: ``"betting"`` (the finite-sample betting interval, :mod:`engage.ope.betting`), or ``"auto"``:
+#: the bootstrap where no warning is raised, the betting interval where one is.
+INTERVAL_METHODS: tuple[str, ...] = ("auto", "bootstrap", "betting")
 #: Share of the target's decisions at a position the log never supports before a warning.
 SUPPORT_SHARE = 0.01
 #: The exponent of ``n`` that turns the MSE-optimal bandwidth into the one used: ``n^(-1/3)``
@@ -173,14 +193,20 @@ class Evaluation:
             expectation for any target the log supports (the kernels integrate to 1 over ``D``),
             so an interval without 1 says the log has missed part of what the target does.
         pareto_k: The Pareto shape of the weights' tail (:func:`~engage.ope.estimators.pareto_k`),
-            reported, not warned on: on simulated logs it did not tell covering intervals from
-            failing ones, the mean weight did.
+            warned on above :data:`MAX_PARETO_K`.
         bandwidth: The kernel bandwidth (metres), or ``None`` for a target with a density.
         kernel: The kernel's name.
-        estimates: ``{estimator: Interval}``.
+        estimates: ``{estimator: Interval}``, each with the interval ``interval`` names.
         warnings: Why an estimate may not be trusted (empty when none).
+        interval: How the intervals of ``estimates`` were formed: ``"bootstrap"`` or
+            ``"betting"`` (``"auto"`` resolves to one of them).
+        bootstrap: ``{estimator: Interval}`` by the day bootstrap, whatever ``interval`` is.
+        betting: The betting interval of the value (:mod:`engage.ope.betting`), centred on the
+            IPS estimate: one interval for the value, whichever estimator is read.
         day_sums: The per-day sums every estimate is a ratio of (for joint resampling of
             several targets, :mod:`engage.ope.compare`); not part of :meth:`as_dict`.
+        trials: The evaluation trials' days, rewards and weights (for the pooled betting
+            interval, :mod:`engage.ope.pooled`); not part of :meth:`as_dict`.
     """
 
     target: str
@@ -197,7 +223,16 @@ class Evaluation:
     kernel: str
     estimates: dict[str, Interval]
     warnings: tuple[str, ...]
+    interval: str = "bootstrap"
+    bootstrap: dict[str, Interval] | None = None
+    betting: Interval | None = None
     day_sums: DaySums | None = None
+    trials: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]] | None = None
+
+    @property
+    def ess_share(self) -> float:
+        """The effective sample size as a share of the evaluation trials."""
+        return self.ess / self.n_trials if self.n_trials else float("nan")
 
     def as_dict(self) -> dict[str, object]:
         """The JSON form ``engage ope --json`` prints."""
@@ -208,6 +243,7 @@ class Evaluation:
             "n_trials": self.n_trials,
             "n_days": self.n_days,
             "ess": self.ess,
+            "ess_share": self.ess_share,
             "max_weight": self.max_weight,
             "zero_share": self.zero_share,
             "mean_weight": self.mean_weight.as_json(),
@@ -215,7 +251,10 @@ class Evaluation:
             "bandwidth_m": self.bandwidth,
             "kernel": self.kernel,
         }
+        out["interval"] = self.interval
         out.update({name: interval.as_json() for name, interval in self.estimates.items()})
+        if self.betting is not None:
+            out["betting"] = self.betting.as_json()
         out["warnings"] = list(self.warnings)
         return out
 
@@ -404,6 +443,7 @@ def evaluate(
     level: float = 0.95,
     seed: int = 0,
     replicates: Sequence[int] | None = None,
+    interval: str = "auto",
     **defaults: object,
 ) -> list[Evaluation]:
     """Evaluate the frozen strategy ``target`` on each log (replicate) of ``log``.
@@ -422,6 +462,7 @@ def evaluate(
         level: Interval coverage.
         seed: Seed of the bootstrap.
         replicates: Which logs (default: all).
+        interval: ``"auto"``, ``"bootstrap"`` or ``"betting"`` (:data:`INTERVAL_METHODS`).
         **defaults: Learner defaults for the target label (``preset``, ``engine``).
 
     Returns:
@@ -461,6 +502,7 @@ def evaluate(
         n_boot=n_boot,
         level=level,
         seed=seed,
+        interval=interval,
     )
 
 
@@ -475,14 +517,16 @@ def evaluate_target(
     n_boot: int = 2000,
     level: float = 0.95,
     seed: int = 0,
+    interval: str = "auto",
 ) -> list[Evaluation]:
     """:func:`evaluate` for a target already fitted, with a reward model already fitted.
 
     One reward model serves every target evaluated on the same log and ``D`` (it depends on
-    neither); ``model`` may be ``None`` when ``"dr"`` is not among ``estimators``.
+    neither); ``model`` may be ``None`` when ``"dr"`` and ``"cdr"`` are not among ``estimators``.
     """
     names = parse_estimators(estimators)
-    if model is None and ("dr" in names or bandwidth == "auto"):
+    check("interval", interval, OneOf(*INTERVAL_METHODS))
+    if model is None and (set(names) & set(MODEL_ESTIMATORS) or bandwidth == "auto"):
         raise ConfigError(
             "model = None: the doubly robust estimator and the automatic bandwidth need the "
             "reward model (CrossFitRewardModel)"
@@ -511,7 +555,7 @@ def evaluate_target(
             # the direct method smoothed like the weights: DR's bias is then the kernel's alone
             q_target = sub.q_target + np.where(sub.is_mass, 0.0, sub.smoothing_bias[:, j])
         weight = sub.weights(h if h is not None else 1.0, bounds, kernel)
-        intervals = day_bootstrap(
+        boot = day_bootstrap(
             sub.day,
             sub.reward,
             weight,
@@ -523,13 +567,8 @@ def evaluate_target(
             seed=rng,
         )
         ess = effective_sample_size(weight)
-        warn = []
-        if ess < MIN_ESS:
-            warn.append(
-                f"effective sample size {ess:.1f} of {n} trials (< {MIN_ESS:g}): the estimate "
-                "rests on a handful of trials"
-            )
         tail = pareto_k(weight)
+        warn = weight_warnings(ess, n, tail)
         mean_weight = day_bootstrap(
             sub.day, np.ones(n), weight, estimators=("ips",), n_boot=n_boot, level=level,
             seed=rng,
@@ -541,6 +580,13 @@ def evaluate_target(
                 "IPS and DR are off (SNIPS divides by the mean weight)"
             )
         warn += _support(sub, weight, scenario.n_positions)
+        bet = betting_interval(sub.day, sub.reward, weight, level)
+        method = ("betting" if warn else "bootstrap") if interval == "auto" else interval
+        chosen = (
+            boot
+            if method == "bootstrap"
+            else {k: Interval(v.mean, bet.low, bet.high, v.n, level) for k, v in boot.items()}
+        )
         results.append(
             Evaluation(
                 target=frozen.label,
@@ -555,8 +601,11 @@ def evaluate_target(
                 pareto_k=tail,
                 bandwidth=h,
                 kernel=kernel,
-                estimates=intervals,
+                estimates=chosen,
                 warnings=tuple(warn),
+                interval=method,
+                bootstrap=boot,
+                betting=bet,
                 day_sums=day_sums(
                     sub.day,
                     sub.reward,
@@ -564,9 +613,58 @@ def evaluate_target(
                     sub.q_logged if model is not None else None,
                     q_target if model is not None else None,
                 ),
+                trials=(sub.day, sub.reward, weight),
             )
         )
     return results
+
+
+#: The kinds of warning an evaluation raises, by a phrase each one's text holds.
+WARNING_KINDS: dict[str, str] = {
+    "effective sample size": "small effective sample size",
+    "Pareto k": "heavy-tailed weights (Pareto k)",
+    "mean importance weight": "mean weight away from 1",
+    "cannot support": "a position the log cannot support",
+}
+
+
+def warning_kind(text: str) -> str:
+    """The kind of an evaluation's warning (a key of :data:`WARNING_KINDS`'s values).
+
+    Example:
+        >>> warning_kind("the weights' tail has Pareto k = 0.91 (> 0.7): ...")
+        'heavy-tailed weights (Pareto k)'
+    """
+    for phrase, kind in WARNING_KINDS.items():
+        if phrase in text:
+            return kind
+    return text
+
+
+def weight_warnings(ess: float, n: int, tail: float) -> list[str]:
+    """Warnings from the weights alone: too small an effective sample, too heavy a tail.
+
+    Example:
+        >>> [warning_kind(w) for w in weight_warnings(20.0, 1000, 0.9)]
+        ['small effective sample size', 'heavy-tailed weights (Pareto k)']
+    """
+    out = []
+    if ess < MIN_ESS:
+        out.append(
+            f"effective sample size {ess:.1f} of {n} trials (< {MIN_ESS:g}): the estimate rests "
+            "on a handful of trials"
+        )
+    elif n and ess / n < MIN_ESS_SHARE:
+        out.append(
+            f"effective sample size {ess:.1f} is {ess / n:.1%} of the {n} trials (< "
+            f"{MIN_ESS_SHARE:.0%}): the weights are too uneven for the day bootstrap"
+        )
+    if np.isfinite(tail) and tail > MAX_PARETO_K:
+        out.append(
+            f"the weights' tail has Pareto k = {tail:.2f} (> {MAX_PARETO_K:g}): a few trials "
+            "carry the estimate and its variance may not be finite"
+        )
+    return out
 
 
 def _support(sub: TrialTerms, weight: NDArray[np.float64], n_pos: int) -> list[str]:

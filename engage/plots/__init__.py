@@ -50,6 +50,7 @@ from engage.plots.ope import (
     plot_bandwidth_bias,
     plot_calibration,
     plot_estimates,
+    plot_family_coverage,
     plot_sharpening,
 )
 from engage.plots.ranking import plot_rank_heatmap, plot_regret_across_worlds
@@ -116,6 +117,7 @@ __all__ = [
     "plot_bandwidth_bias",
     "plot_calibration",
     "plot_estimates",
+    "plot_family_coverage",
     "plot_frozen_estimates",
     "plot_learned_arrivals",
     "plot_learned_baselines",

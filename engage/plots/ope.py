@@ -5,7 +5,9 @@
 - :func:`plot_sharpening` -- the estimates as evaluation days accumulate;
 - :func:`plot_calibration` -- many logs: coverage of the 95% intervals and bias in Monte Carlo
   errors, per (logging strategy, target, estimator);
-- :func:`plot_bandwidth_bias` -- the kernel's smoothing bias against its bandwidth, log-log.
+- :func:`plot_bandwidth_bias` -- the kernel's smoothing bias against its bandwidth, log-log;
+- :func:`plot_family_coverage` -- the calibration over a family of worlds: coverage per world and
+  (logging strategy, target), for the day bootstrap, the default interval and the betting one.
 
 Example:
     >>> import pandas as pd
@@ -27,10 +29,16 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
 
-__all__ = ["plot_bandwidth_bias", "plot_calibration", "plot_estimates", "plot_sharpening"]
+__all__ = [
+    "plot_bandwidth_bias",
+    "plot_calibration",
+    "plot_estimates",
+    "plot_family_coverage",
+    "plot_sharpening",
+]
 
 #: One colour per estimator, the same in every figure.
-ESTIMATOR_COLOURS = {"ips": "#1f77b4", "snips": "#ff7f0e", "dr": "#2ca02c"}
+ESTIMATOR_COLOURS = {"ips": "#1f77b4", "snips": "#ff7f0e", "dr": "#2ca02c", "cdr": "#9467bd"}
 _TRUTH = "#222222"
 
 
@@ -168,4 +176,57 @@ def plot_bandwidth_bias(table: pd.DataFrame) -> Figure:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, frameon=False)
     fig.tight_layout()
+    return fig
+
+
+def plot_family_coverage(
+    table: pd.DataFrame, estimator: str = "cdr", floor: float = 0.9, level: float = 0.95
+) -> Figure:
+    """Coverage per world (rows) and (logging -> target) pair (columns), three ways.
+
+    Panels: the day bootstrap over every run, the default ``interval="auto"`` (the betting
+    interval where a run warned), and the betting interval over every run; each cell's number is
+    its coverage. Cells below ``floor`` are red, at ``level`` and above blue.
+
+    Args:
+        table: :func:`engage.ope.calibration.calibration_table` of a family's runs (a ``world``
+            column).
+        estimator: The estimator whose bootstrap (and default) interval is shown.
+        floor: The coverage the warnings promise where none is raised.
+        level: The intervals' nominal level.
+    """
+    from matplotlib.colors import TwoSlopeNorm
+
+    pick = table[table["estimator"] == estimator].copy()
+    bet = table[table["estimator"] == "betting"].set_index(["world", "logging", "target"])
+    pick["betting"] = (
+        bet["coverage"]
+        .reindex(pd.MultiIndex.from_frame(pick[["world", "logging", "target"]]))
+        .to_numpy()
+    )
+    pick["pair"] = pick["logging"].str.replace("-mixed", "") + " → " + pick["target"]
+    worlds = list(dict.fromkeys(pick["world"]))
+    pairs = list(dict.fromkeys(pick["pair"]))
+    panels = [
+        ("coverage", f"day bootstrap ({estimator}), every run"),
+        ("coverage_auto", "default: bootstrap, betting where warned"),
+        ("betting", "betting interval, every run"),
+    ]
+    fig, axes = plt.subplots(
+        1, 3, figsize=(3.2 + 1.1 * len(pairs) * 3, 0.42 * len(worlds) + 1.8), sharey=True
+    )
+    norm = TwoSlopeNorm(vmin=0.5, vcenter=floor, vmax=1.0)
+    for ax, (column, title) in zip(axes, panels, strict=True):
+        grid = pick.pivot_table(index="world", columns="pair", values=column, sort=False)
+        grid = grid.reindex(index=worlds, columns=pairs)
+        image = ax.imshow(grid.to_numpy(), cmap="RdBu", norm=norm, aspect="auto")
+        for (i, j), value in np.ndenumerate(grid.to_numpy()):
+            if np.isfinite(value):
+                ax.text(j, i, f"{value:.2f}", ha="center", va="center", fontsize=7,
+                        color="white" if value < 0.7 or value > 0.985 else "black")  # fmt: skip
+        ax.set_xticks(range(len(pairs)), pairs, rotation=60, ha="right", fontsize=8)
+        ax.set_yticks(range(len(worlds)), worlds, fontsize=8)
+        ax.set_title(title, fontsize=9)
+    cbar = fig.colorbar(image, ax=axes, fraction=0.02, pad=0.01)
+    cbar.set_label(f"coverage of {level:.0%} intervals (red below {floor:.0%})", fontsize=8)
     return fig

@@ -182,7 +182,7 @@ def day_arrivals(
         step=step,
         time_h=np.minimum(t0 + step * step_h, t1),
         decision_step=decision_step,
-        decision_time_h=t0 + decision_step * step_h,
+        decision_time_h=np.minimum(t0 + decision_step * step_h, t1),
         outcome_u=outcome_u,
     )
 
@@ -247,7 +247,7 @@ def _simulate(
             strategy_u[i, : p.step.size] = strat_rng.random((p.step.size, n_u))
         time_h = np.minimum(t0 + step * step_h, t1)
         decision_step = (step // config.steps_per_decision) * config.steps_per_decision
-        decision_time = t0 + decision_step * step_h
+        decision_time = np.minimum(t0 + decision_step * step_h, t1)
 
         day_cols = {
             "position": np.zeros((width, n), np.int64),

@@ -86,3 +86,74 @@ def test_a_log_without_propensities_and_a_multi_robot_log(one_log, tmp_path, mix
     assert done.returncode == 0, done.stderr
     done = run_cli("ope", "--log", three, "--target", "random", "--replicate", "5")
     assert done.returncode == 2 and "--replicate 5: not in" in done.stderr
+
+
+def test_interval_choice_and_the_betting_interval_in_json(one_log):
+    out = {}
+    for how in ("bootstrap", "betting", "auto"):
+        done = run_cli("ope", "--log", one_log, "--target", "random", "--fit-days", "2",
+                       "--json", "--boot", "200", "--interval", how)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        out[how] = json.loads(done.stdout)
+    assert out["bootstrap"]["interval"] == "bootstrap"
+    assert out["betting"]["interval"] == "betting"
+    assert out["auto"]["interval"] == ("betting" if out["auto"]["warnings"] else "bootstrap")
+    bet = out["bootstrap"]["betting"]
+    for name in ("ips", "snips", "dr", "cdr"):
+        assert out["betting"][name]["ci_low"] == bet["ci_low"]
+        assert out["betting"][name]["value"] == out["bootstrap"][name]["value"]
+    assert 0 < out["bootstrap"]["ess_share"] <= 1
+
+
+def test_text_names_the_interval_and_the_diagnostics(one_log):
+    done = run_cli("ope", "--log", one_log, "--target", "random", "--fit-days", "2",
+                   "--boot", "200", "--interval", "bootstrap")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "days resampled" in done.stdout and "betting interval [" in done.stdout
+    assert "Pareto k" in done.stdout and "of the trials)" in done.stdout
+
+
+def test_pooled_over_the_robots_of_a_file(one_log):
+    three = one_log.parent / "three.parquet"
+    done = run_cli("ope", "--log", three, "--target", "random", "--pooled", "--json",
+                   "--boot", "200", "--estimators", "ips,snips")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["replicate"] == "pooled" and out["robots"] == 3
+    assert out["ips"]["ci_low"] <= out["ips"]["value"] <= out["ips"]["ci_high"]
+    done = run_cli("ope", "--log", three, "--target", "random", "--pooled", "--boot", "100",
+                   "--estimators", "ips")  # fmt: skip
+    assert done.returncode == 0 and "3 robots pooled" in done.stdout
+    done = run_cli("ope", "--log", three, "--target", "random", "--pooled", "--replicate", "1")
+    assert done.returncode == 2 and "not allowed with argument" in done.stderr
+
+
+def test_ope_calibrate_writes_the_table(tmp_path):
+    folder, table = tmp_path / "runs", tmp_path / "table.csv"
+    done = run_cli("ope-calibrate", "--worlds", "1", "--logs", "2", "--days", "3", "--fit-days",
+                   "2", "--boot", "50", "--jobs", "2", "--folder", folder, "--out", table,
+                   in_process=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    import pandas as pd
+
+    frame = pd.read_csv(table)
+    assert set(frame.world) == {"paper", "narrow", "several-good", "flat", "gen-0"}
+    assert set(frame.estimator) == {"ips", "snips", "dr", "cdr", "betting"}
+    assert "coverage of the runs without a warning" in done.stdout
+    again = run_cli("ope-calibrate", "--worlds", "1", "--logs", "2", "--days", "3",
+                    "--fit-days", "2", "--boot", "50", "--folder", folder)  # fmt: skip
+    assert again.returncode == 0  # from the kept runs
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--days", "3", "--fit-days", "3"], "--fit-days 3: must be below --days 3"),
+        (["--out", "table.txt"], "write the table as .csv"),
+        (["--logs", "1"], "argument --logs"),
+    ],
+)
+def test_ope_calibrate_refusals(tmp_path, args, match):
+    done = run_cli("ope-calibrate", "--folder", tmp_path / "runs", *args)
+    assert done.returncode == 2 and match in done.stderr, done.stderr
+    assert not (tmp_path / "runs").exists()

@@ -59,7 +59,7 @@ def test_day_sums_by_hand():
 def test_point_estimates_are_the_estimators_on_all_trials():
     day, r, w, q = _days(np.random.default_rng(7))
     out = day_bootstrap(day, r, w, q, q, n_boot=200)
-    assert list(out) == ["ips", "snips", "dr"]
+    assert list(out) == ["ips", "snips", "dr", "cdr"]
     assert out["ips"].mean == pytest.approx(ips(r, w), rel=1e-12)
     assert out["snips"].mean == pytest.approx(snips(r, w), rel=1e-12)
     assert out["dr"].mean == pytest.approx(doubly_robust(r, w, q, q), rel=1e-12)
@@ -227,7 +227,7 @@ N_SETS = 400  # simulated logs; the coverage's binomial sd is ~0.012 at 0.94
 
 
 def test_day_bootstrap_covers_the_true_mean_at_about_the_nominal_rate():
-    covered = dict.fromkeys(("ips", "snips", "dr"), 0)
+    covered = dict.fromkeys(("ips", "snips", "dr", "cdr"), 0)
     for k in range(N_SETS):
         day, r, w, q = _days(np.random.default_rng(1000 + k))
         out = day_bootstrap(day, r, w, q, q, n_boot=500, seed=k)
@@ -252,3 +252,58 @@ def test_a_trial_level_bootstrap_covers_far_less():
         covered_days += iv.low <= TRUE_MEAN <= iv.high
     assert covered_trials / N_SETS < 0.75
     assert covered_days / N_SETS - covered_trials / N_SETS > 0.25
+
+
+def _cdr_by_hand(day, reward, weight, q_logged, q_target):
+    """The control-variate DR from day totals, by least squares on the day residuals."""
+    days = np.unique(day)
+    a = np.array([np.sum((weight * reward)[day == g]) for g in days])
+    b = np.array([np.sum((weight * q_logged - q_target)[day == g]) for g in days])
+    n = np.array([np.sum(day == g) for g in days], dtype=float)
+    a_bar, b_bar = a.sum() / n.sum(), b.sum() / n.sum()
+    e, f = a - a_bar * n, b - b_bar * n
+    beta = float(np.clip(np.linalg.lstsq(f[:, None], e, rcond=None)[0][0], 0, 1))
+    return a_bar - beta * b_bar, beta
+
+
+def test_cdr_is_the_least_squares_control_variate():
+    from engage.ope.bootstrap import cdr_from_sums
+
+    rng = np.random.default_rng(3)
+    day, reward, weight, _ = _days(rng)
+    q_good = np.clip(reward * 0.6 + 0.2 + rng.normal(0, 0.05, reward.size), 0, 1)
+    for q in (q_good, rng.uniform(0, 1, reward.size)):
+        q_target = q * rng.uniform(0.8, 1.2, q.size)
+        sums = day_sums(day, reward, weight, q, q_target)
+        value, beta = cdr_from_sums(np.ones((1, sums.n_days)), sums)
+        expected, expected_beta = _cdr_by_hand(day, reward, weight, q, q_target)
+        assert value[0] == pytest.approx(expected, rel=1e-12)
+        assert beta[0] == pytest.approx(expected_beta, abs=1e-12)
+    out = day_bootstrap(day, reward, weight, q, q_target, n_boot=200)
+    assert list(out) == ["ips", "snips", "dr", "cdr"]
+    assert out["cdr"].low <= out["cdr"].mean <= out["cdr"].high
+
+
+def test_cdr_does_not_lose_to_ips_when_the_reward_model_misleads():
+    """A reward model that predicts failure where trials succeed makes DR worse than IPS; the
+    fitted coefficient (clipped at 0) does not."""
+    rng = np.random.default_rng(4)
+    errors = {"ips": [], "dr": [], "cdr": []}
+    for _ in range(300):
+        day = np.repeat(np.arange(15), 20)
+        reward = (rng.random(day.size) < TRUE_MEAN).astype(float)
+        weight = rng.exponential(1.0, reward.size)
+        q = np.clip(1.0 - reward + rng.normal(0, 0.1, reward.size), 0, 1)
+        # q_target: the model's own expectation under the target (its mean at the logged times)
+        out = day_bootstrap(day, reward, weight, q, np.full(q.size, 1 - TRUE_MEAN), n_boot=1)
+        for name in errors:
+            errors[name].append(out[name].mean - TRUE_MEAN)
+    mse = {k: float(np.mean(np.square(v))) for k, v in errors.items()}
+    assert mse["dr"] > 1.2 * mse["ips"]
+    assert mse["cdr"] < 1.05 * mse["ips"]
+
+
+def test_cdr_needs_the_reward_model():
+    sums = day_sums([1, 2], [1.0, 0.0], [1.0, 1.0])
+    with pytest.raises(ConfigError, match="'cdr' needs the reward model"):
+        day_bootstrap_from_sums(sums, estimators=("cdr",))

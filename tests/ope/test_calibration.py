@@ -62,3 +62,63 @@ def test_bandwidth_bias_table(mixed_log, paper_world):
 def test_bad_config():
     with pytest.raises(ConfigError, match="fit_days = 5"):
         CalibrationConfig(n_days=5, fit_days=5)
+
+
+def test_the_family_of_worlds():
+    from engage.ope.calibration import calibration_worlds
+
+    worlds = calibration_worlds(3, seed=5)
+    assert list(worlds) == ["paper", "narrow", "several-good", "flat", "gen-5", "gen-6", "gen-7"]
+    for name in ("gen-5", "gen-6", "gen-7"):
+        world = worlds[name]
+        assert 4 <= world.n_positions <= 6
+        t0, t1 = world.time_bounds_h
+        assert 8.0 <= t1 - t0 <= 16.0
+        assert 3.0 <= world.distance_bounds_m[1] <= 5.0
+
+
+def _runs(**columns):
+    base = {
+        "world": "w", "logging": "l", "target": "t", "true_value": 0.5, "n_trials": 100,
+        "ess": 50.0, "pareto_k": 0.3, "mean_weight_low": 0.9, "mean_weight_high": 1.1,
+        "support_warned": False, "ips": 0.5, "ips_low": 0.4, "ips_high": 0.6,
+        "bandwidth_m": np.nan,
+    }  # fmt: skip
+    base.update(columns)
+    return pd.DataFrame(base)
+
+
+def test_warning_mask_rule_by_rule():
+    from engage.ope.calibration import warning_mask
+
+    runs = _runs(
+        ess=[50.0, 20.0, 40.0, 50.0, 50.0, 50.0],
+        n_trials=[100, 100, 1000, 100, 100, 100],
+        pareto_k=[0.3, 0.3, 0.3, 0.8, 0.3, 0.3],
+        mean_weight_high=[1.1, 1.1, 1.1, 1.1, 0.95, 1.1],
+        support_warned=[False] * 5 + [True],
+    )
+    # ok; ESS < 30; ESS 4% of trials; k > 0.7; mean weight without 1; unsupported position
+    assert warning_mask(runs, 0.05, 0.7).tolist() == [False, True, True, True, True, True]
+    assert warning_mask(runs, 0.0, np.inf).tolist() == [False, True, False, False, True, True]
+
+
+def test_choose_thresholds_picks_the_quietest_rule_that_holds():
+    from engage.ope.calibration import choose_thresholds
+
+    # 20 runs of one cell: the ten with k = 0.9 miss the truth, the others cover it
+    k = np.r_[np.full(10, 0.3), np.full(10, 0.9)]
+    runs = _runs(pareto_k=k, ips_low=np.where(k > 0.5, 0.55, 0.4), log=np.arange(20))
+    table = choose_thresholds(runs, estimators=("ips",), shares=(0.0,), ks=(0.5, 0.95))
+    best = table.iloc[0]
+    assert best.max_pareto_k == 0.5 and best.holds and best.warned == 0.5
+    assert best.worst_unwarned_coverage == 1.0
+    assert not table.iloc[1].holds and table.iloc[1].worst_unwarned_coverage == 0.5
+
+
+def test_the_table_has_worlds_and_the_betting_interval():
+    runs = _runs(betting_low=[0.3, 0.3], betting_high=[0.7, 0.45], log=[0, 1])
+    table = calibration_table(runs)
+    assert table.world.tolist() == ["w", "w"]
+    bet = table[table.estimator == "betting"].iloc[0]
+    assert bet.coverage == 0.5 and bet.width == pytest.approx(0.275)

@@ -122,3 +122,16 @@ def test_paper_scale_baselines_match_exact_expectations(paper_world):
         assert abs(rate - exact(paper_world)) < 0.01
         per_day = daily_rates(log)["approaches"].mean()
         assert abs(per_day - arrivals_per_day_expected(paper_world)) < 3
+
+
+def test_a_day_that_is_not_a_whole_number_of_steps():
+    """Position decisions near the end of a 12.09-hour day stay inside the day (a generated
+    world's day length is any number of hours; this world's last decision fell at 12.0917 h)."""
+    from engage.strategies import strategy_from_label
+    from engage.world.family import WorldSpec, generate_world
+
+    spec = WorldSpec(n_positions=(4, 6), day_length_h=(8.0, 16.0), max_distance_m=(3.0, 5.0))
+    world = generate_world(1, spec)
+    assert world.time_bounds_h == (0.0, 12.09)
+    log = run(world, strategy_from_label("paper-mixed"), n_days=10, n_replicates=10)
+    assert log.time_h.max() <= 12.09
