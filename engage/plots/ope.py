@@ -45,6 +45,9 @@ _TRUTH = "#222222"
 def plot_estimates(table: pd.DataFrame, title: str | None = None) -> Figure:
     """Each target's estimates (one marker and 95% interval per estimator) and its truth.
 
+    The interval is drawn from its ends, so that one which does not hold its estimate (the
+    betting interval of :mod:`engage.ope.betting`, shared by every estimator) is drawn as it is.
+
     Args:
         table: Rows ``target``, ``estimator``, ``value``, ``ci_low``, ``ci_high``, and optionally
             ``true_value`` (drawn as a black bar).
@@ -57,11 +60,12 @@ def plot_estimates(table: pd.DataFrame, title: str | None = None) -> Figure:
     for j, name in enumerate(estimators):
         rows = table[table["estimator"] == name].set_index("target").reindex(targets)
         y = np.arange(len(targets)) + offsets[j]
-        ax.errorbar(
-            rows["value"], y,
-            xerr=[rows["value"] - rows["ci_low"], rows["ci_high"] - rows["value"]],
-            fmt="o", ms=4, capsize=2, color=ESTIMATOR_COLOURS.get(name, "grey"), label=name,
-        )  # fmt: skip
+        colour = ESTIMATOR_COLOURS.get(name, "grey")
+        # the interval as a bar from its ends: a betting interval need not hold the estimate
+        ax.hlines(y, rows["ci_low"], rows["ci_high"], color=colour, lw=1.2)
+        for end in ("ci_low", "ci_high"):
+            ax.plot(rows[end], y, "|", color=colour, ms=6)
+        ax.plot(rows["value"], y, "o", ms=4, color=colour, label=name)
     if "true_value" in table:
         truth = table.groupby("target", sort=False)["true_value"].first().reindex(targets)
         for i, value in enumerate(truth):

@@ -53,7 +53,14 @@ def test_a_robot_log_exported_by_engage_robot(tmp_path, paper_world):
     done = run_cli("ope", "--log", exported, "--target", "ucb", "--fit-days", "1", "--json",
                    "--boot", "200")  # fmt: skip
     assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout)["n_trials"] > 0
+    out = json.loads(done.stdout)
+    assert out["n_trials"] > 0
+    # the robot's path carries the same diagnostics and warnings as a simulated log's
+    assert {"ess_share", "pareto_k", "interval", "betting", "warnings"} <= set(out)
+    assert out["interval"] == ("betting" if out["warnings"] else "bootstrap")
+    text = run_cli("ope", "--log", exported, "--target", "ucb", "--fit-days", "1",
+                   "--boot", "200")  # fmt: skip
+    assert text.stdout.count("warning: ") == len(out["warnings"])
 
 
 @pytest.mark.parametrize(
