@@ -128,9 +128,11 @@ def expected_regret(log: pd.DataFrame, scenario: Scenario) -> pd.DataFrame:
     ``regret_d = sum_i (p*(t_i) - p_i)``,  ``p*(t) = max_k max_d p(k, t, d)``
 
     (:meth:`~engage.world.scenario.Scenario.optimal_probability`): the contextual regret against the
-    oracle ``pi*(t)``, which meets the same people at the same times. It is computed from the true
-    probabilities, so it carries none of the outcome noise; ``cumulative_regret`` sums it over the
-    replicate's days so far. Realised counts come alongside: ``successes`` is ``|T_s|`` of the day.
+    oracle ``pi*(t)``, which meets the same people at the same times. In a world that
+    changes (:class:`~engage.world.scenario.Changes`) ``p*`` is each day's own (the *dynamic*
+    regret). It is computed from the true probabilities, so it carries none of the outcome noise;
+    ``cumulative_regret`` sums it over the replicate's days so far. Realised counts come
+    alongside: ``successes`` is ``|T_s|`` of the day.
 
     With the default ``SimulationConfig`` (a position decision at every ``Delta t``) the oracle's
     regret is exactly 0; with a coarser ``position_interval_minutes`` it places itself for the
@@ -163,9 +165,20 @@ def expected_regret(log: pd.DataFrame, scenario: Scenario) -> pd.DataFrame:
     """
     _require_columns(log, ("replicate", "day", "time_h", "p_true", "success"), "expected_regret")
     keys = [k for k in ("strategy", "replicate", "day") if k in log.columns]
-    # The log's times lie on the Delta-t grid: evaluate p* once per distinct time.
-    times, inverse = np.unique(log["time_h"].to_numpy(dtype=float), return_inverse=True)
-    optimal = np.asarray(scenario.optimal_probability(times), dtype=float)[inverse.ravel()]
+    # The log's times lie on the Delta-t grid: evaluate p* once per distinct time (and, in a
+    # world that changes, per day's world: the regret is then against each day's own oracle).
+    time_h = log["time_h"].to_numpy(dtype=float)
+    optimal = np.empty(time_h.size)
+    if scenario.changes_over_days:
+        day = log["day"].to_numpy()
+        for d in np.unique(day):
+            on = day == d
+            times, inverse = np.unique(time_h[on], return_inverse=True)
+            best = scenario.on_day(int(d)).optimal_probability(times)
+            optimal[on] = np.asarray(best, dtype=float)[inverse.ravel()]
+    else:
+        times, inverse = np.unique(time_h, return_inverse=True)
+        optimal = np.asarray(scenario.optimal_probability(times), dtype=float)[inverse.ravel()]
     p_true = log["p_true"].to_numpy(dtype=float)
     frame = log[keys].copy()
     frame["success"] = log["success"].to_numpy(dtype=bool)

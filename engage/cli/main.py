@@ -72,6 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scenario", default="paper", help="built-in name or TOML file (default: paper)"
     )
+    p.add_argument(
+        "--days",
+        type=_positive_int,
+        default=None,
+        help="also each day's exact baselines and expected arrivals, days 1..N (a world that "
+        "changes: its calendar, day types and phases)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
     sub.add_parser("strategies", help="list the registered strategies")
@@ -286,7 +293,23 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
             world.arrivals.min_rate_per_hour,
             world.arrivals.max_rate_per_hour,
         ],
+        "changes_over_days": world.changes_over_days,
     }
+    if world.changes is not None and world.changes.start_weekday is not None:
+        info["day_1_weekday"] = world.changes.start_weekday
+    if args.days is not None:
+        from engage.world.baselines import daily_baselines
+
+        info["days"] = daily_baselines(world, args.days)
+        if not args.json:
+            _print_info({k: v for k, v in info.items() if k != "days"}, False)
+            print(f"{'day':>5} {'weekday':<10} {'random':>8} {'optimal':>8} {'arrivals':>9}")
+            for d in info["days"]:
+                print(
+                    f"{d['day']:>5} {d['weekday'] or '-':<10} {d['random_expected']:>8.4f} "
+                    f"{d['optimal_expected']:>8.4f} {d['arrivals_expected']:>9.1f}"
+                )
+            return 0
     return _print_info(info, args.json)
 
 

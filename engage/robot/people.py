@@ -151,7 +151,7 @@ class SimulatedPeople:
             if day != self._next_day:
                 raise ValueError(f"day = {day}: the next day to play is {self._next_day}")
             self._next_day += 1
-            people = day_arrivals(self.scenario, self.config, self.world)
+            people = day_arrivals(self.scenario.on_day(day), self.config, self.world)
             starts = self._interval_starts(people)
             for step, on_arrival in starts.items():
                 if not on_arrival:  # every_interval: where to wait, at the interval's start
@@ -205,7 +205,7 @@ class SimulatedPeople:
         answer = robot.approach(**self._when(day, time_h), request_id=f"{key}-approach")
         if on_answer is not None:
             on_answer("approach", answer)
-        p = self.scenario.probability(
+        p = self.scenario.on_day(day).probability(
             np.array([answer["position"] - 1]),
             np.array([time_h]),
             np.array([answer["distance_m"]]),

@@ -234,7 +234,9 @@ def _simulate(
     successes = total = 0
     days = tqdm(range(1, config.n_days + 1), desc=strategy.name, unit="day", disable=not progress)
     for day in days:
-        people = [day_arrivals(scenario, config, world) for world, _ in generators]
+        today = scenario.on_day(day)  # the base world itself unless the world changes
+        strategy.begin_day(day, today)
+        people = [day_arrivals(today, config, world) for world, _ in generators]
         counts = np.array([p.step.size for p in people])
         width = int(counts.max(initial=0))
         mask = np.arange(width)[None, :] < counts[:, None]
@@ -274,7 +276,7 @@ def _simulate(
                 np.copyto(position_branch, codes, where=new)
             t = time_h[:, k]
             dist = strategy.choose_distance(position, t, u)
-            p_true = scenario.probability(position, t, dist.value)
+            p_true = today.probability(position, t, dist.value)
             success = outcome_u[:, k] < p_true
             strategy.observe(position, t, dist.value, success, active)
             day_cols["position"][k] = position  # rows of width x n: one contiguous write each

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from engage.strategies.laws import DistanceLaw
 from engage.system.errors import InputDataError
 from engage.system.validation import Integer, check, show
-from engage.world.scenario import Place
+from engage.world.scenario import Place, Scenario
 
 __all__ = ["Decision", "Strategy", "POSITION_COLUMNS", "DISTANCE_COLUMNS"]
 
@@ -196,6 +196,14 @@ class Strategy(ABC):
         """Learn from the outcomes of the replicates where ``active`` is true (Alg. 1, line 8).
 
         The baselines learn nothing; learning strategies override this.
+        """
+        return None
+
+    def begin_day(self, day: int, world: Scenario) -> None:
+        """Called before the first arrival of day ``day`` with that day's world.
+
+        Only a strategy that is given the truth (the oracle) reads it: in a world that changes
+        (:class:`~engage.world.scenario.Changes`) its optimum is the day's. Learners ignore it.
         """
         return None
 

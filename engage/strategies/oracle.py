@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from engage.strategies.base import Decision, Strategy
 from engage.strategies.laws import DistanceLaw, one_hot
-from engage.world.scenario import Place
+from engage.world.scenario import Place, Scenario
 
 __all__ = ["OracleStrategy"]
 
@@ -43,6 +43,10 @@ class OracleStrategy(Strategy):
         """
         super().start(scenario, n_replicates)
         self.world_ = scenario.require_truth("the oracle")
+
+    def begin_day(self, day: int, world: Scenario) -> None:
+        """The oracle knows each day's truth: in a world that changes, its optimum is the day's."""
+        self.world_ = world
 
     def position_law(self, time_h: NDArray[np.float64]) -> NDArray[np.float64]:
         """Probability 1 at the true best position."""

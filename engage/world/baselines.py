@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from engage.world.scenario import Scenario
 
 __all__ = [
+    "daily_baselines",
     "arrivals_per_day_expected",
     "optimal_expected",
     "quadrature",
@@ -95,3 +96,45 @@ def arrivals_per_day_expected(scenario: Scenario) -> float:
     """``int lambda(t) dt`` over the day: the expected number of approaches a day (Fig. 9)."""
     scenario = scenario.require_truth("the exact baselines")  # a site has no arrival rate
     return scenario.arrivals.expected_arrivals(*scenario.time_bounds_h)
+
+
+def daily_baselines(scenario: Scenario, n_days: int) -> list[dict[str, object]]:
+    """Each day's exact baselines in a world that may change (:class:`~.scenario.Changes`).
+
+    One dictionary per day ``1..n_days``: ``day``, ``weekday`` (its English name, or ``None``
+    without a calendar), ``random_expected``, ``optimal_expected`` and ``arrivals_expected``,
+    each of that day's world (:meth:`~engage.world.scenario.Scenario.on_day`). Days whose worlds
+    are the same are computed once.
+
+    Example:
+        >>> from engage.world.scenario_file import load_scenario
+        >>> days = daily_baselines(load_scenario("paper-weekly"), 7)
+        >>> [d["weekday"] for d in days][4:], [round(d["arrivals_expected"], 1) for d in days][4:]
+        (['friday', 'saturday', 'sunday'], [81.5, 122.2, 122.2])
+    """
+    from engage.system.validation import Integer, check
+
+    n_days = check("n_days", n_days, Integer(1))
+    scenario = scenario.require_truth("the exact baselines")
+    seen: dict[str, tuple[float, float, float]] = {}
+    out: list[dict[str, object]] = []
+    for day in range(1, n_days + 1):
+        world = scenario.on_day(day)
+        key = repr((world.positions, world.arrivals))
+        if key not in seen:
+            seen[key] = (
+                random_expected(world),
+                optimal_expected(world),
+                arrivals_per_day_expected(world),
+            )
+        random_rate, optimal_rate, arrivals = seen[key]
+        out.append(
+            {
+                "day": day,
+                "weekday": scenario.weekday(day),
+                "random_expected": random_rate,
+                "optimal_expected": optimal_rate,
+                "arrivals_expected": arrivals,
+            }
+        )
+    return out

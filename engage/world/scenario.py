@@ -12,6 +12,10 @@ or a TOML file of your own); use this module's classes directly when building sc
 Positions are numbered ``1..P`` in trial logs, as in the paper; arrays indexed by position use
 ``0..P-1``.
 
+A world may change over days (:class:`Changes`: a calendar, day types, phases; the section at the
+end of this module): :meth:`Scenario.on_day` is then each day's stationary world. A world without
+changes is the same world every day.
+
 Example:
     >>> from engage.world.scenario_file import load_scenario
     >>> world = load_scenario("paper")
@@ -21,6 +25,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import numbers
@@ -460,6 +465,8 @@ class Scenario(Place):
         arrivals: The arrival-rate profile ``lambda(t)``.
         timezone: The IANA time zone in which a robot's clock reads this world's hours (default
             ``"UTC"``).
+        changes: How the world changes over days (:class:`Changes`: a calendar, day types,
+            phases), or ``None``: every day is this world.
     """
 
     name: str
@@ -469,6 +476,40 @@ class Scenario(Place):
     positions: tuple[Position, ...]
     arrivals: ArrivalProfile
     timezone: str = "UTC"
+    changes: Changes | None = None
+
+    def __repr__(self) -> str:
+        """The fields' repr, ``changes`` only where the world has some.
+
+        A world without changes reads as it always has, so digests of its repr (study folders,
+        the OPE calibration's runs) do not move.
+        """
+        shown = [
+            f"{f.name}={getattr(self, f.name)!r}"
+            for f in dataclasses.fields(self)
+            if f.name != "changes" or self.changes is not None
+        ]
+        return f"{type(self).__qualname__}({', '.join(shown)})"
+
+    @property
+    def changes_over_days(self) -> bool:
+        """Whether some day's world differs from day 1's base (a day type or a phase)."""
+        return self.changes is not None and bool(self.changes.day_types or self.changes.phases)
+
+    def on_day(self, day: int) -> Scenario:
+        """The stationary world of ``day`` (1-based): this world itself when nothing changes.
+
+        Example:
+            >>> from engage.world.scenario_file import load_scenario
+            >>> paper = load_scenario("paper")
+            >>> paper.on_day(40) is paper
+            True
+        """
+        return world_on_day(self, day)
+
+    def weekday(self, day: int) -> str | None:
+        """The English name of ``day``'s weekday, or ``None`` without a calendar."""
+        return weekday_of(self.changes, day)
 
     @property
     def position_names(self) -> tuple[str, ...]:
@@ -550,3 +591,114 @@ class Scenario(Place):
     def optimal_probability(self, time_h: ArrayLike) -> FloatArray:
         """``max_k max_d p(k, t, d)``: the success probability of the optimal policy at t."""
         return np.max(self.best_probability_by_position(time_h), axis=0)
+
+
+# -- worlds that change over days ---------------------------------------------------------------
+#
+# The paper assumes that arrival rates "remain unchanged among days", and so does a world without
+# changes: every day is the same world. A world with :class:`Changes` has one stationary world per
+# day, :meth:`Scenario.on_day`, built from three optional parts: a calendar (the weekday of day 1),
+# day types (e.g. weekend = saturday, sunday) with their own arrivals and/or surfaces, and phases
+# (from day K on, some positions' truth and/or the arrivals are replaced). A day's world is the
+# base, with the latest phase begun applied, then the day's type on top (a weekend stays a weekend).
+
+#: The weekdays by their English names, Monday first (as ``datetime.date.weekday`` counts).
+WEEKDAYS: tuple[str, ...] = (
+    "monday",
+    "tuesday",
+    "wednesday",
+    "thursday",
+    "friday",
+    "saturday",
+    "sunday",
+)
+
+
+@dataclass(frozen=True)
+class DayType:
+    """Days of their own: on ``weekdays``, these arrivals and/or these positions' surfaces.
+
+    Args:
+        name: The day type's name (e.g. ``"weekend"``).
+        weekdays: The weekdays it covers (names of :data:`WEEKDAYS`).
+        arrivals: Its arrival profile, or ``None`` to keep the day's.
+        positions: Replacement positions (matched by name), or none.
+    """
+
+    name: str
+    weekdays: tuple[str, ...]
+    arrivals: ArrivalProfile | None = None
+    positions: tuple[Position, ...] = ()
+
+
+@dataclass(frozen=True)
+class Phase:
+    """From day ``from_day`` on, these positions' truth and/or these arrivals.
+
+    Args:
+        from_day: The first day of the phase (``>= 2``).
+        arrivals: The arrival profile from then on, or ``None`` to keep it.
+        positions: Replacement positions (matched by name), or none.
+    """
+
+    from_day: int
+    arrivals: ArrivalProfile | None = None
+    positions: tuple[Position, ...] = ()
+
+
+@dataclass(frozen=True)
+class Changes:
+    """How a world changes over days (the section "worlds that change over days" of this module).
+
+    Args:
+        start_weekday: The weekday of day 1, or ``None`` without a calendar.
+        day_types: Day types, on disjoint weekdays (need a calendar).
+        phases: Phases, in increasing ``from_day``.
+    """
+
+    start_weekday: str | None = None
+    day_types: tuple[DayType, ...] = ()
+    phases: tuple[Phase, ...] = ()
+
+    @property
+    def is_empty(self) -> bool:
+        """No calendar, no day type and no phase: every day is the base world."""
+        return self.start_weekday is None and not self.day_types and not self.phases
+
+
+def weekday_of(changes: Changes | None, day: int) -> str | None:
+    """The weekday of ``day`` (1-based), or ``None`` without a calendar.
+
+    Example:
+        >>> weekday_of(Changes(start_weekday="friday"), 2)
+        'saturday'
+    """
+    if changes is None or changes.start_weekday is None:
+        return None
+    return WEEKDAYS[(WEEKDAYS.index(changes.start_weekday) + day - 1) % 7]
+
+
+def _replaced(positions: tuple[Position, ...], new: tuple[Position, ...]) -> tuple[Position, ...]:
+    by_name = {p.name: p for p in new}
+    return tuple(by_name.get(p.name, p) for p in positions)
+
+
+def world_on_day(scenario: Scenario, day: int) -> Scenario:
+    """The stationary world of ``day``: the base, the latest begun phase, then the day type.
+
+    A world without changes is returned as it is.
+    """
+    changes = scenario.changes
+    if changes is None or changes.is_empty:
+        return scenario
+    positions, arrivals = scenario.positions, scenario.arrivals
+    for phase in changes.phases:
+        if phase.from_day <= day:
+            positions = _replaced(positions, phase.positions)
+            arrivals = phase.arrivals if phase.arrivals is not None else arrivals
+    weekday = weekday_of(changes, day)
+    for kind in changes.day_types:
+        if weekday in kind.weekdays:
+            positions = _replaced(positions, kind.positions)
+            arrivals = kind.arrivals if kind.arrivals is not None else arrivals
+    return dataclasses.replace(scenario, positions=positions, arrivals=arrivals, changes=None)

@@ -37,10 +37,14 @@ from engage.system.errors import ConfigError
 from engage.system.files import atomic_write
 from engage.system.validation import show
 from engage.world.scenario import (
+    WEEKDAYS,
     ArrivalProfile,
     Bump,
     BumpModel,
+    Changes,
+    DayType,
     GridModel,
+    Phase,
     Position,
     Scenario,
     Site,
@@ -61,6 +65,14 @@ __all__ = [
 ]
 
 _TOP_KEYS = {"name", "description", "timezone", "domain", "arrivals", "positions"}
+#: A world's optional tables of change (:class:`~engage.world.scenario.Changes`); a site has none.
+_CHANGE_KEYS = {"calendar", "day_types", "phases"}
+_CALENDAR_KEYS = {"start"}
+_DAY_TYPE_KEYS = {"name", "weekdays", "arrivals", "positions"}
+_PHASE_KEYS = {"from_day", "arrivals", "positions"}
+#: A replacement position: a name and its new truth, another base position's (``same_as``), or
+#: none at all (``closed = true``).
+_CHANGED_POSITION_KEYS = {"name", "bumps", "grid", "same_as", "closed"}
 #: A site's clock: its opening hours lie within one local day.
 _CLOCK_DAY = (0.0, 24.0)
 _DOMAIN_KEYS = {"time_h", "distance_m"}
@@ -297,21 +309,9 @@ def parse_scenario(data: Mapping[str, Any], label: str = "scenario") -> Scenario
             "grid (the ground truth a simulation needs); a robot can start from it (engage "
             "robot init), a simulation or study cannot"
         )
-    v.keys(data, _TOP_KEYS, "", required={"domain", "arrivals", "positions"})
+    v.keys(data, _TOP_KEYS | _CHANGE_KEYS, "", required={"domain", "arrivals", "positions"})
     name, description, timezone, time_bounds, distance_bounds = _header(v, data)
-
-    arr = v.table(data["arrivals"], "arrivals")
-    v.keys(arr, _ARRIVAL_KEYS, "arrivals", required={"knots_h", "rates"})
-    unit = v.number(arr.get("rate_unit_s", 60.0), "arrivals.rate_unit_s", positive=True)
-    knots = v.increasing(arr["knots_h"], "arrivals.knots_h")
-    rates = v.numbers(arr["rates"], "arrivals.rates", valid="a positive number")
-    if len(rates) != len(knots):
-        v.fail("arrivals.rates", f"{len(rates)} values", f"one rate per knot ({len(knots)})")
-    for i, r in enumerate(rates):
-        if r <= 0:
-            v.fail(f"arrivals.rates[{i}]", r, "rates must be positive")
-    if knots[0] > time_bounds[0] or knots[-1] < time_bounds[1]:
-        v.fail("arrivals.knots_h", list(knots), f"knots must span domain.time_h {time_bounds}")
+    arrivals = _parse_arrivals(v, data["arrivals"], "arrivals", time_bounds)
 
     raw_positions = data["positions"]
     if not isinstance(raw_positions, list) or not raw_positions:
@@ -320,15 +320,194 @@ def parse_scenario(data: Mapping[str, Any], label: str = "scenario") -> Scenario
         _parse_position(v, p, f"positions[{i}]", time_bounds, distance_bounds)
         for i, p in enumerate(raw_positions)
     )
+    names = [p.name for p in positions]
+    if any(k in data for k in _CHANGE_KEYS) and len(set(names)) != len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        v.fail("positions", names, f"distinct names in a world that changes ({twice!r} twice)")
+    changes = _parse_changes(v, data, positions, time_bounds, distance_bounds)
     return Scenario(
         name=name,
         description=description,
         time_bounds_h=time_bounds,
         distance_bounds_m=distance_bounds,
         positions=positions,
-        arrivals=ArrivalProfile(knots_h=knots, rates=rates, rate_unit_s=unit),
+        arrivals=arrivals,
         timezone=timezone,
+        changes=changes,
     )
+
+
+def _parse_arrivals(
+    v: _Validator, raw: Any, where: str, time_bounds: tuple[float, float]
+) -> ArrivalProfile:
+    arr = v.table(raw, where)
+    v.keys(arr, _ARRIVAL_KEYS, where, required={"knots_h", "rates"})
+    unit = v.number(arr.get("rate_unit_s", 60.0), f"{where}.rate_unit_s", positive=True)
+    knots = v.increasing(arr["knots_h"], f"{where}.knots_h")
+    rates = v.numbers(arr["rates"], f"{where}.rates", valid="a positive number")
+    if len(rates) != len(knots):
+        v.fail(f"{where}.rates", f"{len(rates)} values", f"one rate per knot ({len(knots)})")
+    for i, r in enumerate(rates):
+        if r <= 0:
+            v.fail(f"{where}.rates[{i}]", r, "rates must be positive")
+    if knots[0] > time_bounds[0] or knots[-1] < time_bounds[1]:
+        v.fail(f"{where}.knots_h", list(knots), f"knots must span domain.time_h {time_bounds}")
+    return ArrivalProfile(knots_h=knots, rates=rates, rate_unit_s=unit)
+
+
+def _parse_changed_positions(
+    v: _Validator,
+    raw: Any,
+    where: str,
+    base: tuple[Position, ...],
+    time_bounds: tuple[float, float],
+    distance_bounds: tuple[float, float],
+) -> tuple[Position, ...]:
+    """Replacement positions: each names a base position and gives its new truth."""
+    if not isinstance(raw, list) or not raw:
+        v.fail(where, raw, f"a non-empty list of [[{where.split('[')[0]}]] tables")
+    by_name = {p.name: p for p in base}
+    out: list[Position] = []
+    for i, item in enumerate(raw):
+        here = f"{where}[{i}]"
+        table = v.table(item, here)
+        v.keys(table, _CHANGED_POSITION_KEYS, here, required={"name"})
+        name = v.string(table["name"], f"{here}.name")
+        if name not in by_name:
+            v.fail(f"{here}.name", name, f"one of the world's positions: {', '.join(by_name)}")
+        if name in (p.name for p in out):
+            v.fail(f"{here}.name", name, "each position at most once in one table of change")
+        ways = [k for k in ("bumps", "grid", "same_as", "closed") if k in table]
+        if len(ways) != 1:
+            v.fail(here, sorted(table), "the name and exactly one of bumps, grid, same_as, closed")
+        if "same_as" in table:
+            other = v.string(table["same_as"], f"{here}.same_as")
+            if other not in by_name:
+                v.fail(
+                    f"{here}.same_as", other, f"one of the world's positions: {', '.join(by_name)}"
+                )
+            out.append(Position(name=name, model=by_name[other].model))
+        elif "closed" in table:
+            if table["closed"] is not True:
+                v.fail(f"{here}.closed", table["closed"], "true (the position is closed: p = 0)")
+            nobody = Bump(0.0, time_bounds[0], distance_bounds[0], 1.0, 1.0)
+            out.append(Position(name=name, model=BumpModel((nobody,))))
+        else:
+            fields = {k: table[k] for k in ("name", "bumps", "grid") if k in table}
+            out.append(_parse_position(v, fields, here, time_bounds, distance_bounds))
+    return tuple(out)
+
+
+def _parse_changes(
+    v: _Validator,
+    data: Mapping[str, Any],
+    positions: tuple[Position, ...],
+    time_bounds: tuple[float, float],
+    distance_bounds: tuple[float, float],
+) -> Changes | None:
+    """``[calendar]``, ``[[day_types]]`` and ``[[phases]]``: a world's :class:`Changes`."""
+    if not any(k in data for k in _CHANGE_KEYS):
+        return None
+    start = None
+    if "calendar" in data:
+        calendar = v.table(data["calendar"], "calendar")
+        v.keys(calendar, _CALENDAR_KEYS, "calendar", required=_CALENDAR_KEYS)
+        start = _weekday(v, calendar["start"], "calendar.start")
+    day_types = []
+    covered: dict[str, str] = {}
+    for i, item in enumerate(_tables(v, data.get("day_types", []), "day_types")):
+        here = f"day_types[{i}]"
+        v.keys(item, _DAY_TYPE_KEYS, here, required={"name", "weekdays"})
+        if start is None:
+            v.fail(here, item.get("name"), "a [calendar] with the weekday of day 1 (start = ...)")
+        kind = v.string(item["name"], f"{here}.name")
+        raw_days = item["weekdays"]
+        if not isinstance(raw_days, list) or not raw_days:
+            v.fail(f"{here}.weekdays", raw_days, "a non-empty list of weekday names")
+        weekdays = tuple(_weekday(v, d, f"{here}.weekdays[{j}]") for j, d in enumerate(raw_days))
+        for day in weekdays:
+            if day in covered:
+                v.fail(
+                    f"{here}.weekdays",
+                    list(weekdays),
+                    f"weekdays of no other day type ({day} is {covered[day]!r}'s)",
+                )
+            covered[day] = kind
+        if "arrivals" not in item and "positions" not in item:
+            v.fail(here, sorted(item), "arrivals and/or positions of its own")
+        day_types.append(
+            DayType(
+                name=kind,
+                weekdays=weekdays,
+                arrivals=(
+                    _parse_arrivals(v, item["arrivals"], f"{here}.arrivals", time_bounds)
+                    if "arrivals" in item
+                    else None
+                ),
+                positions=(
+                    _parse_changed_positions(
+                        v,
+                        item["positions"],
+                        f"{here}.positions",
+                        positions,
+                        time_bounds,
+                        distance_bounds,
+                    )
+                    if "positions" in item
+                    else ()
+                ),
+            )
+        )
+    phases: list[Phase] = []
+    for i, item in enumerate(_tables(v, data.get("phases", []), "phases")):
+        here = f"phases[{i}]"
+        v.keys(item, _PHASE_KEYS, here, required={"from_day"})
+        first = item["from_day"]
+        if isinstance(first, bool) or not isinstance(first, int) or first < 2:
+            v.fail(f"{here}.from_day", first, "an integer >= 2 (day 1 is the base world)")
+        if phases and first <= phases[-1].from_day:
+            v.fail(
+                f"{here}.from_day", first, f"a day after the phase before's ({phases[-1].from_day})"
+            )
+        if "arrivals" not in item and "positions" not in item:
+            v.fail(here, sorted(item), "arrivals and/or positions that change")
+        phases.append(
+            Phase(
+                from_day=first,
+                arrivals=(
+                    _parse_arrivals(v, item["arrivals"], f"{here}.arrivals", time_bounds)
+                    if "arrivals" in item
+                    else None
+                ),
+                positions=(
+                    _parse_changed_positions(
+                        v,
+                        item["positions"],
+                        f"{here}.positions",
+                        positions,
+                        time_bounds,
+                        distance_bounds,
+                    )
+                    if "positions" in item
+                    else ()
+                ),
+            )
+        )
+    return Changes(start_weekday=start, day_types=tuple(day_types), phases=tuple(phases))
+
+
+def _weekday(v: _Validator, value: Any, field: str) -> str:
+    if not isinstance(value, str) or value.lower() not in WEEKDAYS:
+        close = difflib.get_close_matches(str(value).lower(), WEEKDAYS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        v.fail(field, value, f"must be a weekday ({', '.join(WEEKDAYS)}){hint}")
+    return str(value).lower()
+
+
+def _tables(v: _Validator, raw: Any, field: str) -> list[Mapping[str, Any]]:
+    if not isinstance(raw, list):
+        v.fail(field, raw, f"a list of [[{field}]] tables")
+    return [v.table(item, f"{field}[{i}]") for i, item in enumerate(raw)]
 
 
 def _header(
@@ -547,42 +726,70 @@ def scenario_to_toml(scenario: Scenario | Site) -> str:
         for i, name in enumerate(scenario.positions):
             lines += ["", "[[positions]]", f"name = {_toml_string(name, f'positions[{i}]')}"]
         return "\n".join(lines) + "\n"
-    arrivals = scenario.arrivals
-    lines += [
-        "",
-        "[arrivals]",
+    lines += ["", *_arrival_lines("arrivals", scenario.arrivals)]
+    for i, position in enumerate(scenario.positions):
+        lines += ["", *_position_lines("positions", position, f"positions[{i}]")]
+    changes = scenario.changes
+    if changes is not None:
+        if changes.start_weekday is not None:
+            lines += ["", "[calendar]", f"start = {_toml_string(changes.start_weekday, 'start')}"]
+        for kind in changes.day_types:
+            days = ", ".join(_toml_string(d, "weekdays") for d in kind.weekdays)
+            lines += ["", "[[day_types]]", f"name = {_toml_string(kind.name, 'day_types')}"]
+            lines += [f"weekdays = [{days}]"]
+            lines += _change_lines("day_types", kind.arrivals, kind.positions)
+        for phase in changes.phases:
+            lines += ["", "[[phases]]", f"from_day = {phase.from_day}"]
+            lines += _change_lines("phases", phase.arrivals, phase.positions)
+    return "\n".join(lines) + "\n"
+
+
+def _arrival_lines(header: str, arrivals: ArrivalProfile) -> list[str]:
+    return [
+        f"[{header}]",
         f"rate_unit_s = {_toml_float(arrivals.rate_unit_s)}",
         f"knots_h = {_toml_floats(arrivals.knots_h)}",
         f"rates = {_toml_floats(arrivals.rates)}",
     ]
-    for i, position in enumerate(scenario.positions):
-        lines += ["", "[[positions]]", f"name = {_toml_string(position.name, f'positions[{i}]')}"]
-        model = position.model
-        if isinstance(model, BumpModel):
-            for bump in model.bumps:
-                lines += [
-                    "[[positions.bumps]]",
-                    f"peak = {_toml_float(bump.peak)}",
-                    f"time_h = {_toml_float(bump.time_h)}",
-                    f"distance_m = {_toml_float(bump.distance_m)}",
-                    f"time_width_h = {_toml_float(bump.time_width_h)}",
-                    f"distance_width_m = {_toml_float(bump.distance_width_m)}",
-                ]
-        elif isinstance(model, GridModel):
+
+
+def _change_lines(
+    table: str, arrivals: ArrivalProfile | None, positions: tuple[Position, ...]
+) -> list[str]:
+    lines = _arrival_lines(f"{table}.arrivals", arrivals) if arrivals is not None else []
+    for i, position in enumerate(positions):
+        lines += _position_lines(f"{table}.positions", position, f"{table}.positions[{i}]")
+    return lines
+
+
+def _position_lines(table: str, position: Position, where: str) -> list[str]:
+    lines = [f"[[{table}]]", f"name = {_toml_string(position.name, where)}"]
+    model = position.model
+    if isinstance(model, BumpModel):
+        for bump in model.bumps:
             lines += [
-                "[positions.grid]",
-                f"time_h = {_toml_floats(model.time_h)}",
-                f"distance_m = {_toml_floats(model.distance_m)}",
-                "probability = [",
-                *(f"    {_toml_floats(row)}," for row in model.probability_table),
-                "]",
+                f"[[{table}.bumps]]",
+                f"peak = {_toml_float(bump.peak)}",
+                f"time_h = {_toml_float(bump.time_h)}",
+                f"distance_m = {_toml_float(bump.distance_m)}",
+                f"time_width_h = {_toml_float(bump.time_width_h)}",
+                f"distance_width_m = {_toml_float(bump.distance_width_m)}",
             ]
-        else:
-            raise TypeError(
-                f"positions[{i}].model: {type(model).__name__} cannot be written to a scenario "
-                "file (valid: BumpModel or GridModel)"
-            )
-    return "\n".join(lines) + "\n"
+    elif isinstance(model, GridModel):
+        lines += [
+            f"[{table}.grid]",
+            f"time_h = {_toml_floats(model.time_h)}",
+            f"distance_m = {_toml_floats(model.distance_m)}",
+            "probability = [",
+            *(f"    {_toml_floats(row)}," for row in model.probability_table),
+            "]",
+        ]
+    else:
+        raise TypeError(
+            f"{where}.model: {type(model).__name__} cannot be written to a scenario "
+            "file (valid: BumpModel or GridModel)"
+        )
+    return lines
 
 
 def save_scenario(scenario: Scenario | Site, path: str | Path) -> Path:
