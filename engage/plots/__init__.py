@@ -16,6 +16,8 @@ replicates. The statistics behind them live elsewhere (:mod:`engage.analysis.sum
 - :mod:`engage.plots.robot` -- a robot's week through ``engage serve`` (notebook 07);
 - :mod:`engage.plots.real_place` -- what a robot learned in a rehearsed real place beside the
   truth (notebook 10);
+- :mod:`engage.plots.change` -- a world that changes: daily success beside each day's optimum
+  (notebook 11);
 - :mod:`engage.plots.ope` -- off-policy estimates, their calibration and bandwidth (notebook 08);
 - :mod:`engage.plots.ranking` -- the strategies ranked across generated worlds
   (:mod:`engage.analysis.ranking`): ranks as a heat map, regret per world;
@@ -43,6 +45,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from engage.plots.bench import plot_study_comparison
+from engage.plots.change import plot_changing_world
 from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
 from engage.plots.fixed_vs_fitted import plot_hyperparameter_trajectories, plot_paired_regret
@@ -116,6 +119,7 @@ __all__ = [
     "plot_posterior_error",
     "plot_bandwidth_bias",
     "plot_calibration",
+    "plot_changing_world",
     "plot_estimates",
     "plot_family_coverage",
     "plot_frozen_estimates",
