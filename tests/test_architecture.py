@@ -53,6 +53,7 @@ SHARED_NAMES: dict[str, str] = {
     "__main__": "python -m of a package",
     "base": "the interface of a component package (surrogates.base, strategies.base)",
     "bench": "plots.bench draws what engage.bench measures",
+    "change": "plots.change draws what analysis.change measures: a world that changes",
     "explorer": "plots.explorer draws what engage.explorer shows",
     "fidelity": "plots.fidelity draws analysis.fidelity",
     "fixed_vs_fitted": "plots.fixed_vs_fitted draws analysis.fixed_vs_fitted",
