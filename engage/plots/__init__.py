@@ -45,7 +45,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from engage.plots.bench import plot_study_comparison
-from engage.plots.change import plot_changing_world
+from engage.plots.change import plot_arrival_profiles, plot_changing_world
 from engage.plots.explorer import ExplorerView, plot_explorer
 from engage.plots.fidelity import plot_learning_curve_comparison, plot_posterior_error
 from engage.plots.fixed_vs_fitted import plot_hyperparameter_trajectories, plot_paired_regret
@@ -102,6 +102,7 @@ __all__ = [
     "draw_band",
     "plot_anchor_bounds",
     "plot_approaches_per_day",
+    "plot_arrival_profiles",
     "plot_arrivals",
     "plot_cumulative_regret",
     "plot_curve_against_anchors",

@@ -12,13 +12,16 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-__all__ = ["plot_changing_world"]
+from engage.world.scenario import Scenario
+
+__all__ = ["plot_arrival_profiles", "plot_changing_world"]
 
 _WEEKEND = ("saturday", "sunday")
 
@@ -66,4 +69,35 @@ def plot_changing_world(
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     if title:
         ax.set_title(title, fontsize=10)
+    return fig
+
+
+def plot_arrival_profiles(worlds: Mapping[str, Scenario], days: Sequence[int] = (1, 6)) -> Figure:
+    """Each world's arrival rate by local clock hour on the given days (a weekday and a weekend).
+
+    Args:
+        worlds: Label -> world.
+        days: Days whose worlds' rates are drawn (solid for the first, dashed after).
+
+    Example:
+        >>> from engage.world.scenario_file import load_scenario
+        >>> fig = plot_arrival_profiles({"paper": load_scenario("paper")}, days=(1,))
+        >>> fig.axes[0].get_ylabel()
+        'People per hour'
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), constrained_layout=True)
+    for label, world in worlds.items():
+        colour = None
+        for j, day in enumerate(days):
+            today = world.on_day(day)
+            t = np.linspace(*today.time_bounds_h, 241)
+            kind = world.weekday(day) or f"day {day}"
+            (line,) = ax.plot(t, today.arrivals.rate_per_hour(t), color=colour,
+                              ls="-" if j == 0 else "--", label=f"{label}, {kind}")  # fmt: skip
+            colour = line.get_color()
+    ax.set_xlabel("Hour of the day (a clock world's: local time)")
+    ax.set_ylabel("People per hour")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, frameon=False)
     return fig

@@ -412,8 +412,8 @@ def test_the_lock_refuses_a_second_writer(paper_robot, capsys):
         (
             ["--strategy", "random", "--scenario", "mall"],
             "--scenario: mall: no such file "
-            "(built-in scenarios: flat, mall-london, narrow, paper, paper-swap, paper-weekly, "
-            "several-good)",
+            "(built-in scenarios: auckland, flat, mall-london, narrow, paper, paper-swap, "
+            "paper-weekly, several-good)",
         ),
         (["--strategy", "random", "--scenario", "{tmp}/bad.toml"], "--scenario: {tmp}/bad.toml"),
         (["--strategy", "random", "--seed", -1], "argument --seed: '-1': must be an integer >= 0"),
