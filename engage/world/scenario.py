@@ -494,7 +494,8 @@ class Scenario(Place):
     @property
     def changes_over_days(self) -> bool:
         """Whether some day's world differs from day 1's base (a day type or a phase)."""
-        return self.changes is not None and bool(self.changes.day_types or self.changes.phases)
+        changes = self.changes
+        return changes is not None and bool(changes.day_types or changes.phases or changes.drift)
 
     def on_day(self, day: int) -> Scenario:
         """The stationary world of ``day`` (1-based): this world itself when nothing changes.
@@ -646,6 +647,47 @@ class Phase:
     positions: tuple[Position, ...] = ()
 
 
+#: The fields of a bump that may drift, by the TOML key of their change a day.
+DRIFT_FIELDS: dict[str, str] = {
+    "peak_per_day": "peak",
+    "time_h_per_day": "time_h",
+    "distance_m_per_day": "distance_m",
+    "time_width_h_per_day": "time_width_h",
+    "distance_width_m_per_day": "distance_width_m",
+}
+#: The narrowest a drifting bump's width may become (hours or metres).
+MIN_DRIFT_WIDTH = 1e-3
+
+
+@dataclass(frozen=True)
+class Drift:
+    """A bump of the base world that moves a given amount a day (on day 1 it is as written).
+
+    On day ``d`` each drifting field is its day-1 value plus ``(d - 1)`` times its change a day;
+    the peak is kept in [0, 1] and the widths at least :data:`MIN_DRIFT_WIDTH`.
+
+    Args:
+        position: The position's name.
+        bump: Which of its bumps (0-based).
+        per_day: ``{field: change a day}`` for fields among ``peak``, ``time_h``, ``distance_m``,
+            ``time_width_h``, ``distance_width_m``.
+    """
+
+    position: str
+    bump: int
+    per_day: tuple[tuple[str, float], ...]
+
+    def moved(self, bump: Bump, day: int) -> Bump:
+        """``bump`` as it is on ``day``."""
+        values = {name: getattr(bump, name) + rate * (day - 1) for name, rate in self.per_day}
+        if "peak" in values:
+            values["peak"] = min(max(values["peak"], 0.0), 1.0)
+        for width in ("time_width_h", "distance_width_m"):
+            if width in values:
+                values[width] = max(values[width], MIN_DRIFT_WIDTH)
+        return dataclasses.replace(bump, **values)
+
+
 @dataclass(frozen=True)
 class Changes:
     """How a world changes over days (the section "worlds that change over days" of this module).
@@ -654,16 +696,20 @@ class Changes:
         start_weekday: The weekday of day 1, or ``None`` without a calendar.
         day_types: Day types, on disjoint weekdays (need a calendar).
         phases: Phases, in increasing ``from_day``.
+        drift: Bumps of the base world that move day by day.
     """
 
     start_weekday: str | None = None
     day_types: tuple[DayType, ...] = ()
     phases: tuple[Phase, ...] = ()
+    drift: tuple[Drift, ...] = ()
 
     @property
     def is_empty(self) -> bool:
         """No calendar, no day type and no phase: every day is the base world."""
-        return self.start_weekday is None and not self.day_types and not self.phases
+        return (
+            self.start_weekday is None and not self.day_types and not self.phases and not self.drift
+        )
 
 
 def weekday_of(changes: Changes | None, day: int) -> str | None:
@@ -683,15 +729,34 @@ def _replaced(positions: tuple[Position, ...], new: tuple[Position, ...]) -> tup
     return tuple(by_name.get(p.name, p) for p in positions)
 
 
+def _drifted(
+    positions: tuple[Position, ...], drift: tuple[Drift, ...], day: int
+) -> tuple[Position, ...]:
+    out = []
+    for position in positions:
+        moves = [d for d in drift if d.position == position.name]
+        model = position.model
+        if moves and isinstance(model, BumpModel):
+            bumps = list(model.bumps)
+            for move in moves:
+                bumps[move.bump] = move.moved(bumps[move.bump], day)
+            position = Position(position.name, BumpModel(tuple(bumps)))
+        out.append(position)
+    return tuple(out)
+
+
 def world_on_day(scenario: Scenario, day: int) -> Scenario:
     """The stationary world of ``day``: the base, the latest begun phase, then the day type.
 
-    A world without changes is returned as it is.
+    Drift moves the base world's bumps first; the phases and the day type replace whole
+    surfaces after it. A world without changes is returned as it is.
     """
     changes = scenario.changes
     if changes is None or changes.is_empty:
         return scenario
     positions, arrivals = scenario.positions, scenario.arrivals
+    if changes.drift:
+        positions = _drifted(positions, changes.drift, day)
     for phase in changes.phases:
         if phase.from_day <= day:
             positions = _replaced(positions, phase.positions)

@@ -37,12 +37,14 @@ from engage.system.errors import ConfigError
 from engage.system.files import atomic_write
 from engage.system.validation import show
 from engage.world.scenario import (
+    DRIFT_FIELDS,
     WEEKDAYS,
     ArrivalProfile,
     Bump,
     BumpModel,
     Changes,
     DayType,
+    Drift,
     GridModel,
     Phase,
     Position,
@@ -66,7 +68,8 @@ __all__ = [
 
 _TOP_KEYS = {"name", "description", "timezone", "domain", "arrivals", "positions"}
 #: A world's optional tables of change (:class:`~engage.world.scenario.Changes`); a site has none.
-_CHANGE_KEYS = {"calendar", "day_types", "phases"}
+_CHANGE_KEYS = {"calendar", "day_types", "phases", "drift"}
+_DRIFT_KEYS = {"position", "bump", *DRIFT_FIELDS}
 _CALENDAR_KEYS = {"start"}
 _DAY_TYPE_KEYS = {"name", "weekdays", "arrivals", "positions"}
 _PHASE_KEYS = {"from_day", "arrivals", "positions"}
@@ -493,7 +496,33 @@ def _parse_changes(
                 ),
             )
         )
-    return Changes(start_weekday=start, day_types=tuple(day_types), phases=tuple(phases))
+    drift: list[Drift] = []
+    by_name = {p.name: p for p in positions}
+    for i, item in enumerate(_tables(v, data.get("drift", []), "drift")):
+        here = f"drift[{i}]"
+        v.keys(item, _DRIFT_KEYS, here, required={"position"})
+        name = v.string(item["position"], f"{here}.position")
+        if name not in by_name:
+            v.fail(f"{here}.position", name, f"one of the world's positions: {', '.join(by_name)}")
+        model = by_name[name].model
+        if not isinstance(model, BumpModel):
+            v.fail(f"{here}.position", name, "a position of bumps (a measured grid cannot drift)")
+        bump = item.get("bump", 0)
+        if isinstance(bump, bool) or not isinstance(bump, int) or not 0 <= bump < len(model.bumps):
+            v.fail(f"{here}.bump", bump, f"a bump index in 0..{len(model.bumps) - 1}")
+        rates = tuple(
+            (field, v.number(item[key], f"{here}.{key}"))
+            for key, field in DRIFT_FIELDS.items()
+            if key in item
+        )
+        if not rates:
+            v.fail(here, sorted(item), f"a change a day: one or more of {', '.join(DRIFT_FIELDS)}")
+        if any((d.position, d.bump) == (name, bump) for d in drift):
+            v.fail(here, f"{name} bump {bump}", "each bump in one [[drift]] table")
+        drift.append(Drift(position=name, bump=bump, per_day=rates))
+    return Changes(
+        start_weekday=start, day_types=tuple(day_types), phases=tuple(phases), drift=tuple(drift)
+    )
 
 
 def _weekday(v: _Validator, value: Any, field: str) -> str:
@@ -741,6 +770,11 @@ def scenario_to_toml(scenario: Scenario | Site) -> str:
         for phase in changes.phases:
             lines += ["", "[[phases]]", f"from_day = {phase.from_day}"]
             lines += _change_lines("phases", phase.arrivals, phase.positions)
+        keys = {field: key for key, field in DRIFT_FIELDS.items()}
+        for move in changes.drift:
+            lines += ["", "[[drift]]", f"position = {_toml_string(move.position, 'drift')}"]
+            lines += [f"bump = {move.bump}"]
+            lines += [f"{keys[field]} = {_toml_float(rate)}" for field, rate in move.per_day]
     return "\n".join(lines) + "\n"
 
 

@@ -213,3 +213,76 @@ def test_engage_scenario_days_json_and_text():
     assert text.returncode == 0 and "saturday" in text.stdout
     bad = run_cli("scenario", "--scenario", "paper", "--days", "0")
     assert bad.returncode == 2 and "--days" in bad.stderr
+
+
+def test_drift_moves_a_bump_day_by_day():
+    world = _world(
+        """
+[[drift]]
+position = "entrance"
+time_h_per_day = 0.1
+peak_per_day = -0.05
+[[drift]]
+position = "cinema"
+bump = 0
+distance_width_m_per_day = -0.5
+"""
+    )
+    assert world.changes_over_days
+    assert world.on_day(1).positions == world.positions  # as written on day 1
+    day11 = world.on_day(11).positions
+    assert day11[0].model.bumps[0].time_h == pytest.approx(3.0)
+    assert day11[0].model.bumps[0].peak == pytest.approx(0.4)
+    assert world.on_day(40).positions[0].model.bumps[0].peak == 0.0  # kept in [0, 1]
+    assert day11[2].model.bumps[0].distance_width_m == pytest.approx(1e-3)  # the narrowest
+    assert day11[1] == world.positions[1]  # the food court does not drift
+    assert scenario_from_text(scenario_to_toml(world)) == world
+    days = daily_baselines(world, 11)
+    assert days[10]["optimal_expected"] < days[0]["optimal_expected"]
+
+
+def test_a_phase_replaces_a_drifting_surface():
+    world = _world(
+        """
+[[drift]]
+position = "entrance"
+time_h_per_day = 0.1
+[[phases]]
+from_day = 5
+[[phases.positions]]
+name = "entrance"
+same_as = "food court"
+"""
+    )
+    assert world.on_day(4).positions[0].model.bumps[0].time_h == pytest.approx(2.3)
+    assert world.on_day(6).positions[0].model == world.positions[1].model
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ('[[drift]]\nposition = "gym"\ntime_h_per_day = 0.1', "drift[0].position = 'gym'"),
+        (
+            '[[drift]]\nposition = "entrance"\nbump = 1\ntime_h_per_day = 0.1',
+            "a bump index in 0..0",
+        ),
+        ('[[drift]]\nposition = "entrance"', "a change a day"),
+        ('[[drift]]\nposition = "entrance"\ntime_h_per_day = "fast"', "drift[0].time_h_per_day"),
+        ('[[drift]]\nposition = "entrance"\nspeed = 1.0', "speed"),
+        (
+            '[[drift]]\nposition = "entrance"\npeak_per_day = 0.1\n'
+            '[[drift]]\nposition = "entrance"\ntime_h_per_day = 0.1',
+            "each bump in one [[drift]] table",
+        ),
+    ],
+)
+def test_bad_drift_is_refused_naming_the_field(extra, match):
+    with pytest.raises(ConfigError, match=re.escape(match)):
+        _world(extra)
+
+
+def test_a_measured_grid_cannot_drift():
+    text = read_scenario_text("flat")[0]
+    grid = next(p.name for p in load_scenario("flat").positions if not hasattr(p.model, "bumps"))
+    with pytest.raises(ConfigError, match="a measured grid cannot drift"):
+        scenario_from_text(text + f'\n[[drift]]\nposition = "{grid}"\ntime_h_per_day = 0.1\n')
