@@ -505,11 +505,12 @@ def _parse_changes(
         if name not in by_name:
             v.fail(f"{here}.position", name, f"one of the world's positions: {', '.join(by_name)}")
         model = by_name[name].model
-        if not isinstance(model, BumpModel):
+        n_bumps = len(model.bumps) if isinstance(model, BumpModel) else 0
+        if not n_bumps:
             v.fail(f"{here}.position", name, "a position of bumps (a measured grid cannot drift)")
         bump = item.get("bump", 0)
-        if isinstance(bump, bool) or not isinstance(bump, int) or not 0 <= bump < len(model.bumps):
-            v.fail(f"{here}.bump", bump, f"a bump index in 0..{len(model.bumps) - 1}")
+        if isinstance(bump, bool) or not isinstance(bump, int) or not 0 <= bump < n_bumps:
+            v.fail(f"{here}.bump", bump, f"a bump index in 0..{n_bumps - 1}")
         rates = tuple(
             (field, v.number(item[key], f"{here}.{key}"))
             for key, field in DRIFT_FIELDS.items()
