@@ -117,37 +117,21 @@ def run_ope(args: argparse.Namespace) -> int:
     log = read_log(args.log, world.n_positions, world.time_bounds_h, world.distance_bounds_m)
     data = ope_log(log, world, str(args.log))
     replicates = data.replicates.tolist()
-    if args.pooled:
-        each = evaluate(
-            data,
-            world,
-            args.target,
-            args.fit_days,
-            estimators=names,
-            bandwidth=args.bandwidth,
-            kernel=args.kernel,
-            n_boot=args.boot,
-            level=args.level,
-            seed=args.seed,
-            interval=args.interval,
-        )
-        result = pool(
-            each, n_boot=args.boot, level=args.level, seed=args.seed, interval=args.interval
-        )
-        return _report(args, result, int(data.day.max()), len(each))
-    if args.replicate is None and len(replicates) > 1:
-        raise ConfigError(
-            f"--replicate: {args.log} holds {len(replicates)} logs (replicates "
-            f"{replicates[0]}..{replicates[-1]}); choose one with --replicate R, or --pooled"
-        )
-    replicate = replicates[0] if args.replicate is None else args.replicate
-    if replicate not in replicates:
-        raise ConfigError(
-            f"--replicate {replicate}: not in {args.log} (replicates "
-            f"{replicates[0]}..{replicates[-1]})"
-        )
-    [result] = evaluate(
-        data.rows(data.replicate == replicate),
+    if not args.pooled:
+        if args.replicate is None and len(replicates) > 1:
+            raise ConfigError(
+                f"--replicate: {args.log} holds {len(replicates)} logs (replicates "
+                f"{replicates[0]}..{replicates[-1]}); choose one with --replicate R, or --pooled"
+            )
+        replicate = replicates[0] if args.replicate is None else args.replicate
+        if replicate not in replicates:
+            raise ConfigError(
+                f"--replicate {replicate}: not in {args.log} (replicates "
+                f"{replicates[0]}..{replicates[-1]})"
+            )
+        data = data.rows(data.replicate == replicate)
+    each = evaluate(
+        data,
         world,
         args.target,
         args.fit_days,
@@ -159,7 +143,10 @@ def run_ope(args: argparse.Namespace) -> int:
         seed=args.seed,
         interval=args.interval,
     )
-    return _report(args, result, int(data.day.max()), 1)
+    if not args.pooled:
+        return _report(args, each[0], int(data.day.max()), 1)
+    fleet = pool(each, n_boot=args.boot, level=args.level, seed=args.seed, interval=args.interval)
+    return _report(args, fleet, int(data.day.max()), len(each))
 
 
 _HOW = {"bootstrap": "days resampled", "betting": "betting, finite-sample"}

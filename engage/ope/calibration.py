@@ -164,10 +164,11 @@ def calibration_runs(
 ) -> pd.DataFrame:
     """One row per (logging strategy, target, log): the truth, each estimate and its interval.
 
-    Columns ``logging``, ``target``, ``log``, ``true_value``, ``n_trials``, ``ess``,
-    ``max_weight``, ``zero_share``, ``pareto_k``, ``bandwidth_m``, ``warned`` (the evaluation
-    carried a warning), and for each estimator ``ips``, ``ips_low``, ``ips_high`` (and ``snips``,
-    ``dr``).
+    Columns ``world`` (the scenario's name), ``logging``, ``target``, ``log``, ``true_value``,
+    ``n_trials``, ``ess``, ``max_weight``, ``zero_share``, ``pareto_k``, ``bandwidth_m``,
+    ``warned`` (the evaluation carried a warning), ``support_warned``, ``betting_low`` /
+    ``betting_high``, and for each estimator ``ips``, ``ips_low``, ``ips_high`` (and ``snips``,
+    ``dr``, ``cdr``): the bootstrap's intervals.
 
     Args:
         scenario: The world.
@@ -178,24 +179,7 @@ def calibration_runs(
         n_jobs: Logging strategies evaluated side by side (joblib processes).
         progress: Show a progress bar (one step per logging strategy).
     """
-    paths = {}
-    if folder is not None:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        paths = {lg: _unit_path(Path(folder), scenario, config, lg) for lg in config.logging}
-    done = {lg: pd.read_parquet(p) for lg, p in paths.items() if p.exists()}
-    todo = [lg for lg in config.logging if lg not in done]
-    bar = tqdm(total=len(config.logging), initial=len(done), desc="ope check", disable=not progress)
-    if todo:
-        results = joblib.Parallel(n_jobs=min(n_jobs, len(todo)), return_as="generator")(
-            joblib.delayed(_unit)(scenario, config, lg) for lg in todo
-        )
-        for logging, frame in zip(todo, results, strict=True):
-            if logging in paths:
-                write_log(frame, paths[logging])
-            done[logging] = frame
-            bar.update()
-    bar.close()
-    return pd.concat([done[lg] for lg in config.logging], ignore_index=True)
+    return family_calibration({scenario.name: scenario}, config, folder, n_jobs, progress)
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:

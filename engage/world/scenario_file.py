@@ -436,31 +436,10 @@ def _parse_changes(
                     f"weekdays of no other day type ({day} is {covered[day]!r}'s)",
                 )
             covered[day] = kind
-        if "arrivals" not in item and "positions" not in item:
-            v.fail(here, sorted(item), "arrivals and/or positions of its own")
-        day_types.append(
-            DayType(
-                name=kind,
-                weekdays=weekdays,
-                arrivals=(
-                    _parse_arrivals(v, item["arrivals"], f"{here}.arrivals", time_bounds)
-                    if "arrivals" in item
-                    else None
-                ),
-                positions=(
-                    _parse_changed_positions(
-                        v,
-                        item["positions"],
-                        f"{here}.positions",
-                        positions,
-                        time_bounds,
-                        distance_bounds,
-                    )
-                    if "positions" in item
-                    else ()
-                ),
-            )
+        arrivals, changed = _what_changes(
+            v, item, here, "of its own", positions, time_bounds, distance_bounds
         )
+        day_types.append(DayType(kind, weekdays, arrivals, changed))
     phases: list[Phase] = []
     for i, item in enumerate(_tables(v, data.get("phases", []), "phases")):
         here = f"phases[{i}]"
@@ -472,30 +451,10 @@ def _parse_changes(
             v.fail(
                 f"{here}.from_day", first, f"a day after the phase before's ({phases[-1].from_day})"
             )
-        if "arrivals" not in item and "positions" not in item:
-            v.fail(here, sorted(item), "arrivals and/or positions that change")
-        phases.append(
-            Phase(
-                from_day=first,
-                arrivals=(
-                    _parse_arrivals(v, item["arrivals"], f"{here}.arrivals", time_bounds)
-                    if "arrivals" in item
-                    else None
-                ),
-                positions=(
-                    _parse_changed_positions(
-                        v,
-                        item["positions"],
-                        f"{here}.positions",
-                        positions,
-                        time_bounds,
-                        distance_bounds,
-                    )
-                    if "positions" in item
-                    else ()
-                ),
-            )
+        arrivals, changed = _what_changes(
+            v, item, here, "that change", positions, time_bounds, distance_bounds
         )
+        phases.append(Phase(first, arrivals, changed))
     drift: list[Drift] = []
     by_name = {p.name: p for p in positions}
     for i, item in enumerate(_tables(v, data.get("drift", []), "drift")):
@@ -524,6 +483,33 @@ def _parse_changes(
     return Changes(
         start_weekday=start, day_types=tuple(day_types), phases=tuple(phases), drift=tuple(drift)
     )
+
+
+def _what_changes(
+    v: _Validator,
+    item: Mapping[str, Any],
+    here: str,
+    wording: str,
+    positions: tuple[Position, ...],
+    time_bounds: tuple[float, float],
+    distance_bounds: tuple[float, float],
+) -> tuple[ArrivalProfile | None, tuple[Position, ...]]:
+    """A day type's or a phase's own arrivals and/or replacement positions (one at least)."""
+    if "arrivals" not in item and "positions" not in item:
+        v.fail(here, sorted(item), f"arrivals and/or positions {wording}")
+    arrivals = (
+        _parse_arrivals(v, item["arrivals"], f"{here}.arrivals", time_bounds)
+        if "arrivals" in item
+        else None
+    )
+    changed = (
+        _parse_changed_positions(
+            v, item["positions"], f"{here}.positions", positions, time_bounds, distance_bounds
+        )
+        if "positions" in item
+        else ()
+    )
+    return arrivals, changed
 
 
 def _weekday(v: _Validator, value: Any, field: str) -> str:
