@@ -31,6 +31,19 @@ def folder_hashes(folder: Path) -> dict[str, str]:
     }
 
 
+def refused_over_http(learner, http, path: str, body: dict, status: int, words: list[str]) -> dict:
+    """POST ``body``: ``status`` with ``words`` in the one-line error, nothing changed on disk."""
+    files, events = folder_hashes(learner.folder), learner.core.seq
+    answer = http.post(path, json=body)
+    assert answer.status_code == status, answer.json()
+    error = answer.json()
+    assert set(error) == {"error", "field"} and "\n" not in error["error"]
+    for word in words:
+        assert word in error["error"], error["error"]
+    assert folder_hashes(learner.folder) == files and learner.core.seq == events
+    return error
+
+
 def serve_command(folder: Path, port: int) -> list[str]:
     return [sys.executable, "-m", "engage.cli.main", "serve", str(folder), "--port", str(port)]
 

@@ -19,7 +19,7 @@ from zoneinfo import ZoneInfo
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from robot_server import folder_hashes
+from robot_server import folder_hashes, refused_over_http
 
 from engage.robot import Learner
 from engage.robot.closing import ClosingWatcher, closing_time
@@ -61,19 +61,6 @@ def mall(tmp_path):
     site = save_scenario(MALL, tmp_path / "mall.toml")
     with Learner.create(tmp_path / "robot", "paper-mixed:preset=fitted", site, seed=1) as r:
         yield r
-
-
-def _refused(learner, http, path, body, status, words):
-    """POST ``body``: ``status`` with ``words`` in the one-line error, nothing changed on disk."""
-    files, events = folder_hashes(learner.folder), learner.core.seq
-    answer = http.post(path, json=body)
-    assert answer.status_code == status, answer.json()
-    error = answer.json()
-    assert set(error) == {"error", "field"} and "\n" not in error["error"]
-    for word in words:
-        assert word in error["error"], error["error"]
-    assert folder_hashes(learner.folder) == files and learner.core.seq == events
-    return error
 
 
 # -- POST /arrival ------------------------------------------------------------------------------
@@ -126,7 +113,7 @@ def test_an_arrival_with_a_request_id_is_idempotent(served):
     assert again == {**first, "repeat": True} and first["repeat"] is False
     assert folder_hashes(learner.folder) == files and learner.core.seq == events
     assert len(learner.core.arrivals) == 1
-    _refused(
+    refused_over_http(
         learner,
         http,
         "/arrival",
@@ -148,7 +135,7 @@ def test_an_arrival_with_a_request_id_is_idempotent(served):
 def test_a_bad_arrival_is_refused(served, body, field, words):
     """Bad arrivals: 422 naming the field; nothing changed."""
     learner, http = served
-    assert _refused(learner, http, "/arrival", body, 422, words)["field"] == field
+    assert refused_over_http(learner, http, "/arrival", body, 422, words)["field"] == field
 
 
 def test_an_arrival_by_at_echoes_the_local_stamp(mall):
@@ -186,7 +173,7 @@ def test_requests_on_a_closed_day_are_a_conflict(served):
     http.post("/position", json={"day": 1, "time_h": 9.0})
     http.post("/close-day", json={"day": 1})
     for path in ("/position", "/approach", "/arrival"):
-        error = _refused(
+        error = refused_over_http(
             learner,
             http,
             path,
@@ -231,14 +218,14 @@ def test_a_day_ended_by_the_next_days_request_counts_as_closed(served):
 def test_closing_before_any_request_is_refused(served, body, field, words):
     """Nothing to close yet: 422, nothing changed."""
     learner, http = served
-    assert _refused(learner, http, "/close-day", body, 422, words)["field"] == field
+    assert refused_over_http(learner, http, "/close-day", body, 422, words)["field"] == field
 
 
 def test_closing_an_earlier_day_is_refused(served):
     """Closing a day before the robot's first day (never ended, never watched): 422."""
     learner, http = served
     http.post("/position", json={"day": 3, "time_h": 9.0})
-    error = _refused(
+    error = refused_over_http(
         learner, http, "/close-day", {"day": 2}, 422, ["day = 2: before the robot's day 3"]
     )
     assert error["field"] == "day"
@@ -256,7 +243,9 @@ def test_closing_by_at(tmp_path, mall):
             "at": "2027-03-28T22:15:00+01:00",
             "repeat": False,
         }
-        _refused(mall, http, "/position", {"at": "2027-03-28T21:00:00"}, 409, ["was closed"])
+        refused_over_http(
+            mall, http, "/position", {"at": "2027-03-28T21:00:00"}, 409, ["was closed"]
+        )
         again = http.post("/close-day", json={"at": "2027-03-28T23:00:00"}).json()
         assert again["repeat"] is True and again["days_ended"] == []
         assert http.post("/position", json={"at": "2027-03-29T10:00:00"}).json()["day"] == 2

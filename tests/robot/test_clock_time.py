@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from robot_server import folder_hashes
+from robot_server import folder_hashes, refused_over_http
 
 import engage.robot.core as core_module
 from engage.cli.main import main
@@ -60,19 +60,6 @@ def mall_robot(tmp_path):
 def mall_http(mall_robot):
     with TestClient(create_app(mall_robot, closing_poll_s=None)) as http:
         yield mall_robot, http
-
-
-def _refused_over_http(learner, http, path: str, body: dict, status: int, words: list[str]):
-    """POST ``body``: the status, the words, field ``at``/``day``, and nothing changed on disk."""
-    files, events = folder_hashes(learner.folder), learner.core.seq
-    answer = http.post(path, json=body)
-    assert answer.status_code == status, answer.json()
-    error = answer.json()
-    assert set(error) == {"error", "field"} and "\n" not in error["error"]
-    for word in words:
-        assert word in error["error"], error["error"]
-    assert folder_hashes(learner.folder) == files and learner.core.seq == events
-    return error
 
 
 # -- day numbering and the local hour --------------------------------------------------------
@@ -178,7 +165,7 @@ def test_both_changes_of_the_clocks_over_http(tmp_path):
     site = _site_file(tmp_path, LONDON_ALL_DAY)
     with Learner.create(tmp_path / "robot", "paper-mixed", site) as learner:
         with TestClient(create_app(learner, closing_poll_s=None)) as http:
-            error = _refused_over_http(
+            error = refused_over_http(
                 learner,
                 http,
                 "/position",
@@ -305,9 +292,9 @@ def test_mixing_the_two_forms_in_one_request_is_refused(mall_http):
     for path in ("/position", "/approach", "/arrival"):
         for extra in ({"day": 1}, {"time_h": 10.5}, {"day": 1, "time_h": 10.5}):
             body = {"at": "2027-03-28T10:30:00"} | extra
-            error = _refused_over_http(learner, http, path, body, 422, ["not both"])
+            error = refused_over_http(learner, http, path, body, 422, ["not both"])
             assert error["field"] == "at"
-    error = _refused_over_http(
+    error = refused_over_http(
         learner, http, "/close-day", {"day": 1, "at": "2027-03-28T23:00:00"}, 422, ["either day"]
     )
     assert error["field"] == "day"
@@ -317,7 +304,7 @@ def test_a_clock_robot_refuses_day_and_time_h(mall_http):
     """Once it speaks clock time a robot refuses the other form, and the other way round."""
     learner, http = mall_http
     assert http.post("/position", json={"at": "2027-03-28T10:00:00"}).status_code == 200
-    error = _refused_over_http(
+    error = refused_over_http(
         learner, http, "/approach", {"day": 1, "time_h": 10.5}, 422, ["speaks clock time", "at"]
     )
     assert error["field"] == "at"
@@ -329,7 +316,7 @@ def test_a_day_and_time_robot_refuses_at(tmp_path):
         with TestClient(create_app(learner, closing_poll_s=None)) as http:
             assert http.post("/position", json={"day": 1, "time_h": 9.0}).status_code == 200
             for path in ("/position", "/approach", "/arrival", "/close-day"):
-                error = _refused_over_http(
+                error = refused_over_http(
                     learner,
                     http,
                     path,
@@ -353,7 +340,7 @@ def test_a_stamp_outside_the_opening_hours_is_refused(mall_http, stamp, shown):
     """Outside 10:00-22:00 local time: 422 naming the local time and the hours."""
     learner, http = mall_http
     http.post("/position", json={"at": "2027-03-28T10:00:00"})
-    error = _refused_over_http(
+    error = refused_over_http(
         learner, http, "/approach", {"at": stamp}, 422, [shown, "opening hours 10:00-22:00"]
     )
     assert error["field"] == "at"
@@ -368,7 +355,7 @@ def test_the_ends_of_the_opening_hours_are_open(mall_robot):
 def test_a_first_request_outside_the_hours_sets_no_first_day(mall_http):
     """A refused first stamp leaves the robot without a day 1."""
     learner, http = mall_http
-    _refused_over_http(learner, http, "/position", {"at": "2027-03-27T08:00:00"}, 422, ["08:00"])
+    refused_over_http(learner, http, "/position", {"at": "2027-03-27T08:00:00"}, 422, ["08:00"])
     assert learner.core.first_date is None
     assert http.post("/position", json={"at": "2027-03-28T10:00:00"}).json()["day"] == 1
 
@@ -377,7 +364,7 @@ def test_a_stamp_before_the_first_day_or_going_backwards_is_refused(mall_http):
     """A date before day 1, or before the current day: 422, nothing changed."""
     learner, http = mall_http
     http.post("/position", json={"at": "2027-03-28T12:00:00"})
-    error = _refused_over_http(
+    error = refused_over_http(
         learner,
         http,
         "/position",
@@ -387,7 +374,7 @@ def test_a_stamp_before_the_first_day_or_going_backwards_is_refused(mall_http):
     )
     assert error["field"] == "at"
     http.post("/position", json={"at": "2027-03-30T12:00:00"})
-    _refused_over_http(
+    refused_over_http(
         learner,
         http,
         "/approach",
